@@ -1,0 +1,246 @@
+"""Scenario files (TOML): loading and validation with one-line errors naming the file and the field.
+
+Every table is read through ``_Table``, which knows the keys it consumed, so an unknown key (a typo) is an
+error and not silently ignored. Validation itself lives in the dataclasses (``PlantParams``,
+``EnergyGains``...); this module only says where in which file a bad value came from.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+import warnings
+from pathlib import Path
+from typing import Any
+
+from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
+from mavlift.control.laws import Target
+from mavlift.control.remarks import ActuatorLimits, remark2
+from mavlift.model.params import PlantParams, State
+from mavlift.sim.disturbance import Disturbance
+from mavlift.sim.scenario import GainSet, Scenario
+
+
+class ConfigError(ValueError):
+    """A bad scenario file; ``str()`` is one line: ``FILE: FIELD: problem``."""
+
+
+class _Table:
+    def __init__(self, data: Any, path: str, src: str) -> None:
+        if not isinstance(data, dict):
+            raise ConfigError(f"{src}: {path}: must be a table")
+        self.data = data
+        self.path = path
+        self.src = src
+        self.used: set[str] = set()
+
+    def _name(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def err(self, key: str, problem: str) -> ConfigError:
+        return ConfigError(f"{self.src}: {self._name(key)}: {problem}")
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def raw(self, key: str, default: Any = ...) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise self.err(key, "missing")
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any = ..., *, positive: bool = False) -> float:
+        v = self.raw(key, default)
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise self.err(key, f"must be a number, got {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise self.err(key, f"must be finite, got {v!r}")
+        if positive and v <= 0:
+            raise self.err(key, f"must be positive, got {v!r}")
+        return v
+
+    def numbers(self, key: str, n: int, default: Any = ...) -> list[float]:
+        v = self.raw(key, default)
+        if not isinstance(v, list) or len(v) != n:
+            raise self.err(key, f"must be a list of {n} numbers, got {v!r}")
+        out = []
+        for i, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(float(x)):
+                raise ConfigError(f"{self.src}: {self._name(key)}[{i}]: must be a finite number, got {x!r}")
+            out.append(float(x))
+        return out
+
+    def boolean(self, key: str, default: Any = ...) -> bool:
+        v = self.raw(key, default)
+        if not isinstance(v, bool):
+            raise self.err(key, f"must be true or false, got {v!r}")
+        return v
+
+    def string(self, key: str, choices: tuple[str, ...], default: Any = ...) -> str:
+        v = self.raw(key, default)
+        if v not in choices:
+            raise self.err(key, f"must be one of {', '.join(repr(c) for c in choices)}, got {v!r}")
+        return str(v)
+
+    def sub(self, key: str, *, optional: bool = False) -> _Table | None:
+        self.used.add(key)
+        if key not in self.data:
+            if optional:
+                return None
+            raise self.err(key, "missing table")
+        return _Table(self.data[key], self._name(key), self.src)
+
+    def done(self) -> None:
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            raise self.err(extra[0], "unknown key (typo?)")
+
+
+def _build(t: _Table, what: str, fn: Any, **kw: Any) -> Any:
+    """Construct a validated dataclass, re-raising its message with the file and table prefixed."""
+    try:
+        return fn(**kw)
+    except ValueError as exc:
+        msg = str(exc)
+        field = msg.split(":", 1)[0].split(".")[-1] if ":" in msg else what
+        problem = msg.split(":", 1)[1].strip() if ":" in msg else msg
+        raise t.err(field, problem) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML; raises ConfigError (one line) on any problem."""
+    path = Path(path)
+    src = str(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{src}: file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{src}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{src}: not valid TOML: {exc}") from None
+    return scenario_from_dict(data, src, default_name=path.stem)
+
+
+def _params(t: _Table) -> PlantParams:
+    kw = {k: t.number(k, positive=True) for k in ("m1", "m2", "m3", "l0", "l1", "l2", "l3")}
+    kw["g"] = t.number("g", 9.8, positive=True)
+    kw["eps"] = t.number("eps", 1e-2, positive=True)
+    t.done()
+    return _build(t, "params", PlantParams, **kw)
+
+
+def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "scenario") -> Scenario:
+    root = _Table(data, "", src)
+    name = root.raw("name", default_name)
+    if not isinstance(name, str) or not name:
+        raise root.err("name", f"must be a non-empty string, got {name!r}")
+
+    pt = root.sub("params")
+    assert pt is not None
+    params = _params(pt)
+    nt = root.sub("nominal", optional=True)
+    nominal = _params(nt) if nt is not None else None
+
+    st = root.sub("start")
+    assert st is not None
+    q = [st.number("y1"), st.number("z1"), st.number("y2"), st.number("z2")]
+    th = st.numbers("theta_deg", 3, [0.0, 0.0, 0.0])
+    vel = st.numbers("velocity", 4, [0.0, 0.0, 0.0, 0.0])
+    th_dot = st.numbers("theta_dot_deg_s", 3, [0.0, 0.0, 0.0])
+    st.done()
+    for i, a in enumerate(th):
+        if abs(a) >= 90:
+            raise ConfigError(f"{src}: start.theta_deg[{i}]: must be inside (-90, 90) (Assumption 1), got {a}")
+    start = State(q=[*q, *map(math.radians, th)], q_dot=[*vel, *map(math.radians, th_dot)])
+
+    tt = root.sub("target")
+    assert tt is not None
+    target = Target(tt.number("y1d"), tt.number("z1d"), tt.number("y2d"), tt.number("z2d"))
+    tt.done()
+
+    gt = root.sub("gains")
+    assert gt is not None
+    et = gt.sub("energy")
+    assert et is not None
+    energy = _build(
+        et, "energy", EnergyGains,
+        k_p=et.numbers("k_p", 4), k_d=et.numbers("k_d", 4), k=et.numbers("k", 4),
+        **{k: et.number(k) for k in ("k_y", "k_y1", "k_y2", "k_z", "k_z1", "k_z2")},
+    )  # fmt: skip
+    ack = et.boolean("acknowledge_remark2", False)
+    et.done()
+    pdt = gt.sub("pd")
+    assert pdt is not None
+    pd = _build(pdt, "pd", PDGains, k_p=pdt.numbers("k_p", 4), k_d=pdt.numbers("k_d", 4))
+    pdt.done()
+    lt = gt.sub("lqr")
+    assert lt is not None
+    weights = _build(lt, "lqr", LQRWeights, Q=lt.numbers("Q", 6), R=lt.numbers("R", 2))
+    printed = None
+    if lt.has("printed_k1") or lt.has("printed_k2"):
+        k1, k2 = lt.numbers("printed_k1", 6), lt.numbers("printed_k2", 6)
+        # The paper prints one pair for both UAVs (they are alike in every group).
+        printed = LQRGains(k_uav1=[k1, k2], k_uav2=[k1, k2])
+    lqr_source = lt.string("source", ("design", "printed"), "design")
+    if lqr_source == "printed" and printed is None:
+        raise lt.err("source", "'printed' needs printed_k1 and printed_k2")
+    lt.done()
+    gt.done()
+
+    lim_t = root.sub("limits")
+    assert lim_t is not None
+    limits = _build(
+        lim_t, "limits", ActuatorLimits,
+        f_max_n=tuple(lim_t.numbers("f_max_n", 2)),
+        tilt_max_rad=math.radians(lim_t.number("tilt_max_deg", positive=True)),
+        f_min_n=lim_t.number("f_min_n", 0.0),
+    )  # fmt: skip
+    lim_t.done()
+
+    sim_kw: dict[str, Any] = {}
+    sim_t = root.sub("sim", optional=True)
+    if sim_t is not None:
+        for key in ("duration_s", "dt_s", "output_dt_s", "control_rate_hz"):
+            if sim_t.has(key):
+                sim_kw[key] = sim_t.number(key, positive=True)
+        sim_t.done()
+
+    dists = []
+    raw_d = root.raw("disturbance", [])
+    if not isinstance(raw_d, list):
+        raise root.err("disturbance", "must be an array of tables ([[disturbance]])")
+    for i, item in enumerate(raw_d):
+        dt_ = _Table(item, f"disturbance[{i}]", src)
+        kind = dt_.string("kind", ("angle_kick", "angle_torque", "force"))
+        key = "force_n" if kind == "force" else "amplitude_deg"
+        vals = dt_.numbers(key, 4 if kind == "force" else 3)
+        start_s = dt_.number("start_s")
+        end_s = dt_.number("end_s", start_s)
+        dt_.done()
+        dists.append(_build(dt_, "disturbance", Disturbance, kind=kind, start_s=start_s, end_s=end_s, values=vals))
+    root.done()
+
+    try:
+        scenario = Scenario(
+            name=name, params=params, start=start, target=target,
+            gains=GainSet(energy=energy, pd=pd, lqr_weights=weights, lqr_printed=printed),
+            limits=limits, disturbances=tuple(dists), nominal=nominal, acknowledge_remark2=ack,
+            lqr_source=lqr_source,  # type: ignore[arg-type]
+            **sim_kw,
+        )  # fmt: skip
+    except ValueError as exc:
+        raise ConfigError(f"{src}: {exc}") from None
+
+    check = remark2(energy, scenario.controller_params)
+    if not check.satisfied and not ack:
+        raise ConfigError(
+            f"{src}: gains.energy: violates Remark 2 ({check.describe()}); "
+            "set gains.energy.acknowledge_remark2 = true to fly it anyway"
+        )
+    for w in scenario.geometry_warnings():
+        warnings.warn(f"{src}: {w}", stacklevel=2)
+    return scenario

@@ -1,0 +1,124 @@
+"""One contract for every law: ``update(state, target) -> ForceCommand`` (paper §3.1 and §4).
+
+Each law also exposes ``kernel_spec()``: the compiled kernel id and packed gains that the offline simulator
+runs, so the law a test checks is the law the simulator flies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Protocol
+
+import numpy as np
+
+from mavlift.control.gains import EnergyGains, LQRGains, PDGains
+from mavlift.control.kernels import LAW_ENERGY, LAW_LINEAR, law_kernel, pack_energy, pack_linear
+from mavlift.control.lqr import linear_gain_matrix
+from mavlift.control.remarks import ForceCommand
+from mavlift.model.params import FloatArray, State
+
+LAW_NAMES: tuple[str, ...] = ("energy", "energy-basic", "pd", "lqr")
+
+
+@dataclass(frozen=True)
+class Target:
+    """Target positions xi_1d = (y1d, z1d), xi_2d = (y2d, z2d) [m] (paper eq. (9))."""
+
+    y1d: float
+    z1d: float
+    y2d: float
+    z2d: float
+
+    def as_array(self) -> FloatArray:
+        return np.array([self.y1d, self.z1d, self.y2d, self.z2d], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class KernelSpec:
+    """What the compiled simulator needs to run a law: kernel id and packed gains (N_GAINS,)."""
+
+    law_id: int
+    gains: FloatArray
+
+
+class Law(Protocol):
+    """A control law of the paper: a pure function of the state and the target."""
+
+    name: str
+
+    def update(self, state: State, target: Target) -> ForceCommand: ...
+
+    def kernel_spec(self) -> KernelSpec: ...
+
+
+def _run(spec: KernelSpec, state: State, target: Target) -> ForceCommand:
+    out = np.empty(4)
+    law_kernel(spec.law_id, spec.gains, state.x, target.as_array(), out)
+    return ForceCommand(float(out[0]), float(out[1]), float(out[2]), float(out[3]))
+
+
+@dataclass(frozen=True)
+class EnergyLaw:
+    """Improved energy-based law (13) with the coordination term (14):
+
+    u_t = -K_p atan(e) - K_d atan(e_dot) - K atan((th1_dot^2 + th2_dot^2 + th3_dot^2) e_dot) - u_c.
+    """
+
+    gains: EnergyGains
+    name: ClassVar[str] = "energy"
+
+    def kernel_spec(self) -> KernelSpec:
+        g = self.gains
+        return KernelSpec(
+            LAW_ENERGY, pack_energy(g.k_p, g.k_d, g.k, (g.k_y, g.k_y1, g.k_y2), (g.k_z, g.k_z1, g.k_z2))
+        )
+
+    def update(self, state: State, target: Target) -> ForceCommand:
+        return _run(self.kernel_spec(), state, target)
+
+
+@dataclass(frozen=True)
+class BasicEnergyLaw:
+    """Basic energy-based law (12): u_t = -K_p atan(e) - K_d atan(e_dot)."""
+
+    gains: EnergyGains
+    name: ClassVar[str] = "energy-basic"
+
+    def kernel_spec(self) -> KernelSpec:
+        g = self.gains
+        return KernelSpec(LAW_ENERGY, pack_energy(g.k_p, g.k_d, np.zeros(4), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+
+    def update(self, state: State, target: Target) -> ForceCommand:
+        return _run(self.kernel_spec(), state, target)
+
+
+@dataclass(frozen=True)
+class PDLaw:
+    """PD baseline of §4: u_i = -k_pi e_i - k_di e_i_dot."""
+
+    gains: PDGains
+    name: ClassVar[str] = "pd"
+
+    def kernel_spec(self) -> KernelSpec:
+        K = np.zeros((4, 14))
+        for i in range(4):
+            K[i, i] = self.gains.k_p[i]
+            K[i, 4 + i] = self.gains.k_d[i]
+        return KernelSpec(LAW_LINEAR, pack_linear(K))
+
+    def update(self, state: State, target: Target) -> ForceCommand:
+        return _run(self.kernel_spec(), state, target)
+
+
+@dataclass(frozen=True)
+class LQRLaw:
+    """LQR baseline of §4: per-UAV state feedback on position, velocity and its cable's swing."""
+
+    gains: LQRGains
+    name: ClassVar[str] = "lqr"
+
+    def kernel_spec(self) -> KernelSpec:
+        return KernelSpec(LAW_LINEAR, pack_linear(linear_gain_matrix(self.gains)))
+
+    def update(self, state: State, target: Target) -> ForceCommand:
+        return _run(self.kernel_spec(), state, target)
