@@ -1,0 +1,213 @@
+"""Frames and conversions at the MAVLink edge: the paper's plane <-> a vehicle's local NED, attitude
+quaternions, and thrust maps. The one place these live (the emulator and the bridge both import them).
+
+Conventions
+-----------
+* Paper plane (paper §2): Y horizontal, Z up. Each vehicle's local NED frame has its own origin (PX4 sets it
+  where the vehicle booted); ``PlaneMapping.origin_y_m/origin_z_m`` is that origin in paper coordinates.
+  Paper +Y is local +North (``y_axis = "north"``, default) or +East (``"east"``); Z up is -Down. The
+  horizontal axis not in the plane is the *lateral* axis; the paper's model holds it at zero.
+* Quaternions are ``[w, x, y, z]`` (Hamilton), the rotation of PX4/MAVLink attitude messages: the
+  attitude of body FRD relative to NED, so ``v_ned = R(q) v_frd``.
+* Paper attitude angles are mirrored between the vehicles (eq. (1)): UAV 1's thrust has horizontal
+  component ``-f1 sin phi1``, UAV 2's ``+f2 sin phi2``. With ``y_axis = "north"`` and yaw 0, that makes
+  phi1 = pitch and phi2 = -pitch; with ``"east"``, phi1 = -roll and phi2 = roll.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from mavlift.model.params import FloatArray
+
+Quaternion = FloatArray  # [w, x, y, z], body FRD relative to NED
+
+
+@dataclass(frozen=True)
+class PlaneMapping:
+    """Where the paper's plane sits in one vehicle's local NED frame."""
+
+    y_axis: Literal["north", "east"] = "north"
+    origin_y_m: float = 0.0
+    origin_z_m: float = 0.0
+    yaw_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.y_axis not in ("north", "east"):
+            raise ValueError(f"frames.y_axis: must be 'north' or 'east', got {self.y_axis!r}")
+        for name in ("origin_y_m", "origin_z_m", "yaw_rad"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"frames.{name}: must be finite, got {getattr(self, name)!r}")
+
+    @property
+    def y_unit_ned(self) -> FloatArray:
+        """Unit vector of paper +Y in NED."""
+        return np.array([1.0, 0.0, 0.0]) if self.y_axis == "north" else np.array([0.0, 1.0, 0.0])
+
+    @property
+    def lateral_unit_ned(self) -> FloatArray:
+        """Unit vector of the out-of-plane horizontal axis in NED (paper +Y x Up, so the triad is right-handed)."""
+        return np.array([0.0, 1.0, 0.0]) if self.y_axis == "north" else np.array([-1.0, 0.0, 0.0])
+
+
+def paper_to_ned(y_m: float, z_m: float, m: PlaneMapping, lateral_m: float = 0.0) -> FloatArray:
+    """Paper-plane position (Y, Z up) [m] -> local NED (3,) [m] of the vehicle whose mapping is ``m``."""
+    ned = (y_m - m.origin_y_m) * m.y_unit_ned + lateral_m * m.lateral_unit_ned
+    ned[2] = -(z_m - m.origin_z_m)
+    return ned
+
+
+def ned_to_paper(ned_m: FloatArray, m: PlaneMapping) -> tuple[float, float, float]:
+    """Local NED (3,) [m] -> (Y, Z, lateral) [m] in the paper's plane."""
+    ned = np.asarray(ned_m, dtype=np.float64)
+    y = float(ned @ m.y_unit_ned) + m.origin_y_m
+    z = -float(ned[2]) + m.origin_z_m
+    return y, z, float(ned @ m.lateral_unit_ned)
+
+
+def ned_velocity_to_paper(v_ned: FloatArray, m: PlaneMapping) -> tuple[float, float, float]:
+    """Local NED velocity (3,) [m/s] -> (Y_dot, Z_dot, lateral_dot) [m/s]."""
+    v = np.asarray(v_ned, dtype=np.float64)
+    return float(v @ m.y_unit_ned), -float(v[2]), float(v @ m.lateral_unit_ned)
+
+
+def paper_velocity_to_ned(y_dot: float, z_dot: float, m: PlaneMapping, lateral_dot: float = 0.0) -> FloatArray:
+    """Paper-plane velocity [m/s] -> NED (3,) [m/s]."""
+    v = y_dot * m.y_unit_ned + lateral_dot * m.lateral_unit_ned
+    v[2] = -z_dot
+    return v
+
+
+# --- quaternions ------------------------------------------------------------------------------------------
+
+
+def quaternion_to_dcm(q: Quaternion) -> FloatArray:
+    """Rotation matrix R (3, 3) with v_ned = R v_frd for q = [w, x, y, z] (normalised first)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def dcm_to_quaternion(R: FloatArray) -> Quaternion:
+    """q = [w, x, y, z] with w >= 0 from a rotation matrix (Shepperd's method, stable for all rotations)."""
+    R = np.asarray(R, dtype=np.float64)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
+    q /= np.linalg.norm(q)
+    return -q if q[0] < 0 else q
+
+
+def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Quaternion:
+    """Tait-Bryan ZYX (yaw, then pitch, then roll) -> q = [w, x, y, z], as PX4's Eulerf -> Quatf."""
+    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def quaternion_to_euler(q: Quaternion) -> tuple[float, float, float]:
+    """q = [w, x, y, z] -> (roll, pitch, yaw) [rad], ZYX."""
+    R = quaternion_to_dcm(q)
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return roll, pitch, yaw
+
+
+def _paper_sign(vehicle_index: int) -> float:
+    """The mirrored convention of eq. (1): horizontal thrust = sign * f sin(phi); -1 for UAV 1, +1 for UAV 2."""
+    if vehicle_index not in (0, 1):
+        raise ValueError(f"vehicle_index must be 0 or 1, got {vehicle_index!r}")
+    return -1.0 if vehicle_index == 0 else 1.0
+
+
+def thrust_direction_ned(phi_rad: float, vehicle_index: int, m: PlaneMapping, lateral_tilt_rad: float = 0.0) -> FloatArray:
+    """Unit thrust direction in NED for paper attitude phi (and a tilt out of the plane, normally 0)."""
+    h = _paper_sign(vehicle_index) * math.sin(phi_rad)
+    up = math.cos(phi_rad)
+    t = h * m.y_unit_ned + up * math.tan(lateral_tilt_rad) * m.lateral_unit_ned
+    t[2] = -up
+    return t / np.linalg.norm(t)
+
+
+def plane_angle_to_quaternion(phi_rad: float, vehicle_index: int, m: PlaneMapping,
+                              lateral_tilt_rad: float = 0.0) -> Quaternion:  # fmt: skip
+    """Attitude quaternion whose thrust axis (-body z) points at paper angle phi, heading ``m.yaw_rad``.
+
+    Built as PX4 builds an attitude from a thrust vector and a yaw (``bodyzToAttitude``): body z is minus
+    the thrust direction, body y is perpendicular to it and to the heading's x axis.
+    """
+    z_b = -thrust_direction_ned(phi_rad, vehicle_index, m, lateral_tilt_rad)
+    y_c = np.array([-math.sin(m.yaw_rad), math.cos(m.yaw_rad), 0.0])
+    x_b = np.cross(y_c, z_b)
+    x_b /= np.linalg.norm(x_b)
+    y_b = np.cross(z_b, x_b)
+    return dcm_to_quaternion(np.column_stack([x_b, y_b, z_b]))
+
+
+def quaternion_to_plane_angle(q: Quaternion, vehicle_index: int, m: PlaneMapping) -> tuple[float, float]:
+    """(phi [rad] in the paper's convention for this vehicle, tilt out of the plane [rad]) of attitude q."""
+    t = quaternion_to_dcm(q) @ np.array([0.0, 0.0, -1.0])
+    up = -t[2]
+    h = float(t @ m.y_unit_ned)
+    lat = float(t @ m.lateral_unit_ned)
+    phi = math.atan2(_paper_sign(vehicle_index) * h, up)
+    return phi, math.atan2(lat, up)
+
+
+# --- thrust ------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ThrustMap:
+    """Normalised thrust (0..1, MAVLink SET_ATTITUDE_TARGET.thrust) <-> thrust [N]: linear, thrust_n = u * max.
+
+    ``from_hover`` sets the maximum so that ``hover_norm`` (PX4's MPC_THR_HOVER) gives ``hover_n``.
+    """
+
+    max_thrust_n: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_thrust_n) and self.max_thrust_n > 0):
+            raise ValueError(f"thrust map: max_thrust_n must be a positive number, got {self.max_thrust_n!r}")
+
+    @classmethod
+    def from_hover(cls, hover_norm: float, hover_n: float) -> ThrustMap:
+        if not (0.0 < hover_norm < 1.0):
+            raise ValueError(f"thrust map: hover thrust must be in (0, 1), got {hover_norm!r}")
+        return cls(max_thrust_n=hover_n / hover_norm)
+
+    def to_newtons(self, thrust_norm: float) -> float:
+        """Newtons for a normalised thrust, clipped to [0, 1] first (PX4 clips the same way)."""
+        return min(max(thrust_norm, 0.0), 1.0) * self.max_thrust_n
+
+    def to_normalised(self, thrust_n: float) -> float:
+        """Normalised thrust for newtons, clipped to [0, 1]."""
+        return min(max(thrust_n / self.max_thrust_n, 0.0), 1.0)
