@@ -35,6 +35,18 @@ def qddot_kernel(x: FloatArray, U: FloatArray, prm: FloatArray, out: FloatArray)
     ``x`` = [q, q_dot] (14,), ``U`` the generalised force (7,) of eq. (1) (u1..u4 plus any disturbance on
     the angle equations), ``prm`` the packed PlantParams.
     """
+    qddot_supported_kernel(x, U, prm, False, False, out)
+
+
+@njit
+def qddot_supported_kernel(x: FloatArray, U: FloatArray, prm: FloatArray, held1: bool, held2: bool,
+                           out: FloatArray) -> None:  # fmt: skip
+    """As ``qddot_kernel``, with UAV i rigidly held (on its support, say) when ``held_i``.
+
+    A held UAV acts as infinite inertia: its inverse mass is 0 in the Woodbury solve, so its coordinates
+    do not accelerate, whatever U says, while the payload still swings below it. The support's reaction
+    is whatever force that takes; it is not computed.
+    """
     m1 = prm[0]
     m2 = prm[1]
     m3 = prm[2]
@@ -76,8 +88,8 @@ def qddot_kernel(x: FloatArray, U: FloatArray, prm: FloatArray, out: FloatArray)
     b5 = U[5] + jy5 * fy + jz5 * fz
     b6 = U[6] + jy6 * fy + jz6 * fz
     # D^-1
-    i0 = 1.0 / m1
-    i2 = 1.0 / m2
+    i0 = 0.0 if held1 else 1.0 / m1
+    i2 = 0.0 if held2 else 1.0 / m2
     i4 = 1.0 / (eps * m3 * l1 * l1 * 0.25)
     i5 = 1.0 / (eps * m3 * l2 * l2 * 0.25)
     i6 = 1.0 / (eps * m3 * l3 * l3)
