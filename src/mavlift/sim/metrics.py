@@ -1,0 +1,192 @@
+"""Performance metrics of one run (offline or flown): the same function serves ``mavlift simulate`` and the
+offboard bridge, so their tables and ``metrics.json`` share keys.
+
+All inputs are plain arrays (the ``Result`` fields), so a flight log can be scored as well as a simulation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from mavlift.model.params import FloatArray
+from mavlift.sim.result import Result
+from mavlift.sim.scenario import Scenario
+
+#: Swing level for "recovered" after a disturbance [deg] and the start of "residual" swing [s].
+TH3_RECOVERY_DEG = 0.5
+RESIDUAL_AFTER_S = 10.0
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Scores of one run. Times [s] are None where the band is never held to the end of the run."""
+
+    exit_status: str
+    settling_time_2pct_s: float | None
+    settling_time_5cm_s: float | None
+    final_error_m: tuple[float, float]
+    peak_theta_deg: tuple[float, float, float]
+    residual_swing_deg: tuple[float, float, float]
+    th3_recovery_s: tuple[float | None, ...]
+    peak_thrust_n: tuple[float, float]
+    peak_tilt_deg: tuple[float, float]
+    min_remark1_margin_n: tuple[float, float]
+    clipped_fraction: float
+    v_monotonic: bool
+
+    def as_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+def settle_time(t: FloatArray, err: FloatArray, band: FloatArray | float) -> float | None:
+    """First time after which every column of ``err`` (n, k) stays within ``band`` (k,) to the end."""
+    err = np.abs(np.atleast_2d(np.asarray(err, dtype=np.float64).T).T)
+    outside = np.any(err > np.asarray(band), axis=1)
+    if not outside.any():
+        return 0.0
+    last = int(np.nonzero(outside)[0][-1])
+    if last >= t.size - 1:
+        return None
+    return float(t[last + 1])
+
+
+def storage_monotonic(t: FloatArray, V: FloatArray, breaks: Sequence[tuple[float, float]] = (),
+                      rel_tol: float = 1e-9) -> bool:  # fmt: skip
+    """V non-increasing (to ``rel_tol`` of its scale per sample), ignoring steps that touch a disturbance window."""
+    if V.size < 2:
+        return True
+    dV = np.diff(V)
+    ok = np.ones(dV.size, dtype=bool)
+    for a, b in breaks:
+        # A step from t[k] to t[k+1] is excused if it overlaps [a, b] (a kick at a, a force over [a, b]).
+        ok &= ~((t[1:] >= a - 1e-12) & (t[:-1] <= b + 1e-12))
+    scale = max(float(np.max(np.abs(V))), 1.0)
+    return bool(np.all(dV[ok] <= rel_tol * scale))
+
+
+def compute_metrics(
+    t: FloatArray,
+    q: FloatArray,
+    target: FloatArray,
+    start: FloatArray,
+    *,
+    f: FloatArray | None = None,
+    phi: FloatArray | None = None,
+    a: FloatArray | None = None,
+    clip: np.ndarray | None = None,
+    V: FloatArray | None = None,
+    disturbances: Sequence[tuple[float, float]] = (),
+    exit_status: str = "COMPLETE",
+) -> Metrics:
+    """Metrics from time ``t`` (n,), positions/angles ``q`` (n, 7), target and start positions (4,).
+
+    The 2 % band is 2 % of each axis's commanded step |target - start| (axes without a step use the 5 cm
+    band); ``disturbances`` are (start_s, end_s) windows: th3 recovery is timed from each start until
+    |th3| stays under 0.5 deg, within the time before the next disturbance (None if it never does).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    q = np.asarray(q, dtype=np.float64)
+    e = q[:, :4] - np.asarray(target)[None, :]
+    step = np.abs(np.asarray(target) - np.asarray(start))
+    band2 = np.where(step > 0, 0.02 * step, 0.05)
+    th_deg = np.degrees(np.abs(q[:, 4:7]))
+    late = t >= RESIDUAL_AFTER_S
+    residual = tuple(float(v) for v in (th_deg[late].max(axis=0) if late.any() else np.full(3, math.nan)))
+    recov: list[float | None] = []
+    starts = sorted(d[0] for d in disturbances)
+    for j, t0 in enumerate(starts):
+        # Each recovery is timed until the next disturbance (or the end): later kicks are not its fault.
+        t_next = starts[j + 1] if j + 1 < len(starts) else math.inf
+        win = (t >= t0) & (t < t_next)
+        rel = settle_time(t[win], th_deg[win, 2:3], TH3_RECOVERY_DEG)
+        recov.append(None if rel is None else max(rel - t0, 0.0))
+
+    def pair(x: FloatArray | None, fn: str) -> tuple[float, float]:
+        if x is None or x.size == 0:
+            return (math.nan, math.nan)
+        v = getattr(np, fn)(x, axis=0)
+        return (float(v[0]), float(v[1]))
+
+    return Metrics(
+        exit_status=exit_status,
+        settling_time_2pct_s=settle_time(t, e, band2),
+        settling_time_5cm_s=settle_time(t, e, 0.05),
+        final_error_m=(float(np.hypot(*e[-1, 0:2])), float(np.hypot(*e[-1, 2:4]))),
+        peak_theta_deg=(float(th_deg[:, 0].max()), float(th_deg[:, 1].max()), float(th_deg[:, 2].max())),
+        residual_swing_deg=residual,  # type: ignore[arg-type]
+        th3_recovery_s=tuple(recov),
+        peak_thrust_n=pair(f, "max"),
+        peak_tilt_deg=pair(None if phi is None else np.degrees(np.abs(phi)), "max"),
+        min_remark1_margin_n=pair(a, "min"),
+        clipped_fraction=float(np.mean(clip != 0)) if clip is not None and clip.size else 0.0,
+        v_monotonic=storage_monotonic(t, V, disturbances) if V is not None else False,
+    )
+
+
+def result_metrics(r: Result, s: Scenario) -> Metrics:
+    """Metrics of an offline run of scenario ``s``."""
+    return compute_metrics(
+        r.t, r.q, s.target_state(), s.start.q[:4], f=r.f, phi=r.phi, a=r.a, clip=r.clip, V=r.V,
+        disturbances=[(d.start_s, d.end_s) for d in s.disturbances], exit_status=r.status.name,
+    )  # fmt: skip
+
+
+#: Rows of the metrics table: (label, key, index or None, format).
+TABLE_ROWS: tuple[tuple[str, str, int | None, str], ...] = (
+    ("exit status", "exit_status", None, "{}"),
+    ("settling 2% [s]", "settling_time_2pct_s", None, "{:.2f}"),
+    ("settling 5 cm [s]", "settling_time_5cm_s", None, "{:.2f}"),
+    ("final error UAV1 [m]", "final_error_m", 0, "{:.2e}"),
+    ("final error UAV2 [m]", "final_error_m", 1, "{:.2e}"),
+    ("peak |th1| [deg]", "peak_theta_deg", 0, "{:.3f}"),
+    ("peak |th2| [deg]", "peak_theta_deg", 1, "{:.3f}"),
+    ("peak |th3| [deg]", "peak_theta_deg", 2, "{:.3f}"),
+    ("residual |th3| after 10 s [deg]", "residual_swing_deg", 2, "{:.3f}"),
+    ("peak thrust UAV1 [N]", "peak_thrust_n", 0, "{:.1f}"),
+    ("peak thrust UAV2 [N]", "peak_thrust_n", 1, "{:.1f}"),
+    ("peak tilt [deg]", "peak_tilt_deg", None, "{:.2f}"),
+    ("min Remark-1 margin [N]", "min_remark1_margin_n", None, "{:.1f}"),
+    ("clipped samples", "clipped_fraction", None, "{:.1%}"),
+    ("V non-increasing", "v_monotonic", None, "{}"),
+)
+
+
+def _cell(m: dict[str, object], key: str, idx: int | None, fmt: str) -> str:
+    v = m[key]
+    if isinstance(v, tuple | list) and idx is None:
+        vals = [x for x in v if x is not None]
+        if not vals:
+            return "-"
+        v = max(vals) if key != "min_remark1_margin_n" else min(vals)
+    elif isinstance(v, tuple | list):
+        v = v[idx] if idx is not None and idx < len(v) else None
+    if v is None:
+        return "not settled"
+    return fmt.format(v)
+
+
+def metrics_table(by_law: dict[str, Metrics], *, markdown: bool = False, title: str = "") -> str:
+    """Laws side by side, one metric per row (plain text, or a markdown table)."""
+    laws = list(by_law)
+    dicts = {k: v.as_dict() for k, v in by_law.items()}
+    rows = [(label, [_cell(dicts[law], key, idx, fmt) for law in laws]) for label, key, idx, fmt in TABLE_ROWS]
+    n_dist = max((len(m.th3_recovery_s) for m in by_law.values()), default=0)
+    for j in range(n_dist):
+        cells = []
+        for law in laws:
+            r = by_law[law].th3_recovery_s
+            cells.append("not settled" if j >= len(r) or r[j] is None else f"{r[j]:.2f}")
+        rows.append((f"th3 < {TH3_RECOVERY_DEG} deg after disturbance {j + 1} [s]", cells))
+    if markdown:
+        head = f"| {title or 'metric'} | " + " | ".join(laws) + " |"
+        sep = "|---|" + "---:|" * len(laws)
+        return "\n".join([head, sep, *(f"| {label} | " + " | ".join(c) + " |" for label, c in rows)])
+    w0 = max(len(r[0]) for r in rows)
+    w = [max(len(law), *(len(r[1][i]) for r in rows)) for i, law in enumerate(laws)]
+    lines = [f"{title:<{w0}}  " + "  ".join(f"{law:>{w[i]}}" for i, law in enumerate(laws))]
+    lines += [f"{label:<{w0}}  " + "  ".join(f"{c:>{w[i]}}" for i, c in enumerate(cells)) for label, cells in rows]
+    return "\n".join(lines)
