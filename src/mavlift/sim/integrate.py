@@ -1,8 +1,10 @@
 """The compiled closed-loop integrator: plant (1) + law + Remark 1 + limits, fixed-step RK4.
 
-Default step 2 ms (``Scenario.dt_s``): the improved law's coordination term puts a real closed-loop eigenvalue
-near -200 1/s and the regularised angle block has internal modes of 17 rad/s (eps = 1e-2), so an explicit
-step must stay well inside RK4's stability region; docs/model.md gives the measured accuracy.
+Default step 4 ms (``Scenario.dt_s``). The improved law's coordination term puts a real closed-loop
+eigenvalue near -200 1/s (lambda dt = 0.8, well inside RK4's stability interval of 2.79) and the regularised
+angle block has internal modes of 17 rad/s (eps = 1e-2). Measured against DOP853 at rtol 1e-11, positions
+agree to 3e-9 m over the paper's three groups and all laws; energy drift with U = 0 over 100 s is < 5e-7
+(docs/model.md).
 
 The law is evaluated at every RK stage (a continuous-time controller, as in the paper) unless
 ``ctrl_every > 0``, in which case the command is computed every ``ctrl_every`` steps and held

@@ -42,8 +42,8 @@ class Scenario:
     gains: GainSet
     limits: ActuatorLimits
     duration_s: float = 100.0
-    dt_s: float = 2e-3
-    output_dt_s: float = 0.01
+    dt_s: float = 4e-3
+    output_dt_s: float = 0.02
     control_rate_hz: float | None = None
     disturbances: tuple[Disturbance, ...] = ()
     nominal: PlantParams | None = None

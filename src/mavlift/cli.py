@@ -1,0 +1,207 @@
+"""``mavlift``: offline simulation, gain design, the bundled emulator, plots.
+
+Every error a user can cause (bad config, unknown law, bad arguments) ends in one line on stderr and exit
+code 2; a run that fails (diverges) exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
+
+import numpy as np
+
+from mavlift import __version__
+from mavlift.config import ConfigError, load_scenario
+from mavlift.control.laws import LAW_NAMES
+from mavlift.control.remarks import remark2
+
+EPILOG_SIMULATE = """examples:
+  mavlift simulate configs/paper_group1.toml
+  mavlift simulate configs/paper_group3.toml --law energy --out runs/g3
+  mavlift simulate configs/paper_group2.toml --law all --no-plots"""
+EPILOG_GAINS = """examples:
+  mavlift gains configs/paper_group1.toml"""
+EPILOG_PLOT = """examples:
+  mavlift plot runs/20261213-101500-paper_group1"""
+EPILOG_EMULATE = """examples:
+  mavlift emulate --scenario configs/paper_group1.toml
+  mavlift emulate --lockstep
+  (the same as: python -m sim_plant ...; see python -m sim_plant --help)"""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        # One line, not argparse's usage dump: the brief's "clear error" rule.
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one line, exit code 2."""
+
+
+def _fail(msg: str) -> int:
+    sys.stderr.write(f"mavlift: error: {msg}\n")
+    return 2
+
+
+def _load(path: str):  # type: ignore[no-untyped-def]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        scenario = load_scenario(path)
+    for w in caught:
+        sys.stderr.write(f"mavlift: warning: {w.message}\n")
+    return scenario
+
+
+def _default_out(name: str, kind: str) -> Path:
+    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}-{kind}"
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from mavlift.plots import plot_runs, plots_available
+    from mavlift.sim import simulate
+    from mavlift.sim.metrics import metrics_table, result_metrics
+
+    scenario = _load(args.config)
+    laws = list(LAW_NAMES) if args.law == "all" else [args.law]
+    check = remark2(scenario.gains.energy, scenario.controller_params)
+    if not check.satisfied and any(law.startswith("energy") for law in laws):
+        sys.stderr.write(f"mavlift: warning: gains violate Remark 2 (acknowledged in the config): {check.describe()}\n")
+    out = Path(args.out) if args.out else _default_out(scenario.name, "sim")
+    out.mkdir(parents=True, exist_ok=True)
+    results, metrics = {}, {}
+    for law in laws:
+        r = simulate(scenario, law, method=args.method)
+        r.write_csv(out / f"{law}.csv")
+        results[law] = r
+        metrics[law] = result_metrics(r, scenario)
+    (out / "metrics.json").write_text(
+        json.dumps({law: m.as_dict() for law, m in metrics.items()}, indent=2, allow_nan=True) + "\n"
+    )
+    print(metrics_table(metrics, title=scenario.name))
+    if not args.no_plots:
+        if plots_available():
+            runs = {law: _columns(r) for law, r in results.items()}
+            plot_runs(runs, out, title=scenario.name)
+        else:
+            sys.stderr.write("mavlift: note: plots skipped, matplotlib is not installed (pip install 'mavlift[plots]')\n")
+    print(f"results in {out}")
+    return 0 if all(r.status.name == "COMPLETE" for r in results.values()) else 1
+
+
+def _columns(r) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+    from mavlift.sim.result import CSV_COLUMNS
+
+    table = r.table()
+    return {name: table[:, j] for j, name in enumerate(CSV_COLUMNS)}
+
+
+def cmd_gains(args: argparse.Namespace) -> int:
+    from mavlift.control.lqr import design_lqr
+
+    s = _load(args.config)
+    designed = design_lqr(s.controller_params, s.gains.lqr_weights)
+    printed = s.gains.lqr_printed
+    print(f"LQR gains for {s.name} (Q = diag{list(s.gains.lqr_weights.Q)}, R = diag{list(s.gains.lqr_weights.R)})")
+    print("state: [e_y, e_y_dot, e_z, e_z_dot, th, th_dot]; UAV 2 feeds back -th2 (mirrored angle)")
+    for uav, k in (("UAV 1", designed.k_uav1), ("UAV 2", designed.k_uav2)):
+        for row, name in ((0, "k1 (u_y)"), (1, "k2 (u_z)")):
+            print(f"  {uav} {name} designed: " + " ".join(f"{v:9.4f}" for v in k[row]))
+            if printed is not None:
+                p = (printed.k_uav1 if uav == "UAV 1" else printed.k_uav2)[row]
+                print(f"  {uav} {name} printed:  " + " ".join(f"{v:9.4f}" for v in p))
+                rel = [f"{100 * (a - b) / b:+8.3f}%" if abs(b) > 1e-9 else f"{'-':>9}" for a, b in zip(k[row], p, strict=True)]
+                print(f"  {uav} {name} diff:     " + " ".join(rel))
+    for label, basic in (("energy (13)", False), ("energy-basic (12)", True)):
+        c = remark2(s.gains.energy, s.controller_params, basic=basic)
+        verdict = "satisfied" if c.satisfied else "VIOLATED"
+        print(f"Remark 2, {label}: {verdict}; {c.describe()}")
+    if s.acknowledge_remark2:
+        print("(the config acknowledges a Remark-2 violation: gains.energy.acknowledge_remark2 = true)")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from mavlift.plots import plot_runs, plots_available, read_csv_columns
+
+    run = Path(args.run_dir)
+    if not run.is_dir():
+        raise UsageError(f"{run}: not a directory")
+    csvs = sorted(p for p in run.glob("*.csv"))
+    if not csvs:
+        raise UsageError(f"{run}: no CSV files to plot")
+    if not plots_available():
+        raise UsageError("matplotlib is not installed (pip install 'mavlift[plots]')")
+    runs = {p.stem: read_csv_columns(p) for p in csvs}
+    for path in plot_runs(runs, Path(args.out) if args.out else run, title=run.name):
+        print(path)
+    return 0
+
+
+def cmd_emulate(args: argparse.Namespace) -> int:
+    # The emulator is a separate program (mavlift never imports sim_plant): replace this process by it,
+    # so its signals, exit code and output are the emulator's own.
+    argv = [sys.executable, "-m", "sim_plant", *args.rest]
+    sys.stdout.flush()
+    os.execv(sys.executable, argv)
+    return 0  # pragma: no cover
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="mavlift", description="Cooperative payload transport with two MAVLink vehicles (paper's energy law).")
+    p.add_argument("--version", action="version", version=f"mavlift {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("simulate", help="offline simulation of a scenario, laws side by side",
+                       epilog=EPILOG_SIMULATE, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    s.add_argument("config", help="scenario TOML (e.g. configs/paper_group1.toml)")
+    s.add_argument("--law", default="all", choices=[*LAW_NAMES, "all"], help="law to fly (default: all)")
+    s.add_argument("--out", help="results folder (default: runs/<time>-<name>-sim)")
+    s.add_argument("--method", default="rk4", choices=["rk4", "DOP853", "Radau", "RK45", "LSODA"],
+                   help="integrator: compiled fixed-step rk4 (default) or a scipy reference")  # fmt: skip
+    s.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    s.set_defaults(fn=cmd_simulate)
+
+    g = sub.add_parser("gains", help="designed LQR gains vs the paper's, and the Remark-2 margins",
+                       epilog=EPILOG_GAINS, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    g.add_argument("config")
+    g.set_defaults(fn=cmd_gains)
+
+    pl = sub.add_parser("plot", help="figures from a run folder's CSV files",
+                        epilog=EPILOG_PLOT, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    pl.add_argument("run_dir")
+    pl.add_argument("--out", help="where to write the PNGs (default: the run folder)")
+    pl.set_defaults(fn=cmd_plot)
+
+    e = sub.add_parser("emulate", help="run the bundled two-vehicle PX4-like emulator (python -m sim_plant)",
+                       epilog=EPILOG_EMULATE, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       add_help=False)  # fmt: skip
+    e.add_argument("rest", nargs=argparse.REMAINDER)
+    e.set_defaults(fn=cmd_emulate)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.fn(args))
+    except (ConfigError, UsageError) as exc:
+        return _fail(str(exc))
+    except ValueError as exc:
+        return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    except KeyboardInterrupt:
+        sys.stderr.write("mavlift: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
