@@ -157,6 +157,11 @@ def thrust_direction_ned(phi_rad: float, vehicle_index: int, m: PlaneMapping, la
     return t / np.linalg.norm(t)
 
 
+def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a x b for 3-vectors; np.cross costs ~30 us a call, which the emulator's telemetry pays per message."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def plane_angle_to_quaternion(phi_rad: float, vehicle_index: int, m: PlaneMapping,
                               lateral_tilt_rad: float = 0.0) -> Quaternion:  # fmt: skip
     """Attitude quaternion whose thrust axis (-body z) points at paper angle phi, heading ``m.yaw_rad``.
@@ -166,9 +171,9 @@ def plane_angle_to_quaternion(phi_rad: float, vehicle_index: int, m: PlaneMappin
     """
     z_b = -thrust_direction_ned(phi_rad, vehicle_index, m, lateral_tilt_rad)
     y_c = np.array([-math.sin(m.yaw_rad), math.cos(m.yaw_rad), 0.0])
-    x_b = np.cross(y_c, z_b)
+    x_b = _cross3(y_c, z_b)
     x_b /= np.linalg.norm(x_b)
-    y_b = np.cross(z_b, x_b)
+    y_b = _cross3(z_b, x_b)
     return dcm_to_quaternion(np.column_stack([x_b, y_b, z_b]))
 
 

@@ -184,7 +184,8 @@ def metrics_table(by_law: dict[str, Metrics], *, markdown: bool = False, title: 
     if markdown:
         head = f"| {title or 'metric'} | " + " | ".join(laws) + " |"
         sep = "|---|" + "---:|" * len(laws)
-        return "\n".join([head, sep, *(f"| {label} | " + " | ".join(c) + " |" for label, c in rows)])
+        rows_md = [(label.replace("|", "\\|"), cells) for label, cells in rows]
+        return "\n".join([head, sep, *(f"| {label} | " + " | ".join(c) + " |" for label, c in rows_md)])
     w0 = max(len(r[0]) for r in rows)
     w = [max(len(law), *(len(r[1][i]) for r in rows)) for i, law in enumerate(laws)]
     lines = [f"{title:<{w0}}  " + "  ".join(f"{law:>{w[i]}}" for i, law in enumerate(laws))]
