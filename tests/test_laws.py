@@ -45,7 +45,8 @@ from mavlift.model.params import FloatArray, PlantParams, State
 from mavlift.sim import simulate
 from mavlift.sim.scenario import Scenario
 
-HYP = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+HYP = settings(max_examples=150, deadline=None, database=None,
+               suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 # --------------------------------------------------------------------------------------------------------
 # 7. LQR design against the paper's printed gains
@@ -231,7 +232,7 @@ def test_remark1_limits_and_flags(u: FloatArray, params1: PlantParams) -> None:
     cases = ((-u[0], a1, ta.f1_n, ta.phi1_rad, ta.clipped_f1, ta.clipped_tilt1, fm1),
              (u[2], a2, ta.f2_n, ta.phi2_rad, ta.clipped_f2, ta.clipped_tilt2, fm2))  # fmt: skip
     for horiz, vert, f, phi, cf, ct, fmax in cases:
-        f_raw = math.hypot(horiz, vert)
+        f_raw = math.sqrt(horiz * horiz + vert * vert)
         phi_raw = math.atan2(horiz, vert)
         # Which limits bind, computed here from the paper's formulas.
         assert cf == (f_raw > fmax or f_raw < LIMITS.f_min_n)

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 from conftest import REPO_ROOT, SpecLaw, scenario_path
 
-from mavlift.control import LAW_NAMES
+from mavlift.control import LAW_NAMES, Law
 from mavlift.control.kernels import LAW_ENERGY, pack_energy
 from mavlift.control.laws import KernelSpec
-from mavlift.model.params import FloatArray, PlantParams, State
+from mavlift.model.params import State
 from mavlift.sim import Disturbance, Result, simulate, simulate_batch
 from mavlift.sim.scenario import Scenario
 
@@ -50,7 +50,7 @@ def test_batch_equals_single_runs(group1: Scenario, group2: Scenario, group3: Sc
     g = group1.gains.energy
     custom = SpecLaw("energy-no-swing-term", KernelSpec(LAW_ENERGY, pack_energy(
         g.k_p, g.k_d, np.zeros(4), (g.k_y, g.k_y1, g.k_y2), (g.k_z, g.k_z1, g.k_z2))))  # fmt: skip
-    cases: list[tuple[Scenario, object]] = [
+    cases: list[tuple[Scenario, Law | str]] = [
         (g1, "energy"),
         (g2, "pd"),
         (g3.with_(disturbances=(Disturbance("angle_kick", 4.0, 4.5, (5.0, -5.0, 5.0)),
@@ -63,9 +63,9 @@ def test_batch_equals_single_runs(group1: Scenario, group2: Scenario, group3: Sc
     ]
     scen = [c[0] for c in cases]
     laws = [c[1] for c in cases]
-    batch = simulate_batch(scen, laws, chunk=3)  # type: ignore[arg-type]
+    batch = simulate_batch(scen, laws, chunk=3)
     assert len(batch) == 7
-    singles = [simulate(s, lw) for s, lw in zip(scen, laws, strict=True)]  # type: ignore[arg-type]
+    singles = [simulate(s, lw) for s, lw in zip(scen, laws, strict=True)]
     for b, s in zip(batch, singles, strict=True):
         assert b.t.size == int(round(T / 0.01)) + 1
         _assert_same(b, s, atol=1e-12)
@@ -291,6 +291,3 @@ def test_uncompiled_kernels_match_compiled(tmp_path: Path, group1: Scenario) -> 
     q, qd, U = rng.uniform(-1, 1, (3, 5, 7))
     np.testing.assert_allclose(forward_dynamics(q, qd, U, s.params), data["qdd"], rtol=1e-12, atol=1e-12)
 
-
-def _unused(_: FloatArray, __: PlantParams) -> None:  # keep type imports honest for readers
-    return None
