@@ -1,0 +1,98 @@
+"""The `mavlift` command as a user runs it: a real subprocess, real files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+G1 = ROOT / "configs" / "paper_group1.toml"
+
+
+def run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "mavlift", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)  # fmt: skip
+
+
+def short_config(tmp_path: Path, duration: float = 6.0, extra: str = "") -> Path:
+    text = G1.read_text().replace("duration_s = 100.0", f"duration_s = {duration}")
+    p = tmp_path / "short.toml"
+    p.write_text(text + extra)
+    return p
+
+
+def test_simulate_writes_csv_metrics_and_plots(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    r = run("simulate", str(short_config(tmp_path)), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    for law in ("energy", "energy-basic", "pd", "lqr"):
+        assert law in r.stdout.splitlines()[0]
+        with (out / f"{law}.csv").open() as fh:
+            rows = list(csv.reader(fh))
+        assert rows[0][:8] == ["t", "y1", "z1", "y2", "z2", "theta1", "theta2", "theta3"]
+        assert float(rows[1][0]) == 0.0 and float(rows[-1][0]) == pytest.approx(6.0)
+        assert [float(v) for v in rows[1][1:5]] == [0.0, 8.0, 2.0, 8.0]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == {"energy", "energy-basic", "pd", "lqr"}
+    assert {"settling_time_2pct_s", "final_error_m", "peak_theta_deg", "v_monotonic"} <= set(metrics["energy"])
+    for png in ("positions", "angles", "thrust", "attitude"):
+        assert (out / f"{png}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "Remark 2" in r.stderr  # the acknowledged violation is still said out loud
+
+
+def test_simulate_one_law_and_plot_command(tmp_path: Path) -> None:
+    out = tmp_path / "one"
+    r = run("simulate", str(short_config(tmp_path)), "--law", "pd", "--out", str(out), "--no-plots")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "pd.csv"]
+    r = run("plot", str(out))
+    assert r.returncode == 0, r.stderr
+    assert (out / "angles.png").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["simulate", "missing.toml"], "missing.toml: file not found"),
+        (["simulate", "CONFIG", "--law", "mpc"], "invalid choice: 'mpc'"),
+        (["simulate"], "the following arguments are required: config"),
+        (["frobnicate"], "invalid choice"),
+        (["plot", "/nonexistent-dir"], "not a directory"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(args: list[str], needle: str) -> None:
+    args = [str(G1) if a == "CONFIG" else a for a in args]
+    r = run(*args)
+    assert r.returncode == 2
+    assert needle in r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_bad_config_value_is_one_line_exit_2(tmp_path: Path) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(G1.read_text().replace("m3 = 5.0 ", "m3 = -5.0 "))
+    out = tmp_path / "never"
+    r = run("simulate", str(p), "--out", str(out))
+    assert r.returncode == 2
+    assert r.stderr.strip() == f"mavlift: error: {p}: params.m3: must be positive, got -5.0"
+    assert not out.exists(), "a refused config must not leave a half-written run folder"
+
+
+def test_gains_prints_designed_next_to_printed() -> None:
+    r = run("gains", str(G1))
+    assert r.returncode == 0, r.stderr
+    assert "printed:     5.4772   11.7566" in r.stdout
+    assert "designed:    5.4772   11.75" in r.stdout
+    assert "Remark 2, energy (13): VIOLATED" in r.stdout and "78.0" in r.stdout
+    assert "Remark 2, energy-basic (12): satisfied" in r.stdout
+
+
+def test_help_everywhere_has_examples() -> None:
+    for sub in ("simulate", "gains", "plot"):
+        r = run(sub, "--help")
+        assert r.returncode == 0 and "examples:" in r.stdout, sub
