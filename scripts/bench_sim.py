@@ -60,7 +60,12 @@ def straightforward_run(s, rtol: float):  # type: ignore[no-untyped-def]
         f = np.hypot(u[[0, 2]], u[[1, 3]] + mg)  # Remark 1 (no limit binds in this run)
         phi = np.arctan2([-u[0], u[2]], u[[1, 3]] + mg)
         U = np.zeros(7)
-        U[:4] = [-f[0] * np.sin(phi[0]), f[0] * np.cos(phi[0]) - mg[0], f[1] * np.sin(phi[1]), f[1] * np.cos(phi[1]) - mg[1]]
+        U[:4] = [
+            -f[0] * np.sin(phi[0]),
+            f[0] * np.cos(phi[0]) - mg[0],
+            f[1] * np.sin(phi[1]),
+            f[1] * np.cos(phi[1]) - mg[1],
+        ]
         M = regularised_mass_matrix(q, p)
         qdd = np.linalg.solve(M, U - coriolis_matrix(q, qd, p) @ qd - gravity_vector(q, p))
         return np.concatenate([qd, qdd])
@@ -95,7 +100,9 @@ def main() -> int:
     err_base = float(np.abs(base.y.T[:, :4] - ref.q[:, :4]).max())
     print("\n## single run")
     print(f"{'integrator':<44} {'wall [s]':>9} {'sim s / wall s':>15} {'max |pos err| [m]':>18}")
-    print(f"{'baseline: solve_ivp DOP853 1e-8, numpy rhs':<44} {t_base:9.3f} {duration / t_base:15.0f} {err_base:18.2e}")
+    print(
+        f"{'baseline: solve_ivp DOP853 1e-8, numpy rhs':<44} {t_base:9.3f} {duration / t_base:15.0f} {err_base:18.2e}"
+    )
     print(f"{'solve_ivp DOP853 1e-8, compiled rhs':<44} {t_ivp:9.3f} {duration / t_ivp:15.0f} {err_ivp:18.2e}")
     print(f"{'compiled RK4 (default)':<44} {t_rk4:9.3f} {duration / t_rk4:15.0f} {err_rk4:18.2e}")
     print(f"speed-up vs the numpy solve_ivp baseline: {t_base / t_rk4:.0f}x; vs solve_ivp on the compiled rhs: "

@@ -107,9 +107,11 @@ def main() -> int:
     groups: dict[int, dict[str, Metrics]] = {}
     tables = []
     for k in (1, 2, 3):
-        s, m = run_group(ROOT / f"configs/paper_group{k}.toml", out / f"group{k}")
+        _, m = run_group(ROOT / f"configs/paper_group{k}.toml", out / f"group{k}")
         groups[k] = m
-        tables.append(f"### Group {k} (`configs/paper_group{k}.toml`)\n\n" + metrics_table(m, markdown=True, title="metric"))
+        tables.append(
+            f"### Group {k} (`configs/paper_group{k}.toml`)\n\n" + metrics_table(m, markdown=True, title="metric")
+        )
     # The other readings of the group-3 disturbance, for transparency (docs/model.md, "Group 3").
     alt = []
     for label, kind, amp in (

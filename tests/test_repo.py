@@ -33,4 +33,6 @@ def test_bench_sim_runs_headless_small() -> None:
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_sim.py"), "--n", "8", "--loop-n", "2",
                         "--repeat", "1"], capture_output=True, text=True, timeout=600)  # fmt: skip
     assert r.returncode == 0, r.stderr
-    assert "speed-up vs the numpy solve_ivp baseline" in r.stdout and "batch vs single runs max |diff| 0.0e+00" in r.stdout
+    assert (
+        "speed-up vs the numpy solve_ivp baseline" in r.stdout and "batch vs single runs max |diff| 0.0e+00" in r.stdout
+    )

@@ -92,7 +92,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             runs = {law: _columns(r) for law, r in results.items()}
             plot_runs(runs, out, title=scenario.name)
         else:
-            sys.stderr.write("mavlift: note: plots skipped, matplotlib is not installed (pip install 'mavlift[plots]')\n")
+            sys.stderr.write(
+                "mavlift: note: plots skipped, matplotlib is not installed (pip install 'mavlift[plots]')\n"
+            )
     print(f"results in {out}")
     return 0 if all(r.status.name == "COMPLETE" for r in results.values()) else 1
 
@@ -118,7 +120,10 @@ def cmd_gains(args: argparse.Namespace) -> int:
             if printed is not None:
                 p = (printed.k_uav1 if uav == "UAV 1" else printed.k_uav2)[row]
                 print(f"  {uav} {name} printed:  " + " ".join(f"{v:9.4f}" for v in p))
-                rel = [f"{100 * (a - b) / b:+8.3f}%" if abs(b) > 1e-9 else f"{'-':>9}" for a, b in zip(k[row], p, strict=True)]
+                rel = [
+                    f"{100 * (a - b) / b:+8.3f}%" if abs(b) > 1e-9 else f"{'-':>9}"
+                    for a, b in zip(k[row], p, strict=True)
+                ]
                 print(f"  {uav} {name} diff:     " + " ".join(rel))
     for label, basic in (("energy (13)", False), ("energy-basic (12)", True)):
         c = remark2(s.gains.energy, s.controller_params, basic=basic)
@@ -156,7 +161,10 @@ def cmd_emulate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="mavlift", description="Cooperative payload transport with two MAVLink vehicles (paper's energy law).")
+    p = _Parser(
+        prog="mavlift",
+        description="Cooperative payload transport with two MAVLink vehicles (paper's energy law).",
+    )
     p.add_argument("--version", action="version", version=f"mavlift {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 

@@ -148,7 +148,9 @@ def _paper_sign(vehicle_index: int) -> float:
     return -1.0 if vehicle_index == 0 else 1.0
 
 
-def thrust_direction_ned(phi_rad: float, vehicle_index: int, m: PlaneMapping, lateral_tilt_rad: float = 0.0) -> FloatArray:
+def thrust_direction_ned(
+    phi_rad: float, vehicle_index: int, m: PlaneMapping, lateral_tilt_rad: float = 0.0
+) -> FloatArray:
     """Unit thrust direction in NED for paper attitude phi (and a tilt out of the plane, normally 0)."""
     h = _paper_sign(vehicle_index) * math.sin(phi_rad)
     up = math.cos(phi_rad)

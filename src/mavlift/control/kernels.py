@@ -139,7 +139,11 @@ def thrust_to_u_kernel(
 
 
 def pack_energy(
-    k_p: FloatArray, k_d: FloatArray, k: FloatArray, k_y: tuple[float, float, float], k_z: tuple[float, float, float]
+    k_p: FloatArray,
+    k_d: FloatArray,
+    k: FloatArray,
+    k_y: tuple[float, float, float],
+    k_z: tuple[float, float, float],
 ) -> FloatArray:
     """Packed gain vector of ``LAW_ENERGY``."""
     g = np.zeros(N_GAINS)

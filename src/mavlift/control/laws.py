@@ -69,9 +69,7 @@ class EnergyLaw:
 
     def kernel_spec(self) -> KernelSpec:
         g = self.gains
-        return KernelSpec(
-            LAW_ENERGY, pack_energy(g.k_p, g.k_d, g.k, (g.k_y, g.k_y1, g.k_y2), (g.k_z, g.k_z1, g.k_z2))
-        )
+        return KernelSpec(LAW_ENERGY, pack_energy(g.k_p, g.k_d, g.k, (g.k_y, g.k_y1, g.k_y2), (g.k_z, g.k_z1, g.k_z2)))
 
     def update(self, state: State, target: Target) -> ForceCommand:
         return _run(self.kernel_spec(), state, target)

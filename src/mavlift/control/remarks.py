@@ -24,7 +24,9 @@ class ActuatorLimits:
             raise ValueError(f"limits.f_max_n: must be two positive numbers, got {self.f_max_n!r}")
         object.__setattr__(self, "f_max_n", f)
         if not (math.isfinite(self.tilt_max_rad) and 0.0 < self.tilt_max_rad < math.pi / 2):
-            raise ValueError(f"limits.tilt_max_deg: must be in (0, 90) degrees, got {math.degrees(self.tilt_max_rad)!r}")
+            raise ValueError(
+                f"limits.tilt_max_deg: must be in (0, 90) degrees, got {math.degrees(self.tilt_max_rad)!r}"
+            )
         if not (math.isfinite(self.f_min_n) and 0.0 <= self.f_min_n < min(f)):
             raise ValueError(f"limits.f_min_n: must be in [0, f_max), got {self.f_min_n!r}")
 

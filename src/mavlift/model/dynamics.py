@@ -131,9 +131,7 @@ def forward_dynamics(q: FloatArray, q_dot: FloatArray, U: FloatArray, p: PlantPa
     q_dot = np.asarray(q_dot, dtype=np.float64)
     U = np.asarray(U, dtype=np.float64)
     shape = np.broadcast_shapes(q.shape, q_dot.shape, U.shape)
-    x = np.concatenate(
-        [np.broadcast_to(q, shape), np.broadcast_to(q_dot, shape)], axis=-1
-    ).reshape(-1, N_X)
+    x = np.concatenate([np.broadcast_to(q, shape), np.broadcast_to(q_dot, shape)], axis=-1).reshape(-1, N_X)
     Uf = np.ascontiguousarray(np.broadcast_to(U, shape).reshape(-1, N_Q))
     out = np.empty((x.shape[0], N_Q))
     _qddot_batch(np.ascontiguousarray(x), Uf, p.as_array(), out)
@@ -181,8 +179,10 @@ def kinetic_energy(q: FloatArray, q_dot: FloatArray, p: PlantParams) -> FloatArr
 def swing_potential(q: FloatArray, p: PlantParams) -> FloatArray:
     """(m3 g l1/2)(1 - cos th1) + (m3 g l2/2)(1 - cos th2) + m3 g l3 (1 - cos th3) [J]: the angle terms of (10)."""
     q = np.asarray(q, dtype=np.float64)
-    return p.m3 * p.g * (
-        p.l1 / 2 * (1 - np.cos(q[..., 4])) + p.l2 / 2 * (1 - np.cos(q[..., 5])) + p.l3 * (1 - np.cos(q[..., 6]))
+    return (
+        p.m3
+        * p.g
+        * (p.l1 / 2 * (1 - np.cos(q[..., 4])) + p.l2 / 2 * (1 - np.cos(q[..., 5])) + p.l3 * (1 - np.cos(q[..., 6])))
     )
 
 

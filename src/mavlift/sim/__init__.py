@@ -5,4 +5,13 @@ from mavlift.sim.result import CSV_COLUMNS, ExitStatus, Result
 from mavlift.sim.scenario import GainSet, Scenario
 from mavlift.sim.simulate import simulate, simulate_batch
 
-__all__ = ["CSV_COLUMNS", "Disturbance", "ExitStatus", "GainSet", "Result", "Scenario", "simulate", "simulate_batch"]
+__all__ = [
+    "CSV_COLUMNS",
+    "Disturbance",
+    "ExitStatus",
+    "GainSet",
+    "Result",
+    "Scenario",
+    "simulate",
+    "simulate_batch",
+]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mavlift.model.params import FloatArray, Q_NAMES
+from mavlift.model.params import Q_NAMES, FloatArray
 
 
 class ExitStatus(enum.Enum):

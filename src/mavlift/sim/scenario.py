@@ -77,18 +77,18 @@ class Scenario:
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.duration_s / self.dt_s))
+        return round(self.duration_s / self.dt_s)
 
     @property
     def out_every(self) -> int:
-        return int(round(self.output_dt_s / self.dt_s))
+        return round(self.output_dt_s / self.dt_s)
 
     @property
     def ctrl_every(self) -> int:
         """Integrator steps per control sample; 0 for a continuous-time law."""
         if self.control_rate_hz is None:
             return 0
-        return int(round(1 / (self.control_rate_hz * self.dt_s)))
+        return round(1 / (self.control_rate_hz * self.dt_s))
 
     def target_state(self) -> FloatArray:
         return self.target.as_array()

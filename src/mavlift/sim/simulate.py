@@ -8,6 +8,7 @@ gives the same answer as N single runs.
 
 from __future__ import annotations
 
+import itertools
 import sys
 from collections.abc import Callable, Sequence
 
@@ -99,7 +100,7 @@ def _simulate_ivp(s: Scenario, law: Law, method: str, rtol: float, atol: float) 
     bounds = [0.0, *edges, s.duration_s]
     x = s.start.x.copy()
     ts, xs = [], []
-    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+    for a, b in itertools.pairwise(bounds):
         for row in dist:
             if row[0] == KIND_KICK and abs(row[1] - a) < 1e-12:
                 x[:7] += row[3:10]
@@ -155,7 +156,12 @@ def simulate_batch(
     resolved = [sc.law(lw) if isinstance(lw, str) else lw for sc, lw in zip(scenarios, law_list, strict=True)]
     ref = scenarios[0]
     for sc in scenarios[1:]:
-        if (sc.n_steps, sc.dt_s, sc.out_every, sc.ctrl_every) != (ref.n_steps, ref.dt_s, ref.out_every, ref.ctrl_every):
+        if (sc.n_steps, sc.dt_s, sc.out_every, sc.ctrl_every) != (
+            ref.n_steps,
+            ref.dt_s,
+            ref.out_every,
+            ref.ctrl_every,
+        ):
             raise ValueError(f"simulate_batch: scenario {sc.name!r} has other time settings than {ref.name!r}")
     report: ProgressFn | None = _stderr_progress if progress is True else (progress or None)
     n_out = _n_out(ref)
