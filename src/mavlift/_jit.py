@@ -19,10 +19,10 @@ if JIT_ENABLED:
     import numba
 
     def njit(fn: F) -> F:
-        return numba.njit(cache=True, fastmath=False)(fn)  # type: ignore[no-any-return]
+        return numba.njit(cache=True, fastmath=False)(fn)  # type: ignore[return-value]
 
     def njit_parallel(fn: F) -> F:
-        return numba.njit(cache=True, parallel=True)(fn)  # type: ignore[no-any-return]
+        return numba.njit(cache=True, parallel=True)(fn)  # type: ignore[return-value]
 
     prange = numba.prange
 else:
@@ -33,4 +33,4 @@ else:
     def njit_parallel(fn: F) -> F:
         return fn
 
-    prange = range
+    prange = range  # type: ignore[misc]

@@ -22,6 +22,8 @@ from mavlift import __version__
 from mavlift.config import ConfigError, load_scenario
 from mavlift.control.laws import LAW_NAMES
 from mavlift.control.remarks import remark2
+from mavlift.sim.result import Result
+from mavlift.sim.scenario import Scenario
 
 EPILOG_SIMULATE = """examples:
   mavlift simulate configs/paper_group1.toml
@@ -52,7 +54,7 @@ def _fail(msg: str) -> int:
     return 2
 
 
-def _load(path: str):  # type: ignore[no-untyped-def]
+def _load(path: str) -> Scenario:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         scenario = load_scenario(path)
@@ -99,7 +101,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0 if all(r.status.name == "COMPLETE" for r in results.values()) else 1
 
 
-def _columns(r) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+def _columns(r: Result) -> dict[str, np.ndarray]:
     from mavlift.sim.result import CSV_COLUMNS
 
     table = r.table()

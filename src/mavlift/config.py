@@ -13,6 +13,8 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
 from mavlift.control.laws import Target
 from mavlift.control.remarks import ActuatorLimits, remark2
@@ -155,7 +157,7 @@ def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "s
     for i, a in enumerate(th):
         if abs(a) >= 90:
             raise ConfigError(f"{src}: start.theta_deg[{i}]: must be inside (-90, 90) (Assumption 1), got {a}")
-    start = State(q=[*q, *map(math.radians, th)], q_dot=[*vel, *map(math.radians, th_dot)])
+    start = State(q=np.array([*q, *map(math.radians, th)]), q_dot=np.array([*vel, *map(math.radians, th_dot)]))
 
     tt = root.sub("target")
     assert tt is not None
@@ -184,7 +186,7 @@ def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "s
     if lt.has("printed_k1") or lt.has("printed_k2"):
         k1, k2 = lt.numbers("printed_k1", 6), lt.numbers("printed_k2", 6)
         # The paper prints one pair for both UAVs (they are alike in every group).
-        printed = LQRGains(k_uav1=[k1, k2], k_uav2=[k1, k2])
+        printed = LQRGains(k_uav1=np.array([k1, k2]), k_uav2=np.array([k1, k2]))
     lqr_source = lt.string("source", ("design", "printed"), "design")
     if lqr_source == "printed" and printed is None:
         raise lt.err("source", "'printed' needs printed_k1 and printed_k2")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from mavlift._jit import njit
 from mavlift.model.params import FloatArray
@@ -139,9 +140,9 @@ def thrust_to_u_kernel(
 
 
 def pack_energy(
-    k_p: FloatArray,
-    k_d: FloatArray,
-    k: FloatArray,
+    k_p: ArrayLike,
+    k_d: ArrayLike,
+    k: ArrayLike,
     k_y: tuple[float, float, float],
     k_z: tuple[float, float, float],
 ) -> FloatArray:

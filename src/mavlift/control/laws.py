@@ -44,7 +44,7 @@ class KernelSpec:
 class Law(Protocol):
     """A control law of the paper: a pure function of the state and the target."""
 
-    name: str
+    name: ClassVar[str]
 
     def update(self, state: State, target: Target) -> ForceCommand: ...
 
