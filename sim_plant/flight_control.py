@@ -39,6 +39,7 @@ __all__ = [
     "velocity_command",
 ]
 
+
 def _positive(owner: str, name: str, value: float) -> None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
         raise ValueError(f"{owner}.{name}: must be a positive finite number, got {value!r}")
