@@ -1,0 +1,240 @@
+"""One MAVLink link over UDP, TCP or serial, on pymavlink's encoder and parser but not on ``mavutil``.
+
+Why not ``mavutil.mavlink_connection``: it picks the dialect from an environment variable at import, keeps
+module-level state, and hides wall-clock timeouts in its ``recv_match``. Here the link only moves bytes:
+``poll()`` returns the messages that have arrived, ``send()`` sends one message, and every wait belongs to
+the caller, on the caller's clock (``mavlift.link.clock``).
+
+Like PX4 (and MAVSDK), a ``udpin`` link answers to the address its peer's packets come from.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from mavlift.link.urls import Endpoint, LinkUrlError, parse_url
+from mavlift.runlog.tlog import TlogWriter
+
+#: The bridge's own identity: a companion computer (MAV_COMP_ID_ONBOARD_COMPUTER) on a GCS-range system id.
+DEFAULT_SOURCE_SYSTEM = 245
+DEFAULT_SOURCE_COMPONENT = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
+
+MavMessage = Any  # pymavlink's MAVLink_message subclasses are generated and untyped
+
+
+class LinkError(ConnectionError):
+    """The link could not be opened or used; one line naming the URL."""
+
+
+@dataclass
+class LinkStats:
+    rx_packets: int = 0
+    rx_bad: int = 0  # bytes that did not parse as MAVLink (bad CRC, truncated, unknown id)
+    tx_packets: int = 0
+    tx_unsent: int = 0  # sends before a udpin peer was known
+    by_type: dict[str, int] = field(default_factory=dict)
+
+
+class _Udp:
+    def __init__(self, ep: Endpoint) -> None:
+        self.sock = socket.socket(socket.AF_INET6 if ":" in ep.host else socket.AF_INET, socket.SOCK_DGRAM)
+        self.peer: tuple[Any, ...] | None = None
+        try:
+            if ep.kind == "udpin":
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 0)
+                self.sock.bind((ep.host, ep.port))
+            else:
+                self.peer = socket.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM)[0][4]
+                self.sock.bind(("::" if ":" in ep.host else "0.0.0.0", 0))
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"{ep.url}: cannot open: {exc.strerror or exc}") from None
+        self.sock.setblocking(False)
+        self.listen = ep.kind == "udpin"
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def recv(self) -> list[bytes]:
+        out: list[bytes] = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:  # e.g. ICMP port unreachable surfacing on a udpout socket
+                return out
+            if self.listen:
+                self.peer = addr
+            out.append(data)
+
+    def send(self, data: bytes) -> bool:
+        if self.peer is None:
+            return False
+        try:
+            self.sock.sendto(data, self.peer)
+        except OSError:
+            return False
+        return True
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _Tcp:
+    def __init__(self, ep: Endpoint) -> None:
+        try:
+            self.sock = socket.create_connection((ep.host, ep.port), timeout=2.0)
+        except OSError as exc:
+            raise LinkError(f"{ep.url}: cannot connect: {exc.strerror or exc}") from None
+        self.sock.setblocking(False)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def recv(self) -> list[bytes]:
+        out: list[bytes] = []
+        while True:
+            try:
+                data = self.sock.recv(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:
+                return out
+            if not data:
+                return out
+            out.append(data)
+
+    def send(self, data: bytes) -> bool:
+        try:
+            self.sock.sendall(data)
+        except OSError:
+            return False
+        return True
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _Serial:
+    def __init__(self, ep: Endpoint) -> None:
+        try:
+            import serial  # pyserial, installed with pymavlink
+        except ImportError:
+            raise LinkError(f"{ep.url}: serial links need pyserial (pip install pyserial)") from None
+        try:
+            self.port = serial.Serial(ep.device, ep.baud, timeout=0, write_timeout=0.1)
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"{ep.url}: cannot open serial device: {exc}") from None
+
+    def fileno(self) -> int:
+        return int(self.port.fileno())
+
+    def recv(self) -> list[bytes]:
+        n = self.port.in_waiting
+        return [self.port.read(n)] if n else []
+
+    def send(self, data: bytes) -> bool:
+        try:
+            self.port.write(data)
+        except OSError:
+            return False
+        return True
+
+    def close(self) -> None:
+        self.port.close()
+
+
+class MavlinkLink:
+    """A MAVLink 2 link to one peer (a vehicle's API port), with an optional tlog of all traffic.
+
+    ``source_system``/``source_component`` are the bridge's identity on the wire. Nothing here waits: callers
+    poll, and ``wait_readable`` only blocks up to the caller's timeout so a loop does not spin.
+    """
+
+    def __init__(
+        self,
+        url: str | Endpoint,
+        *,
+        source_system: int = DEFAULT_SOURCE_SYSTEM,
+        source_component: int = DEFAULT_SOURCE_COMPONENT,
+        tlog: TlogWriter | None = None,
+    ) -> None:
+        self.endpoint = url if isinstance(url, Endpoint) else parse_url(url)
+        ep = self.endpoint
+        self._io: _Udp | _Tcp | _Serial
+        if ep.kind in ("udpin", "udpout"):
+            self._io = _Udp(ep)
+        elif ep.kind == "tcp":
+            self._io = _Tcp(ep)
+        elif ep.kind == "serial":
+            self._io = _Serial(ep)
+        else:  # pragma: no cover - parse_url only makes the kinds above
+            raise LinkUrlError(f"{ep.url}: unsupported link kind {ep.kind}")
+        self.mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self.mav.robust_parsing = True
+        self.tlog = tlog
+        self.stats = LinkStats()
+
+    @property
+    def url(self) -> str:
+        return self.endpoint.url
+
+    def fileno(self) -> int:
+        return self._io.fileno()
+
+    def poll(self) -> list[MavMessage]:
+        """Every complete message received since the last call (bad bytes are counted and skipped)."""
+        out: list[MavMessage] = []
+        for chunk in self._io.recv():
+            try:
+                msgs = self.mav.parse_buffer(chunk) or []
+            except Exception:
+                self.stats.rx_bad += 1
+                continue
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    self.stats.rx_bad += 1
+                    continue
+                self.stats.rx_packets += 1
+                t = m.get_type()
+                self.stats.by_type[t] = self.stats.by_type.get(t, 0) + 1
+                if self.tlog is not None:
+                    self.tlog.write(m.get_msgbuf())
+                out.append(m)
+        return out
+
+    def send(self, msg: MavMessage) -> bool:
+        """Encode and send one message; False if it could not go out (no udpin peer yet, socket error)."""
+        buf = msg.pack(self.mav)
+        ok = self._io.send(buf)
+        if ok:
+            self.stats.tx_packets += 1
+            if self.tlog is not None:
+                self.tlog.write(buf)
+        else:
+            self.stats.tx_unsent += 1
+        return ok
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Block until data is ready or ``timeout_s`` (real seconds) passes; only to avoid spinning."""
+        try:
+            r, _, _ = select.select([self._io.fileno()], [], [], max(timeout_s, 0.0))
+        except (OSError, ValueError):
+            return False
+        return bool(r)
+
+    def close(self) -> None:
+        self._io.close()
+
+    def __enter__(self) -> MavlinkLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

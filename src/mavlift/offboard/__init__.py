@@ -1,0 +1,1 @@
+"""The offboard bridge: vehicles and their telemetry, the control loop, the mission runner, safety."""

@@ -1,0 +1,120 @@
+"""Both vehicles together: one pump for their links, waits on the injected clock, commands with ACKs.
+
+A wait (for an ACK, a mode, a landing) keeps pumping *every* link and keeps calling ``on_tick`` (the
+setpoint streamer while one is active), so waiting on one vehicle never starves the other or lets an
+OFFBOARD stream lapse.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import select
+from collections.abc import Callable, Sequence
+
+from mavlift import px4
+from mavlift.link.clock import Clock
+from mavlift.offboard.vehicle import Vehicle
+
+
+class CommandError(RuntimeError):
+    """A command a vehicle refused or never answered; says which vehicle, which command, what came back."""
+
+    def __init__(self, vehicle: Vehicle, command: str, outcome: str) -> None:
+        texts = [t for _, _, t in list(vehicle.cache.statustext)[-2:]]
+        why = f" ({'; '.join(texts)})" if texts else ""
+        super().__init__(f"{vehicle.name}: {command}: {outcome}{why}")
+        self.vehicle = vehicle
+        self.command = command
+        self.outcome = outcome
+
+
+class WaitTimeoutError(TimeoutError):
+    """A wait for a condition ran out on the bridge clock."""
+
+
+class Fleet:
+    """The vehicles of one mission and the clock every timeout is measured on."""
+
+    def __init__(self, vehicles: Sequence[Vehicle], clock: Clock, *, heartbeat_period_s: float = 1.0,
+                 idle_wait_s: float = 0.002) -> None:  # fmt: skip
+        self.vehicles = list(vehicles)
+        self.clock = clock
+        self.heartbeat_period_s = heartbeat_period_s
+        self.idle_wait_s = idle_wait_s
+        self.on_tick: Callable[[], None] | None = None
+        self._next_heartbeat = -math.inf
+
+    def pump(self) -> int:
+        """Take in everything that has arrived on every link; send the companion heartbeat when due."""
+        now = self.clock.now()
+        n = 0
+        for v in self.vehicles:
+            for msg in v.link.poll():
+                v.handle(msg, now)
+                n += 1
+        if now >= self._next_heartbeat:
+            for v in self.vehicles:
+                v.send_heartbeat()
+            self._next_heartbeat = now + self.heartbeat_period_s
+        return n
+
+    def idle(self) -> None:
+        """Sleep until any link has data, at most ``idle_wait_s`` real seconds (only so loops do not spin)."""
+        fds = [v.link.fileno() for v in self.vehicles]
+        with contextlib.suppress(OSError, ValueError):
+            select.select(fds, [], [], self.idle_wait_s)
+
+    def wait_until(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """Pump (and tick) until ``predicate()``; raise WaitTimeoutError naming ``what`` after ``timeout_s``."""
+        deadline = self.clock.now() + timeout_s
+        while True:
+            self.pump()
+            if predicate():
+                return
+            if self.on_tick is not None:
+                self.on_tick()
+            if self.clock.now() >= deadline:
+                raise WaitTimeoutError(f"{what}: no answer within {timeout_s:g} s")
+            self.idle()
+
+    def command(self, v: Vehicle, cmd: int, params: tuple[float, ...] = (), *, label: str | None = None,
+                timeout_s: float = 0.5, retries: int = 3) -> None:  # fmt: skip
+        """Send COMMAND_LONG and wait for its COMMAND_ACK; retry on silence (confirmation counts up).
+
+        Raises CommandError when the final verdict is not ACCEPTED (IN_PROGRESS is waited through) or when
+        no ACK comes after ``retries`` sends.
+        """
+        name = label or _cmd_name(cmd)
+        v.acks.pop(int(cmd), None)
+        for attempt in range(retries):
+            sent_at = self.clock.now()
+            v.send_command(cmd, params, confirmation=attempt)
+
+            def answered(sent_at: float = sent_at) -> bool:
+                a = v.acks.get(int(cmd))
+                return a is not None and a.rx_s >= sent_at and a.result != px4.Result.IN_PROGRESS
+
+            try:
+                self.wait_until(answered, timeout_s, f"{v.name}: {name}")
+            except WaitTimeoutError:
+                continue
+            result = v.acks[int(cmd)].result
+            if result == px4.Result.ACCEPTED:
+                return
+            raise CommandError(v, name, _result_name(result))
+        raise CommandError(v, name, f"no COMMAND_ACK after {retries} tries of {timeout_s:g} s")
+
+
+def _cmd_name(cmd: int) -> str:
+    try:
+        return px4.Cmd(cmd).name
+    except ValueError:
+        return f"MAV_CMD {cmd}"
+
+
+def _result_name(result: int) -> str:
+    try:
+        return px4.Result(result).name
+    except ValueError:
+        return f"result {result}"

@@ -1,0 +1,134 @@
+"""What the bridge knows of one vehicle, with the age of every piece.
+
+Each entry keeps the bridge-clock time it arrived (``rx_s``) and, where the message carries one, the
+vehicle's own timestamp (``vehicle_s``, from time_boot_ms / time_usec), so staleness can be judged in vehicle
+time: against a sped-up or lockstep emulator the vehicle clock is the one that matters.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+import numpy as np
+
+from mavlift import px4
+from mavlift.model.params import FloatArray
+
+T = TypeVar("T")
+
+#: MAV_LANDED_STATE values (EXTENDED_SYS_STATE.landed_state).
+LANDED_UNDEFINED, LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = range(5)
+
+
+@dataclass(frozen=True)
+class Stamped(Generic[T]):
+    value: T
+    rx_s: float  # bridge clock when received
+    vehicle_s: float | None  # the vehicle's timestamp of the data [s], if the message has one
+
+
+@dataclass(frozen=True)
+class HeartbeatInfo:
+    mav_type: int
+    autopilot: int
+    base_mode: int
+    custom_mode: int
+    system_status: int
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & px4.MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def mode(self) -> px4.Px4Mode | None:
+        if not self.base_mode & px4.MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return None
+        return px4.mode_from_custom_mode(self.custom_mode)
+
+    @property
+    def mode_label(self) -> str:
+        m = self.mode
+        return m.label if m is not None else f"custom_mode {self.custom_mode}"
+
+
+@dataclass(frozen=True)
+class LocalPosition:
+    """LOCAL_POSITION_NED: position [m] and velocity [m/s] in the vehicle's own local NED frame."""
+
+    position_ned_m: FloatArray
+    velocity_ned_m_s: FloatArray
+
+
+@dataclass
+class TelemetryCache:
+    """Latest telemetry of one vehicle; ``update`` takes every message from it."""
+
+    heartbeat: Stamped[HeartbeatInfo] | None = None
+    local_position: Stamped[LocalPosition] | None = None
+    attitude_q: Stamped[FloatArray] | None = None
+    landed_state: Stamped[int] | None = None
+    swing: Stamped[px4.SwingEstimate] | None = None
+    battery_remaining_pct: Stamped[int] | None = None
+    home_ned_m: Stamped[FloatArray] | None = None
+    vehicle_time_s: float | None = None  # the newest vehicle timestamp seen in any message
+    statustext: deque[tuple[float, int, str]] = field(default_factory=lambda: deque(maxlen=50))
+    rejected: int = 0  # messages with non-finite or impossible fields, dropped
+
+    def _vt(self, t: float | None) -> float | None:
+        if t is not None and (self.vehicle_time_s is None or t > self.vehicle_time_s):
+            self.vehicle_time_s = t
+        return t
+
+    def update(self, msg: Any, now_s: float) -> None:
+        """Fold one message (already known to come from this vehicle) into the cache."""
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            self.heartbeat = Stamped(
+                HeartbeatInfo(msg.type, msg.autopilot, msg.base_mode, msg.custom_mode, msg.system_status), now_s, None
+            )
+        elif t == "LOCAL_POSITION_NED":
+            vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+            if not all(math.isfinite(v) for v in vals):
+                self.rejected += 1
+                return
+            lp = LocalPosition(np.array(vals[:3]), np.array(vals[3:]))
+            self.local_position = Stamped(lp, now_s, self._vt(msg.time_boot_ms / 1e3))
+        elif t == "ATTITUDE_QUATERNION":
+            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4])
+            n = float(np.linalg.norm(q)) if np.all(np.isfinite(q)) else 0.0
+            if not 0.5 < n < 1.5:
+                self.rejected += 1
+                return
+            self.attitude_q = Stamped(q / n, now_s, self._vt(msg.time_boot_ms / 1e3))
+        elif t == "EXTENDED_SYS_STATE":
+            self.landed_state = Stamped(int(msg.landed_state), now_s, None)
+        elif t == px4.SWING_MESSAGE:
+            est = px4.decode_swing(msg)
+            if est is None:
+                if px4.param_id_str(getattr(msg, "name", b"")) == px4.SWING_ARRAY_NAME:
+                    self.rejected += 1
+                return
+            synced = bool(est.flags & px4.SWING_FLAG_TIME_SYNCED)
+            self.swing = Stamped(est, now_s, est.time_usec / 1e6 if synced else None)
+        elif t == "BATTERY_STATUS":
+            self.battery_remaining_pct = Stamped(int(msg.battery_remaining), now_s, None)
+        elif t == "HOME_POSITION":
+            home = (msg.x, msg.y, msg.z)
+            if all(math.isfinite(v) for v in home):
+                self.home_ned_m = Stamped(np.array(home), now_s, None)
+        elif t == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
+            self.statustext.append((now_s, int(msg.severity), text.rstrip("\x00")))
+        elif t in ("ATTITUDE", "SYSTEM_TIME", "ALTITUDE", "ODOMETRY"):
+            tb = getattr(msg, "time_boot_ms", None)
+            if tb is not None:
+                self._vt(tb / 1e3)
+            elif t == "ODOMETRY":
+                self._vt(msg.time_usec / 1e6)
+
+    def age_s(self, entry: Stamped[Any] | None, now_s: float) -> float:
+        """Age [s] on the bridge clock; infinite if never received."""
+        return math.inf if entry is None else now_s - entry.rx_s

@@ -1,0 +1,1 @@
+"""Run folders: the MAVLink telemetry log, the control CSV, summary.json."""
