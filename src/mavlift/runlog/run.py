@@ -1,0 +1,101 @@
+"""A run folder: ``flight.tlog`` (all MAVLink traffic), ``control.csv`` (one row per control step),
+``summary.json`` (resolved config, versions, outcome, metrics) and the scenario file as given.
+
+Everything is written as it happens: the CSV is line-buffered and flushed per row and the tlog is
+unbuffered, so a killed run leaves both valid up to their last complete record. ``summary.json`` is
+written to a temporary name and renamed, so it is either the previous complete version or the new one.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import platform
+import shutil
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+from mavlift import __version__
+from mavlift.runlog.tlog import TlogWriter
+
+
+def default_run_dir(config_name: str, root: Path = Path("runs")) -> Path:
+    return root / f"{time.strftime('%Y%m%d-%H%M%S')}-{config_name}"
+
+
+def software_versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"mavlift": __version__, "python": platform.python_version()}
+    for pkg in ("numpy", "scipy", "numba", "pymavlink", "mavsdk"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if hasattr(obj, "tolist"):
+        return _jsonable(obj.tolist())
+    if hasattr(obj, "name") and hasattr(obj, "value"):  # enums
+        return obj.name
+    return obj
+
+
+class RunFolder:
+    """Creates the folder and owns its files for the length of one run."""
+
+    def __init__(self, path: Path, *, config_file: Path | None = None, tlog: bool = True) -> None:
+        self.path = path
+        path.mkdir(parents=True, exist_ok=True)
+        self.tlog = TlogWriter(path / "flight.tlog") if tlog else None
+        self._csv_fh: TextIO | None = None
+        self._csv: Any = None
+        self._columns: Sequence[str] = ()
+        self.rows = 0
+        if config_file is not None and config_file.is_file():
+            shutil.copyfile(config_file, path / ("scenario" + config_file.suffix))
+
+    def start_csv(self, columns: Sequence[str], name: str = "control.csv") -> None:
+        self._columns = list(columns)
+        self._csv_fh = open(self.path / name, "w", newline="", buffering=1)  # noqa: SIM115 - lives for the run
+        self._csv = csv.writer(self._csv_fh)
+        self._csv.writerow(self._columns)
+        self._csv_fh.flush()
+
+    def row(self, values: Sequence[float | int | str]) -> None:
+        """One control step; flushed at once so a killed run keeps every complete row."""
+        if self._csv is None or self._csv_fh is None:
+            raise RuntimeError("start_csv() first")
+        if len(values) != len(self._columns):
+            raise ValueError(f"control.csv row has {len(values)} values for {len(self._columns)} columns")
+        self._csv.writerow([f"{v:.9g}" if isinstance(v, float) else v for v in values])
+        self._csv_fh.flush()
+        self.rows += 1
+
+    def write_summary(self, summary: Mapping[str, Any]) -> Path:
+        """summary.json, atomically (temp file + rename); non-finite floats become null."""
+        final = self.path / "summary.json"
+        tmp = final.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+        os.replace(tmp, final)
+        return final
+
+    def close(self) -> None:
+        if self._csv_fh is not None:
+            self._csv_fh.close()
+            self._csv_fh = None
+            self._csv = None
+        if self.tlog is not None:
+            self.tlog.close()
