@@ -518,7 +518,7 @@ class Plant:
         if self._veh[i, _V_TAU] <= 0.0:
             tilt = self._veh[i, _V_TILT]
             self._phi[i] = min(max(phi, -tilt), tilt)  # ideal inner loop: the attitude is the command
-        self._kin_cache.pop(i, None)
+        self._kin_cache.clear()  # both vehicles: the payload couples their accelerations
 
     def command_attitude(self, i: int, q_ned_frd: Quaternion, thrust_norm: float) -> None:
         """Command vehicle i from a SET_ATTITUDE_TARGET: quaternion [w, x, y, z] (NED -> FRD) and thrust 0..1.

@@ -13,6 +13,7 @@ import math
 import os
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -172,7 +173,7 @@ def test_command_attitude_maps_quaternions_to_the_mirrored_plane_angles(g1: Scen
 
 
 def test_idle_vehicles_stay_on_their_supports_while_the_payload_swings(g1: Scenario) -> None:
-    start = State(q=[0.0, 8.0, 2.0, 8.0, math.radians(4), math.radians(-2), math.radians(3)])
+    start = State(q=np.array([0.0, 8.0, 2.0, 8.0, math.radians(4), math.radians(-2), math.radians(3)]))
     plant = Plant(g1.with_(start=start))
     for i in range(2):
         plant.command_plane(i, *fc.idle_command())
@@ -404,6 +405,21 @@ def test_default_mappings_put_each_origin_at_its_start(g1: Scenario) -> None:
     assert st.q[0] < 0.0 < st.q[2] - 2.0
 
 
+def test_telemetry_is_refreshed_when_either_vehicle_is_commanded(g1: Scenario) -> None:
+    """The payload couples the vehicles: a new command to UAV 1 changes UAV 2's acceleration at once."""
+    plant = Plant(g1, PlantConfig(start_on_support=False))
+    share = g1.params.hover_thrust_n
+    plant.command_plane(0, 0.0, share[0])
+    plant.command_plane(1, 0.0, share[1])
+    a_before = plant.kinematics(1).acceleration_ned_m_s2.copy()
+    plant.command_plane(0, 0.0, 1.5 * share[0])
+    a_after = plant.kinematics(1).acceleration_ned_m_s2
+    # In the model the payload's height is the mean of the UAVs' (minus the chain): UAV 1 speeding up
+    # makes the payload's inertia hold UAV 2 back, (m2 + m3/4) z2_ddot = -(m3/4) z1_ddot at theta = 0.
+    assert abs(a_after[2] - a_before[2]) > 0.1
+    np.testing.assert_allclose(a_after[[0, 2]], [plant.accelerations()[2], -plant.accelerations()[3]], atol=1e-12)
+
+
 # --- robustness and the uncompiled path -----------------------------------------------------------------
 
 
@@ -451,10 +467,25 @@ def test_uncompiled_kernels_give_the_same_answer() -> None:
 
 
 def _limits(plant: Plant, vm: VehicleModel) -> ActuatorLimits:
-    return ActuatorLimits(f_max_n=tuple(tm.max_thrust_n for tm in plant.thrust_maps), tilt_max_rad=vm.tilt_max_rad)
+    f_max = (plant.thrust_maps[0].max_thrust_n, plant.thrust_maps[1].max_thrust_n)
+    return ActuatorLimits(f_max_n=f_max, tilt_max_rad=vm.tilt_max_rad)
 
 
-def fly_mission(s: Scenario, cfg: PlantConfig, *, hold_s: float = 20.0, rate_hz: float = 50.0) -> dict[str, object]:
+@dataclass(frozen=True)
+class Mission:
+    """What a takeoff-hold-land run did: the plant at the end and what was seen on the way."""
+
+    plant: Plant
+    peak_swing: float  # max |theta| [rad]
+    z_max: float  # highest UAV [m]
+    finite: bool
+    t_hold: float  # [s]
+    t_land: float  # [s]
+    land_vz: np.ndarray  # z_dot of the free vehicles while landing [m/s]
+    phase: str
+
+
+def fly_mission(s: Scenario, cfg: PlantConfig, *, hold_s: float = 20.0, rate_hz: float = 50.0) -> Mission:
     """Takeoff -> Hold ``hold_s`` -> Land -> idle once on the support, as the emulated autopilot sequences it."""
     plant = Plant(s, cfg)
     vm = cfg.vehicles[0]
@@ -491,10 +522,7 @@ def fly_mission(s: Scenario, cfg: PlantConfig, *, hold_s: float = 20.0, rate_hz:
         elif phase == "land" and plant.on_support(0) and plant.on_support(1):
             plant.step(round(2.0 * cfg.physics_rate_hz))  # idle on the support for 2 s more
             break
-    return {
-        "plant": plant, "peak_swing": peak_swing, "z_max": z_max, "finite": finite, "t_hold": t_hold,
-        "t_land": t_land, "land_vz": np.array(land_vz), "phase": phase,
-    }  # fmt: skip
+    return Mission(plant, peak_swing, float(z_max), finite, t_hold, t_land, np.array(land_vz), phase)
 
 
 def test_takeoff_hold_land_ends_on_the_supports_with_small_swing(g1: Scenario) -> None:
@@ -505,29 +533,24 @@ def test_takeoff_hold_land_ends_on_the_supports_with_small_swing(g1: Scenario) -
     """
     gust = GustConfig(force_n=(10.0, 0.0, 0.0, 0.0), period_s=10.0, duration_s=1.0, start_s=3.0)
     r = fly_mission(g1, PlantConfig(gust=gust))
-    plant = r["plant"]
-    assert isinstance(plant, Plant)
-    assert r["finite"] and r["phase"] == "land"
+    plant = r.plant
+    assert r.finite and r.phase == "land"
     assert plant.on_support(0) and plant.on_support(1)
     st = plant.paper_state()
     assert st.q[1] == 8.0 and st.q[3] == 8.0
-    assert r["z_max"] == pytest.approx(8.0 + 2.5, abs=0.05)  # MIS_TAKEOFF_ALT above the support
-    assert r["peak_swing"] < math.radians(5)
-    vz = r["land_vz"]
-    assert isinstance(vz, np.ndarray)
-    assert np.median(vz) == pytest.approx(-0.7, abs=0.02)  # MPC_LAND_SPEED
+    assert r.z_max == pytest.approx(8.0 + 2.5, abs=0.05)  # MIS_TAKEOFF_ALT above the support
+    assert r.peak_swing < math.radians(5)
+    assert np.median(r.land_vz) == pytest.approx(-0.7, abs=0.02)  # MPC_LAND_SPEED
     # Horizontal hold under the gusts stays within a few decimetres of the takeoff point.
     assert abs(st.q[0] - 0.0) < 0.5 and abs(st.q[2] - 2.0) < 0.5
 
 
 def test_the_flight_controller_does_not_pump_an_existing_swing(g1: Scenario) -> None:
     """Start with the payload swinging 3 deg: through takeoff, hold and landing it never grows past it."""
-    start = State(q=[0.0, 8.0, 2.0, 8.0, math.radians(3), math.radians(-3), math.radians(3)])
+    start = State(q=np.array([0.0, 8.0, 2.0, 8.0, math.radians(3), math.radians(-3), math.radians(3)]))
     r = fly_mission(g1.with_(start=start), PlantConfig(), hold_s=10.0)
-    plant = r["plant"]
-    assert isinstance(plant, Plant)
-    assert plant.on_support(0) and plant.on_support(1)
-    assert r["peak_swing"] <= math.radians(3) * 1.02
+    assert r.finite and r.plant.on_support(0) and r.plant.on_support(1)
+    assert r.peak_swing <= math.radians(3) * 1.02
 
 
 def test_hold_controller_output_respects_its_limits(g1: Scenario) -> None:
