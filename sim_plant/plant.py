@@ -32,6 +32,7 @@ import numpy as np
 
 from mavlift._jit import njit
 from mavlift.control.kernels import thrust_to_u_kernel
+from mavlift.control.remarks import ActuatorLimits
 from mavlift.frames import (
     PlaneMapping,
     Quaternion,
@@ -496,6 +497,13 @@ class Plant:
         """Time vehicle i last touched down [s]; NaN if never."""
         _check_vehicle(i)
         return float(self._events[i, 1])
+
+    def flight_limits(self) -> ActuatorLimits:
+        """Limits for the internal flight controller: each vehicle's max thrust, the smaller tilt limit."""
+        return ActuatorLimits(
+            f_max_n=(self.thrust_maps[0].max_thrust_n, self.thrust_maps[1].max_thrust_n),
+            tilt_max_rad=float(min(self._veh[0, _V_TILT], self._veh[1, _V_TILT])),
+        )
 
     # -- commands --
 

@@ -466,11 +466,6 @@ def test_uncompiled_kernels_give_the_same_answer() -> None:
 # --- the internal flight controller ---------------------------------------------------------------------
 
 
-def _limits(plant: Plant, vm: VehicleModel) -> ActuatorLimits:
-    f_max = (plant.thrust_maps[0].max_thrust_n, plant.thrust_maps[1].max_thrust_n)
-    return ActuatorLimits(f_max_n=f_max, tilt_max_rad=vm.tilt_max_rad)
-
-
 @dataclass(frozen=True)
 class Mission:
     """What a takeoff-hold-land run did: the plant at the end and what was seen on the way."""
@@ -488,8 +483,7 @@ class Mission:
 def fly_mission(s: Scenario, cfg: PlantConfig, *, hold_s: float = 20.0, rate_hz: float = 50.0) -> Mission:
     """Takeoff -> Hold ``hold_s`` -> Land -> idle once on the support, as the emulated autopilot sequences it."""
     plant = Plant(s, cfg)
-    vm = cfg.vehicles[0]
-    lim = _limits(plant, vm)
+    lim = plant.flight_limits()
     gains, auto = fc.PositionGains(), fc.AutoSettings()
     every = round(cfg.physics_rate_hz / rate_hz)
     tko = [fc.takeoff_target(plant.plane_kinematics(i).y_m, plant.support_height_m(i), auto) for i in range(2)]
