@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -379,12 +379,14 @@ def _apply_kicks(t: float, x: FloatArray, dist: FloatArray, kicked: np.ndarray) 
 # --- the plant -------------------------------------------------------------------------------------------
 
 
-def default_mappings(start: State) -> tuple[PlaneMapping, PlaneMapping]:
-    """Paper +Y = North, yaw 0, each vehicle's local NED origin at its own start position."""
+def default_mappings(start: State, y_axis: Literal["north", "east"] = "north",
+                     yaw_rad: float = 0.0) -> tuple[PlaneMapping, PlaneMapping]:  # fmt: skip
+    """Paper +Y = ``y_axis`` (North by default), heading ``yaw_rad``, each vehicle's local NED origin at its
+    own start position (as PX4 puts the origin where the vehicle booted)."""
     q = start.q
     return (
-        PlaneMapping(y_axis="north", origin_y_m=float(q[0]), origin_z_m=float(q[1])),
-        PlaneMapping(y_axis="north", origin_y_m=float(q[2]), origin_z_m=float(q[3])),
+        PlaneMapping(y_axis=y_axis, origin_y_m=float(q[0]), origin_z_m=float(q[1]), yaw_rad=yaw_rad),
+        PlaneMapping(y_axis=y_axis, origin_y_m=float(q[2]), origin_z_m=float(q[3]), yaw_rad=yaw_rad),
     )
 
 

@@ -39,6 +39,7 @@ from sim_plant.plant import (
     Plant,
     PlantConfig,
     VehicleModel,
+    default_mappings,
     impact_kernel,
     step_kernel,
 )
@@ -403,6 +404,11 @@ def test_default_mappings_put_each_origin_at_its_start(g1: Scenario) -> None:
         np.testing.assert_allclose(k.acceleration_ned_m_s2, [qdd[2 * i], 0.0, -qdd[2 * i + 1]], atol=1e-12)
     # UAV 1 tilted by +phi pushes toward paper -Y, UAV 2 toward +Y (the mirrored convention).
     assert st.q[0] < 0.0 < st.q[2] - 2.0
+    east = default_mappings(g1.start, "east", 0.5)
+    assert [(m.y_axis, m.origin_y_m, m.origin_z_m, m.yaw_rad) for m in east] == [
+        ("east", 0.0, 8.0, 0.5),
+        ("east", 2.0, 8.0, 0.5),
+    ]
 
 
 def test_telemetry_is_refreshed_when_either_vehicle_is_commanded(g1: Scenario) -> None:
