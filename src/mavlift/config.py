@@ -10,15 +10,19 @@ from __future__ import annotations
 import math
 import tomllib
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
-from mavlift.control.laws import Target
+from mavlift.control.laws import LAW_NAMES, Target
 from mavlift.control.remarks import ActuatorLimits, remark2
+from mavlift.frames import PlaneMapping, ThrustMap
+from mavlift.link.urls import LinkUrlError, parse_url
 from mavlift.model.params import PlantParams, State
+from mavlift.offboard.settings import MIN_RATE_HZ_PAPER_GAINS, MissionConfig, MissionSettings, VehicleLink, default_url
 from mavlift.sim.disturbance import Disturbance
 from mavlift.sim.scenario import GainSet, Scenario
 
@@ -224,6 +228,8 @@ def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "s
         end_s = dt_.number("end_s", start_s)
         dt_.done()
         dists.append(_build(dt_, "disturbance", Disturbance, kind=kind, start_s=start_s, end_s=end_s, values=vals))
+    # The flown mission's tables are read by load_mission; a scenario alone accepts and ignores them.
+    root.used.update({"mission", "vehicle"})
     root.done()
 
     try:
@@ -246,3 +252,86 @@ def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "s
     for w in scenario.geometry_warnings():
         warnings.warn(f"{src}: {w}", stacklevel=2)
     return scenario
+
+
+def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) -> MissionConfig:
+    """A scenario plus its ``[[vehicle]]`` and ``[mission]`` tables; ``urls`` override the vehicles' URLs.
+
+    Defaults: vehicle i is sysid i+1 on PX4 SITL's API port (udpin://0.0.0.0:14540+i), paper Y along
+    North, its local NED origin at its start position (where a PX4 vehicle or the emulator boots), and
+    hover at normalised thrust 0.5 (the emulator's default, MPC_THR_HOVER).
+    """
+    path = Path(path)
+    src = str(path)
+    scenario = load_scenario(path)
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    root = _Table(data, "", src)
+    raw_v = root.raw("vehicle", [])
+    if not isinstance(raw_v, list) or len(raw_v) > 2:
+        raise root.err("vehicle", "must be at most two [[vehicle]] tables")
+    links = []
+    hover = scenario.params.hover_thrust_n
+    for i in range(2):
+        t = _Table(raw_v[i] if i < len(raw_v) else {}, f"vehicle[{i}]", src)
+        url_text = urls[i] if i < len(urls) and urls[i] else t.raw("url", None)
+        try:
+            url = parse_url(url_text) if url_text else default_url(i)
+        except LinkUrlError as exc:
+            raise t.err("url", str(exc)) from None
+        sysid = t.number("sysid", i + 1)
+        if sysid != int(sysid) or not 1 <= sysid <= 255:
+            raise t.err("sysid", f"must be an integer 1..255, got {sysid:g}")
+        y_axis = t.string("y_axis", ("north", "east"), "north")
+        start = scenario.start.q
+        origin = t.numbers("origin_m", 2, [float(start[2 * i]), float(start[2 * i + 1])])
+        yaw = math.radians(t.number("yaw_deg", 0.0))
+        if t.has("max_thrust_n") and t.has("hover_thrust_norm"):
+            raise t.err("max_thrust_n", "give max_thrust_n or hover_thrust_norm, not both")
+        if t.has("max_thrust_n"):
+            tmap = _build(t, "max_thrust_n", ThrustMap, max_thrust_n=t.number("max_thrust_n", positive=True))
+        else:
+            h = t.number("hover_thrust_norm", 0.5, positive=True)
+            if not h < 1:
+                raise t.err("hover_thrust_norm", f"must be in (0, 1), got {h:g}")
+            tmap = ThrustMap.from_hover(h, hover[i])
+        t.done()
+        mapping = _build(t, "y_axis", PlaneMapping, y_axis=y_axis, origin_y_m=origin[0], origin_z_m=origin[1],
+                         yaw_rad=yaw)  # fmt: skip
+        links.append(VehicleLink(url=url, sysid=int(sysid), mapping=mapping, thrust_map=tmap))
+    if links[0].url == links[1].url and links[0].sysid == links[1].sysid:
+        raise ConfigError(f"{src}: vehicle[1]: same URL and sysid as vehicle[0]")
+
+    mt = root.sub("mission", optional=True) or _Table({}, "mission", src)
+    kw: dict[str, Any] = {}
+    for name in ("rate_hz", "connect_timeout_s", "stream_before_offboard_s", "settle_band_m", "settle_hold_s",
+                 "timeout_s", "stale_s", "link_timeout_wall_s", "swing_limit_deg", "land_timeout_s"):  # fmt: skip
+        if mt.has(name):
+            kw[name] = mt.number(name, positive=True)
+    if mt.has("law"):
+        kw["law"] = mt.string("law", LAW_NAMES)
+    if mt.has("allow_low_rate"):
+        kw["allow_low_rate"] = mt.boolean("allow_low_rate")
+    if mt.has("swing"):
+        kw["swing"] = mt.string("swing", ("required", "disabled"))
+    if mt.has("on_failsafe"):
+        kw["on_failsafe"] = mt.string("on_failsafe", ("hold", "land"))
+    for name in ("geofence_y_m", "geofence_z_m"):
+        if mt.has(name):
+            lo, hi = mt.numbers(name, 2)
+            kw[name] = (lo, hi)
+    mt.done()
+    settings = _build(mt, "mission", MissionSettings, **kw)
+    cfg = MissionConfig(scenario=scenario, vehicles=(links[0], links[1]), mission=settings)
+    tgt = scenario.target
+    for y, z, label in ((tgt.y1d, tgt.z1d, "1"), (tgt.y2d, tgt.z2d, "2")):
+        (ylo, yhi), (zlo, zhi) = settings.geofence_y_m, settings.geofence_z_m
+        if not (ylo <= y <= yhi and zlo <= z <= zhi):
+            raise ConfigError(f"{src}: target: UAV {label} target ({y:g}, {z:g}) is outside the geofence "
+                              f"y {list(settings.geofence_y_m)}, z {list(settings.geofence_z_m)}")  # fmt: skip
+    if settings.rate_hz <= MIN_RATE_HZ_PAPER_GAINS and settings.law == "energy" and not settings.allow_low_rate:
+        raise ConfigError(
+            f"{src}: mission.rate_hz: {settings.rate_hz:g} Hz is too slow for the energy law's coordination term "
+            f"(needs > {MIN_RATE_HZ_PAPER_GAINS:g} Hz, docs/model.md); "
+            "set mission.allow_low_rate = true to fly it anyway"
+        )
+    return cfg

@@ -1,0 +1,97 @@
+"""Settings of a flown mission: the vehicles' links and frames, the loop, safety limits (frozen, validated).
+
+Defaults in one place, with units. A scenario TOML carries them in ``[[vehicle]]`` and ``[mission]`` tables
+(``mavlift.config.load_mission``); the command line can override the URLs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from mavlift.frames import PlaneMapping, ThrustMap
+from mavlift.link.urls import Endpoint, parse_url
+from mavlift.sim.scenario import Scenario
+
+#: Below this loop rate the paper's gains do not hold the coordination term's -200 1/s mode
+#: (docs/model.md, "Integrator"): the loop refuses to start unless the config says ``allow_low_rate``.
+MIN_RATE_HZ_PAPER_GAINS = 100.0
+
+
+@dataclass(frozen=True)
+class VehicleLink:
+    """One vehicle: where it is, who it is, where its local NED origin sits in the paper's plane, its thrust.
+
+    ``max_thrust_n`` maps normalised thrust to newtons (thrust_n = thrust * max_thrust_n, PX4's linear
+    thrust model with THR_MDL_FAC = 0); alternatively ``hover_thrust_norm`` gives the normalised thrust that
+    holds the vehicle with its half of the payload, and the maximum follows from the scenario's masses.
+    """
+
+    url: Endpoint
+    sysid: int
+    mapping: PlaneMapping
+    thrust_map: ThrustMap
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.sysid <= 255:
+            raise ValueError(f"vehicle.sysid: must be 1..255, got {self.sysid}")
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """The loop and the safety net (times in seconds on the bridge clock unless said otherwise)."""
+
+    law: str = "energy"
+    rate_hz: float = 250.0
+    allow_low_rate: bool = False
+    connect_timeout_s: float = 10.0
+    stream_before_offboard_s: float = 1.5  # PX4 wants a live stream before OFFBOARD; > 1 s as the brief says
+    settle_band_m: float = 0.05
+    settle_hold_s: float = 2.0
+    timeout_s: float = 150.0  # flight phase, from the switch to OFFBOARD
+    stale_s: float = 0.3  # vehicle time: telemetry older than this triggers the failsafe
+    link_timeout_wall_s: float = 2.0  # real seconds with no message at all from a vehicle: link lost
+    swing: Literal["required", "disabled"] = "required"
+    swing_limit_deg: float = 30.0
+    on_failsafe: Literal["hold", "land"] = "hold"
+    land_timeout_s: float = 90.0
+    geofence_y_m: tuple[float, float] = (-50.0, 50.0)  # paper Y range the targets must lie in
+    geofence_z_m: tuple[float, float] = (0.0, 60.0)  # paper Z range
+
+    def __post_init__(self) -> None:
+        for name in ("rate_hz", "connect_timeout_s", "stream_before_offboard_s", "settle_band_m", "settle_hold_s",
+                     "timeout_s", "stale_s", "link_timeout_wall_s", "swing_limit_deg", "land_timeout_s"):  # fmt: skip
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"mission.{name}: must be a positive number, got {v!r}")
+        if self.stream_before_offboard_s <= 1.0:
+            raise ValueError("mission.stream_before_offboard_s: must be more than 1 s (PX4 needs a live stream)")
+        if self.swing not in ("required", "disabled"):
+            raise ValueError(f"mission.swing: must be 'required' or 'disabled', got {self.swing!r}")
+        if self.on_failsafe not in ("hold", "land"):
+            raise ValueError(f"mission.on_failsafe: must be 'hold' or 'land', got {self.on_failsafe!r}")
+        for name in ("geofence_y_m", "geofence_z_m"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ValueError(f"mission.{name}: must be [low, high] with low < high, got {[lo, hi]}")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    scenario: Scenario
+    vehicles: tuple[VehicleLink, VehicleLink]
+    mission: MissionSettings
+
+    def rate_warnings(self) -> list[str]:
+        if self.mission.law == "energy" and self.mission.rate_hz <= MIN_RATE_HZ_PAPER_GAINS:
+            return [
+                f"mission.rate_hz: {self.mission.rate_hz:g} Hz is at or below {MIN_RATE_HZ_PAPER_GAINS:g} Hz, where "
+                "the coordination term of the paper's gains turns into a limit cycle (docs/model.md)"
+            ]
+        return []
+
+
+def default_url(index: int) -> Endpoint:
+    """PX4 SITL's API ports: instance i sends to 14540 + i (px4-facts §3.2)."""
+    return parse_url(f"udpin://0.0.0.0:{14540 + index}")
