@@ -181,6 +181,14 @@ class MavlinkLink:
         self.mav.robust_parsing = True
         self.tlog = tlog
         self.stats = LinkStats()
+        self._datagrams = ep.kind in ("udpin", "udpout")
+
+    def _reset_parser(self) -> None:
+        # pymavlink keeps a partial frame across parse_buffer calls; these are its own reset values.
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        self.mav.have_prefix_error = False
 
     @property
     def url(self) -> str:
@@ -193,17 +201,20 @@ class MavlinkLink:
         """Every complete message received since the last call (bad bytes are counted and skipped)."""
         out: list[MavMessage] = []
         for chunk in self._io.recv():
+            if self._datagrams:
+                self._reset_parser()  # a UDP datagram holds whole frames: never join one to the next
             try:
                 msgs = self.mav.parse_buffer(chunk) or []
-            except Exception:
+            except Exception:  # pymavlink raises bare Exceptions on some malformed frames
                 self.stats.rx_bad += 1
+                self._reset_parser()
                 continue
             for m in msgs:
-                if m.get_type() == "BAD_DATA":
+                t = m.get_type()
+                if t == "BAD_DATA" or t.startswith("UNKNOWN_"):
                     self.stats.rx_bad += 1
                     continue
                 self.stats.rx_packets += 1
-                t = m.get_type()
                 self.stats.by_type[t] = self.stats.by_type.get(t, 0) + 1
                 if self.tlog is not None:
                     self.tlog.write(m.get_msgbuf())

@@ -1,0 +1,581 @@
+"""The mission runner: connect -> preflight -> stream -> arm -> OFFBOARD -> fly the law -> settle -> land.
+
+Safety rules every path keeps:
+
+* OFFBOARD is only entered with a setpoint stream already live for ``stream_before_offboard_s`` (> 1 s), and
+  the stream is only stopped after each vehicle has left OFFBOARD (a failsafe or landing mode acknowledged):
+  no path leaves a vehicle armed in OFFBOARD without setpoints. A vehicle that cannot be reached is left to
+  its own offboard-loss failsafe (PX4's COM_OF_LOSS_T), which is what it is for.
+* Stale telemetry (``stale_s`` in vehicle time, or ``link_timeout_wall_s`` of silence), a lost swing
+  sensor, swing beyond ``swing_limit_deg`` or leaving the geofence: both vehicles to Hold (or Land), and the
+  run ends with the named reason.
+* Ctrl-C / SIGTERM: the law stops, both vehicles land, the runner waits for touchdown (bounded) and exits.
+  A second Ctrl-C kills (forced disarm) after a warning.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any, TextIO
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from mavlift import px4
+from mavlift.control.laws import Law
+from mavlift.model.dynamics import storage_function
+from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
+from mavlift.offboard.settings import MissionConfig
+from mavlift.offboard.step import ZERO_SWING, StepOutput, SwingSnapshot, VehicleSnapshot, control_step
+from mavlift.offboard.vehicle import Vehicle
+from mavlift.runlog.run import RunFolder
+from mavlift.sim.metrics import compute_metrics
+from mavlift.sim.result import CSV_COLUMNS
+
+
+class MissionStatus(enum.Enum):
+    """Why a flown mission ended."""
+
+    COMPLETE = "complete"
+    TIMEOUT = "timeout"
+    LINK_LOST = "link lost"
+    SWING_LOST = "swing sensor lost"
+    SWING_LIMIT = "swing limit"
+    GEOFENCE = "geofence"
+    OFFBOARD_REJECTED = "offboard rejected"
+    ARM_REJECTED = "arm rejected"
+    PREFLIGHT_FAILED = "preflight failed"
+    CONNECT_FAILED = "connect failed"
+    USER_ABORT = "user abort"
+    KILLED = "killed"
+    DRY_RUN = "dry run"
+
+    @property
+    def exit_code(self) -> int:
+        """0 success, 2 bad input (nothing was armed), 1 failed safely."""
+        if self in (MissionStatus.COMPLETE, MissionStatus.DRY_RUN):
+            return 0
+        if self in (MissionStatus.CONNECT_FAILED, MissionStatus.PREFLIGHT_FAILED):
+            return 2
+        return 1
+
+
+class MissionAbortError(Exception):
+    def __init__(self, status: MissionStatus, reason: str) -> None:
+        super().__init__(f"{status.name}: {reason}")
+        self.status = status
+        self.reason = reason
+
+
+#: Extra columns of control.csv after the simulator's (``CSV_COLUMNS``).
+EXTRA_COLUMNS: tuple[str, ...] = (
+    "y1d", "z1d", "y2d", "z2d", "thrust_norm1", "thrust_norm2",
+    "q1_w", "q1_x", "q1_y", "q1_z", "q2_w", "q2_x", "q2_y", "q2_z",
+    "lateral1", "lateral2", "age1_s", "age2_s", "swing_age_s", "phase",
+)  # fmt: skip
+
+
+@dataclass
+class MissionResult:
+    status: MissionStatus
+    reason: str
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+class Mission:
+    """One run of ``cfg`` on ``fleet`` (vehicle 0 = the paper's UAV 1); logs into ``run`` if given."""
+
+    def __init__(self, cfg: MissionConfig, fleet: Fleet, run: RunFolder | None, *, out: TextIO = sys.stderr,
+                 dry_run: bool = False, status_period_s: float = 1.0) -> None:  # fmt: skip
+        self.cfg = cfg
+        self.fleet = fleet
+        self.run_folder = run
+        self.out = out
+        self.dry_run = dry_run
+        self.status_period_s = status_period_s
+        self.law: Law = cfg.scenario.law(cfg.mission.law)
+        self.phase = "connect"
+        self._last_lp_t: list[float | None] = [None, None]
+        self._last_step: StepOutput | None = None
+        self._last_send = -math.inf
+        self._streaming = False
+        self._settled_since: float | None = None
+        self._t0_vehicle: float | None = None
+        self._offboard_t: float | None = None
+        self._interrupts = 0
+        self._next_status = 0.0
+        self.rows: list[list[float]] = []
+        self.steps = 0
+        self.resends = 0
+        self.clip_steps = 0
+        self.min_margin = [math.inf, math.inf]
+        self.failsafe_at: float | None = None
+
+    @property
+    def vehicles(self) -> list[Vehicle]:
+        return self.fleet.vehicles
+
+    # --- time and state ----------------------------------------------------------------------------------
+
+    def vehicle_now(self) -> float:
+        """The newest vehicle time of any vehicle, on the bridge clock's base (telemetry of one vehicle can
+        freeze while the other's goes on, so staleness is judged against the freshest)."""
+        ts = [v.to_bridge_time(v.cache.vehicle_time_s) for v in self.vehicles if v.cache.vehicle_time_s is not None]
+        return max(ts) if ts else self.fleet.clock.now()
+
+    def ages(self) -> tuple[float, float, float]:
+        """Age [s] of each vehicle's position and of the swing estimate, in vehicle time."""
+        now = self.vehicle_now()
+        out = []
+        for v in self.vehicles:
+            lp = v.cache.local_position
+            out.append(math.inf if lp is None or lp.vehicle_s is None else now - v.to_bridge_time(lp.vehicle_s))
+        sw = self._swing_entry()
+        if sw is None:
+            swing_age = math.inf
+        else:
+            v, entry = sw
+            swing_age = now - v.to_bridge_time(entry.vehicle_s) if entry.vehicle_s is not None else (
+                self.fleet.clock.now() - entry.rx_s)  # fmt: skip
+        return out[0], out[1], swing_age
+
+    def _swing_entry(self) -> Any:
+        best = None
+        for v in self.vehicles:
+            e = v.cache.swing
+            if e is not None and (best is None or e.rx_s > best[1].rx_s):
+                best = (v, e)
+        return best
+
+    def _swing(self) -> SwingSnapshot:
+        if self.cfg.mission.swing == "disabled":
+            return ZERO_SWING
+        sw = self._swing_entry()
+        if sw is None:
+            raise MissionAbortError(MissionStatus.SWING_LOST, "no swing estimate received")
+        est = sw[1].value
+        return SwingSnapshot(est.theta, est.theta_dot)
+
+    def _snapshots(self) -> tuple[VehicleSnapshot, VehicleSnapshot] | None:
+        snaps = []
+        for v in self.vehicles:
+            lp = v.cache.local_position
+            if lp is None:
+                return None
+            snaps.append(VehicleSnapshot(lp.value.position_ned_m, lp.value.velocity_ned_m_s))
+        return snaps[0], snaps[1]
+
+    # --- safety ----------------------------------------------------------------------------------------------
+
+    def check_safety(self) -> None:
+        m = self.cfg.mission
+        wall = self.fleet.clock.now()
+        a1, a2, a_sw = self.ages()
+        for v, age in zip(self.vehicles, (a1, a2), strict=True):
+            lp = v.cache.local_position
+            silent = wall - (lp.rx_s if lp is not None else -math.inf)
+            if age > m.stale_s or silent > m.link_timeout_wall_s:
+                why = f"{age:.2f} s old in vehicle time" if age > m.stale_s else f"silent for {silent:.1f} s"
+                raise MissionAbortError(MissionStatus.LINK_LOST, f"{v.name}: position telemetry {why}")
+        if m.swing == "required":
+            if a_sw > m.stale_s:
+                raise MissionAbortError(MissionStatus.SWING_LOST, f"swing estimate {a_sw:.2f} s old")
+            th = np.degrees(np.abs(self._swing().theta))
+            if np.any(th > m.swing_limit_deg):
+                raise MissionAbortError(
+                    MissionStatus.SWING_LIMIT, f"swing {np.round(th, 1).tolist()} deg beyond {m.swing_limit_deg:g} deg"
+                )
+        if self._last_step is not None:
+            q = self._last_step.state.q
+            (ylo, yhi), (zlo, zhi) = m.geofence_y_m, m.geofence_z_m
+            for i in (0, 1):
+                y, z = q[2 * i], q[2 * i + 1]
+                if not (ylo <= y <= yhi and zlo <= z <= zhi):
+                    raise MissionAbortError(MissionStatus.GEOFENCE, f"UAV {i + 1} at ({y:.2f}, {z:.2f}) left the fence")
+
+    # --- the loop ------------------------------------------------------------------------------------------
+
+    def tick(self) -> None:
+        """Called between pumps: interrupts, safety, and a control step on every new pair of positions."""
+        if self._interrupts:
+            raise MissionAbortError(MissionStatus.USER_ABORT, "interrupted (Ctrl-C / SIGTERM)")
+        if self.phase in ("stream", "fly"):
+            self.check_safety()
+        lp = [v.cache.local_position for v in self.vehicles]
+        fresh = all(
+            e is not None and e.vehicle_s is not None and (last is None or e.vehicle_s > last)
+            for e, last in zip(lp, self._last_lp_t, strict=True)
+        )
+        now = self.fleet.clock.now()
+        if fresh:
+            self._last_lp_t = [e.vehicle_s for e in lp]  # type: ignore[union-attr]
+            self.step()
+        elif self._streaming and self._last_step is not None and now - self._last_send > 2.0 / self.cfg.mission.rate_hz:
+            # No new telemetry this period: repeat the last setpoint so the OFFBOARD stream stays alive
+            # through a short gap; the staleness check decides when a gap is too long.
+            self.send(self._last_step)
+            self.resends += 1
+        if now >= self._next_status:
+            self.print_status()
+            self._next_status = now + self.status_period_s
+
+    def step(self) -> None:
+        snaps = self._snapshots()
+        if snaps is None:
+            return
+        s = self.cfg.scenario
+        out = control_step(
+            snaps, self._swing(), (self.cfg.vehicles[0].mapping, self.cfg.vehicles[1].mapping), self.law, s.target,
+            s.controller_params, s.limits, (self.cfg.vehicles[0].thrust_map, self.cfg.vehicles[1].thrust_map),
+        )  # fmt: skip
+        self._last_step = out
+        self.steps += 1
+        if self._streaming:
+            self.send(out)
+        self.log(out)
+        if self.phase == "fly":
+            self.check_settled(out)
+
+    def send(self, out: StepOutput) -> None:
+        tb = int(self.vehicle_now() * 1e3)
+        for v, sp in zip(self.vehicles, out.setpoints, strict=True):
+            v.send_attitude_target(sp.q, sp.thrust_norm, tb)
+        self._last_send = self.fleet.clock.now()
+
+    def log(self, out: StepOutput) -> None:
+        t = self.vehicle_now()
+        if self._t0_vehicle is None:
+            self._t0_vehicle = t
+        s = self.cfg.scenario
+        ta = out.thrust_attitude
+        e = out.state.q[:4] - s.target_state()
+        V = float(storage_function(out.state.q, out.state.q_dot, e, np.array(s.gains.energy.k_p), s.params))
+        flags = (ta.clipped_f1 * 1) | (ta.clipped_f2 * 2) | (ta.clipped_tilt1 * 4) | (ta.clipped_tilt2 * 8)
+        if flags:
+            self.clip_steps += 1
+        self.min_margin = [min(self.min_margin[0], ta.a1_n), min(self.min_margin[1], ta.a2_n)]
+        a1, a2, a_sw = self.ages()
+        row = [
+            t - self._t0_vehicle, *out.state.q, *out.state.q_dot, *out.command.as_tuple(),
+            ta.f1_n, ta.f2_n, ta.phi1_rad, ta.phi2_rad, float(flags), ta.a1_n, ta.a2_n, V,
+        ]  # fmt: skip
+        self.rows.append(row)
+        if self.run_folder is not None:
+            sp1, sp2 = out.setpoints
+            self.run_folder.row([
+                *row, *s.target_state(), sp1.thrust_norm, sp2.thrust_norm, *sp1.q, *sp2.q, *out.lateral_m,
+                a1, a2, a_sw, self.phase,
+            ])  # fmt: skip
+
+    def check_settled(self, out: StepOutput) -> None:
+        m = self.cfg.mission
+        err = np.abs(out.state.q[:4] - self.cfg.scenario.target_state())
+        t = self.vehicle_now()
+        if np.all(err < m.settle_band_m):
+            if self._settled_since is None:
+                self._settled_since = t
+        else:
+            self._settled_since = None
+        if self._offboard_t is not None and t - self._offboard_t > m.timeout_s:
+            raise MissionAbortError(MissionStatus.TIMEOUT, f"not settled within {m.timeout_s:g} s")
+
+    @property
+    def settled(self) -> bool:
+        return (
+            self._settled_since is not None
+            and self.vehicle_now() - self._settled_since >= self.cfg.mission.settle_hold_s
+        )
+
+    def print_status(self) -> None:
+        if self._last_step is None and self.phase == "connect":
+            return
+        parts = [f"[{self.phase:>7}]"]
+        tgt = self.cfg.scenario.target_state()
+        for i, v in enumerate(self.vehicles):
+            hb = v.cache.heartbeat
+            mode = hb.value.mode_label if hb else "?"
+            armed = "ARMED" if hb and hb.value.armed else "disarmed"
+            err = ""
+            if self._last_step is not None:
+                q = self._last_step.state.q
+                err = f" e={math.hypot(q[2 * i] - tgt[2 * i], q[2 * i + 1] - tgt[2 * i + 1]):.3f}m"
+            parts.append(f"UAV{i + 1} {mode} {armed}{err}")
+        if self._last_step is not None:
+            th = np.degrees(self._last_step.state.theta)
+            parts.append(f"th=({th[0]:+.1f},{th[1]:+.1f},{th[2]:+.1f})deg")
+            if self.rows:
+                parts.append(f"V={self.rows[-1][-1]:.2f}")
+        self.out.write(" | ".join(parts) + "\n")
+        self.out.flush()
+
+    # --- phases --------------------------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        self.phase = "connect"
+        m = self.cfg.mission
+        for v in self.vehicles:
+
+            def seen(v: Vehicle = v) -> bool:
+                return v.cache.heartbeat is not None
+
+            try:
+                self.fleet.wait_until(seen, m.connect_timeout_s, v.name)
+            except WaitTimeoutError:
+                raise MissionAbortError(
+                    MissionStatus.CONNECT_FAILED, f"{v.name}: no HEARTBEAT within {m.connect_timeout_s:g} s"
+                ) from None
+
+    def preflight(self) -> None:
+        self.phase = "preflight"
+        m = self.cfg.mission
+        problems = []
+        for v in self.vehicles:
+            hb = v.cache.heartbeat
+            assert hb is not None
+            if hb.value.autopilot != mavlink2.MAV_AUTOPILOT_PX4:
+                problems.append(f"{v.name}: autopilot {hb.value.autopilot} is not PX4")
+            if hb.value.armed:
+                problems.append(f"{v.name}: already armed (land it first: mavlift land)")
+            # Position at the loop rate: the loop steps on every new pair of positions.
+            v.request_interval(mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, m.rate_hz)
+        if problems:
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, "; ".join(problems))
+        try:
+            self.fleet.wait_until(lambda: all(v.cache.local_position is not None for v in self.vehicles), 3.0,
+                                  "local position")  # fmt: skip
+        except WaitTimeoutError:
+            missing = [v.name for v in self.vehicles if v.cache.local_position is None]
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, f"no LOCAL_POSITION_NED from {missing}") from None
+        if m.swing == "required":
+            try:
+                self.fleet.wait_until(lambda: self._swing_entry() is not None, 3.0, "swing estimate")
+            except WaitTimeoutError:
+                raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED,
+                                        "no swing estimate (DEBUG_FLOAT_ARRAY 'SWING'); "
+                                        "set mission.swing = 'disabled' to fly without one") from None  # fmt: skip
+
+    def arm_and_offboard(self) -> None:
+        m = self.cfg.mission
+        self.phase = "stream"
+        self._streaming = True  # PX4 wants the stream live before OFFBOARD (px4-facts §2.1)
+        for v in self.vehicles:
+            try:
+                self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm")
+            except CommandError as exc:
+                raise MissionAbortError(MissionStatus.ARM_REJECTED, str(exc)) from None
+        t_stream = self.fleet.clock.now()
+        self.fleet.wait_until(lambda: self.fleet.clock.now() - t_stream >= m.stream_before_offboard_s,
+                              m.stream_before_offboard_s + 1.0, "setpoint stream")  # fmt: skip
+        off = px4.Px4Mode.OFFBOARD
+        for v in self.vehicles:
+            try:
+                self.fleet.command(v, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, off.main, off.sub),
+                                   label="set mode OFFBOARD")  # fmt: skip
+            except CommandError as exc:
+                raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, str(exc)) from None
+        self.phase = "fly"
+        self._offboard_t = self.vehicle_now()
+
+    def fly(self) -> None:
+        self.fleet.wait_until(lambda: self.settled, self.cfg.mission.timeout_s * 10 + 60, "settling")
+
+    def land_all(self, *, timeout_s: float | None = None) -> list[str]:
+        """NAV_LAND to every reachable vehicle (leaving OFFBOARD), then wait for touchdown and disarm."""
+        problems = self._leave_offboard(px4.Px4Mode.AUTO_LAND)
+        limit = self.cfg.mission.land_timeout_s if timeout_s is None else timeout_s
+        self.phase = "land"
+
+        def down() -> bool:
+            if self._interrupts >= 2:
+                return True
+            return all(v.cache.heartbeat is not None and not v.cache.heartbeat.value.armed for v in self.vehicles
+                       if v.name not in problems)  # fmt: skip
+
+        try:
+            self.fleet.wait_until(down, limit, "landing")
+        except WaitTimeoutError:
+            problems.append(f"not landed and disarmed within {limit:g} s")
+        if self._interrupts >= 2:
+            self.kill_all()
+        return problems
+
+    def _leave_offboard(self, mode: px4.Px4Mode) -> list[str]:
+        """Switch every vehicle to ``mode`` while still streaming; stop the stream once all have answered."""
+        failed = []
+        for v in self.vehicles:
+            try:
+                if mode is px4.Px4Mode.AUTO_LAND:
+                    self.fleet.command(v, px4.Cmd.NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan),
+                                       label="land")  # fmt: skip
+                else:
+                    self.fleet.command(v, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub),
+                                       label=f"set mode {mode.label}")  # fmt: skip
+            except (CommandError, MissionAbortError) as exc:
+                failed.append(v.name)
+                self.out.write(f"mavlift: warning: {exc}\n")
+        self._streaming = False
+        return failed
+
+    def kill_all(self) -> None:
+        self.out.write("mavlift: second interrupt: KILL, forced disarm of every vehicle\n")
+        for v in self.vehicles:
+            for _ in range(3):
+                v.send_command(px4.Cmd.COMPONENT_ARM_DISARM, (0.0, float(px4.FORCE_ARM_DISARM_MAGIC)))
+
+    # --- the whole run -------------------------------------------------------------------------------------
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        self._interrupts += 1
+        if self._interrupts == 1:
+            self.out.write("\nmavlift: interrupted: landing both vehicles (Ctrl-C again to KILL the motors)\n")
+        else:
+            self.out.write("\nmavlift: second interrupt: motors will be killed\n")
+
+    def run(self) -> MissionResult:
+        status, reason = MissionStatus.COMPLETE, "settled at the targets and landed"
+        old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            for s in old:
+                signal.signal(s, self._on_signal)
+        except ValueError:  # not the main thread: no signal handling
+            old = {}
+        self.fleet.on_tick = self.tick
+        wall0 = time.monotonic()
+        if self.run_folder is not None:
+            self.run_folder.start_csv([*CSV_COLUMNS, *EXTRA_COLUMNS])
+        try:
+            self.connect()
+            self.preflight()
+            if self.dry_run:
+                self.print_dry_run()
+                status, reason = MissionStatus.DRY_RUN, "connected and computed setpoints; nothing armed or sent"
+            else:
+                self.arm_and_offboard()
+                self.fly()
+                problems = self.land_all()
+                if problems:
+                    status, reason = MissionStatus.TIMEOUT, "; ".join(problems)
+        except MissionAbortError as abort:
+            status, reason = abort.status, abort.reason
+            self.failsafe_at = self.vehicle_now()
+            self.out.write(f"mavlift: {status.name}: {reason}\n")
+            if status not in (MissionStatus.CONNECT_FAILED, MissionStatus.PREFLIGHT_FAILED):
+                self.abort_actions(status)
+        finally:
+            self.fleet.on_tick = None
+            for s, h in old.items():
+                signal.signal(s, h)
+        summary = self.summary(status, reason, time.monotonic() - wall0)
+        if self.run_folder is not None:
+            self.run_folder.write_summary(summary)
+            self.run_folder.close()
+        return MissionResult(status, reason, summary)
+
+    def abort_actions(self, status: MissionStatus) -> None:
+        """After an abort: land on user abort and timeout, else the configured failsafe mode."""
+        self.fleet.on_tick = self._tick_abort
+        if status in (MissionStatus.USER_ABORT, MissionStatus.TIMEOUT) or self.cfg.mission.on_failsafe == "land":
+            problems = self.land_all()
+        else:
+            problems = self._leave_offboard(px4.Px4Mode.AUTO_LOITER)
+        for p in problems:
+            self.out.write(f"mavlift: warning: {p}\n")
+
+    def _tick_abort(self) -> None:
+        """While aborting: keep the stream alive until each vehicle is out of OFFBOARD; no safety raises."""
+        if self._streaming and self._last_step is not None:
+            now = self.fleet.clock.now()
+            if now - self._last_send > 1.0 / self.cfg.mission.rate_hz:
+                self.send(self._last_step)
+        now = self.fleet.clock.now()
+        if now >= self._next_status:
+            self.print_status()
+            self._next_status = now + self.status_period_s
+
+    def print_dry_run(self, n: int = 5) -> None:
+        """Compute setpoints from live telemetry and print them; nothing is armed and nothing is sent."""
+        printed = 0
+        self.phase = "dry-run"
+
+        def collect() -> bool:
+            nonlocal printed
+            if self._last_step is not None and self.steps > printed:
+                sp1, sp2 = self._last_step.setpoints
+                self.out.write(
+                    f"setpoint {printed + 1}: UAV1 q={np.round(sp1.q, 4).tolist()} thrust={sp1.thrust_norm:.3f} | "
+                    f"UAV2 q={np.round(sp2.q, 4).tolist()} thrust={sp2.thrust_norm:.3f}\n"
+                )
+                printed = self.steps
+            return printed >= n
+
+        self.fleet.wait_until(collect, 5.0, "telemetry for the dry run")
+
+    def summary(self, status: MissionStatus, reason: str, wall_s: float) -> dict[str, Any]:
+        from mavlift.runlog.run import software_versions
+
+        s = self.cfg.scenario
+        out: dict[str, Any] = {
+            "exit_status": status.name,
+            "reason": reason,
+            "config": _resolved(self.cfg),
+            "software": software_versions(),
+            "steps": self.steps,
+            "resent_setpoints": self.resends,
+            "clipped_steps": self.clip_steps,
+            "wall_time_s": wall_s,
+            "failsafe_at_s": None if self.failsafe_at is None or self._t0_vehicle is None
+            else self.failsafe_at - self._t0_vehicle,
+            "links": {v.name: vars(v.link.stats) | {"foreign": v.foreign, "rejected": v.cache.rejected}
+                      for v in self.vehicles},
+        }  # fmt: skip
+        if self.rows:
+            arr = np.array(self.rows)
+            t, q = arr[:, 0], arr[:, 1:8]
+            m = compute_metrics(
+                t, q, s.target_state(), s.start.q[:4], f=arr[:, 20:22], phi=arr[:, 22:24], a=arr[:, 25:27],
+                clip=arr[:, 24].astype(int), V=arr[:, 27], exit_status=status.name,
+            )  # fmt: skip
+            out["metrics"] = m.as_dict()
+            out["final_error_m"] = list(m.final_error_m)
+            out["peak_theta_deg"] = list(m.peak_theta_deg)
+        else:
+            out["metrics"] = None
+            out["final_error_m"] = None
+            out["peak_theta_deg"] = None
+        return out
+
+
+def _resolved(cfg: MissionConfig) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    s = cfg.scenario
+    return {
+        "scenario": s.name,
+        "params": asdict(s.params),
+        "nominal": asdict(s.controller_params),
+        "start_q": s.start.q.tolist(),
+        "target": asdict(s.target),
+        "law": cfg.mission.law,
+        "gains": {
+            "energy": asdict(s.gains.energy),
+            "pd": asdict(s.gains.pd),
+            "lqr_weights": asdict(s.gains.lqr_weights),
+        },
+        "limits": asdict(s.limits),
+        "mission": asdict(cfg.mission),
+        "vehicles": [
+            {
+                "url": v.url.url,
+                "sysid": v.sysid,
+                "mapping": asdict(v.mapping),
+                "max_thrust_n": v.thrust_map.max_thrust_n,
+            }
+            for v in cfg.vehicles
+        ],
+    }
