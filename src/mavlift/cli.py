@@ -19,9 +19,12 @@ from typing import NoReturn
 import numpy as np
 
 from mavlift import __version__
+from mavlift.cli_fly import FlyUsageError
 from mavlift.config import ConfigError, load_scenario
 from mavlift.control.laws import LAW_NAMES
 from mavlift.control.remarks import remark2
+from mavlift.link.transport import LinkError
+from mavlift.link.urls import LinkUrlError
 from mavlift.sim.result import Result
 from mavlift.sim.scenario import Scenario
 
@@ -196,6 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)  # fmt: skip
     e.add_argument("rest", nargs=argparse.REMAINDER)
     e.set_defaults(fn=cmd_emulate)
+
+    from mavlift.cli_fly import add_fly_commands
+
+    add_fly_commands(sub, _Parser)
     return p
 
 
@@ -204,7 +211,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.fn(args))
-    except (ConfigError, UsageError) as exc:
+    except (ConfigError, UsageError, FlyUsageError, LinkUrlError) as exc:
+        return _fail(str(exc))
+    except LinkError as exc:
         return _fail(str(exc))
     except ValueError as exc:
         return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)

@@ -35,7 +35,7 @@ from mavlift.offboard.settings import MissionConfig
 from mavlift.offboard.step import ZERO_SWING, StepOutput, SwingSnapshot, VehicleSnapshot, control_step
 from mavlift.offboard.vehicle import Vehicle
 from mavlift.runlog.run import RunFolder
-from mavlift.sim.metrics import compute_metrics
+from mavlift.sim.metrics import Metrics, compute_metrics
 from mavlift.sim.result import CSV_COLUMNS
 
 
@@ -86,6 +86,7 @@ class MissionResult:
     status: MissionStatus
     reason: str
     summary: dict[str, Any] = field(default_factory=dict)
+    metrics: Metrics | None = None
 
 
 class Mission:
@@ -116,6 +117,7 @@ class Mission:
         self.clip_steps = 0
         self.min_margin = [math.inf, math.inf]
         self.failsafe_at: float | None = None
+        self.metrics: Metrics | None = None
 
     @property
     def vehicles(self) -> list[Vehicle]:
@@ -475,7 +477,7 @@ class Mission:
         if self.run_folder is not None:
             self.run_folder.write_summary(summary)
             self.run_folder.close()
-        return MissionResult(status, reason, summary)
+        return MissionResult(status, reason, summary, self.metrics)
 
     def abort_actions(self, status: MissionStatus) -> None:
         """After an abort: land on user abort and timeout, else the configured failsafe mode."""
@@ -541,6 +543,7 @@ class Mission:
                 t, q, s.target_state(), s.start.q[:4], f=arr[:, 20:22], phi=arr[:, 22:24], a=arr[:, 25:27],
                 clip=arr[:, 24].astype(int), V=arr[:, 27], exit_status=status.name,
             )  # fmt: skip
+            self.metrics = m
             out["metrics"] = m.as_dict()
             out["final_error_m"] = list(m.final_error_m)
             out["peak_theta_deg"] = list(m.peak_theta_deg)

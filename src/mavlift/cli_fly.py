@@ -1,0 +1,243 @@
+"""The flying half of ``mavlift``: ``mission run`` and the per-vehicle commands (status, arm, disarm, kill,
+takeoff, land, hold). Bad input (config, URL, sysid) is one line and exit code 2, before anything is armed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from mavlift import px4
+from mavlift.config import load_mission
+from mavlift.control.laws import LAW_NAMES
+from mavlift.link.clock import MonotonicClock
+from mavlift.link.transport import MavlinkLink
+from mavlift.link.urls import parse_url
+from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
+from mavlift.offboard.settings import default_url
+from mavlift.offboard.vehicle import Vehicle
+
+EPILOG_MISSION = """examples:
+  mavlift mission run configs/paper_group1.toml --emulator
+  mavlift mission run configs/px4_sitl.toml --dry-run
+  mavlift mission run configs/paper_group1.toml --url udpin://0.0.0.0:14540 --url udpin://0.0.0.0:14541
+exit status: 0 success, 1 the mission failed safely (failsafe, abort), 2 bad input (nothing armed)"""
+EPILOG_VEHICLE = """examples:
+  mavlift status --watch
+  mavlift arm --vehicle 1
+  mavlift land --all
+  mavlift kill --vehicle 2 --yes
+  mavlift hold --config configs/px4_sitl.toml
+vehicles default to PX4 SITL's API ports: udpin://0.0.0.0:14540 (sysid 1) and :14541 (sysid 2)"""
+
+
+class FlyUsageError(Exception):
+    """Bad input: one line, exit 2."""
+
+
+def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> None:
+    fmt = argparse.RawDescriptionHelpFormatter
+    m = sub.add_parser("mission", help="fly a mission on two vehicles (or the bundled emulator)")
+    msub = m.add_subparsers(dest="mission_command", required=True, parser_class=parser_class)
+    r = msub.add_parser("run", help="connect, arm, fly the law to the targets, settle, land", epilog=EPILOG_MISSION,
+                        formatter_class=fmt)  # fmt: skip
+    r.add_argument("config", help="scenario TOML with optional [[vehicle]] and [mission] tables")
+    r.add_argument("--emulator", action="store_true", help="start the bundled emulator (lockstep) and fly it")
+    r.add_argument("--url", action="append", metavar="URL", help="vehicle URL (give twice: UAV 1, then UAV 2)")
+    r.add_argument("--law", choices=LAW_NAMES, help="override mission.law")
+    r.add_argument("--out", help="run folder (default: runs/<time>-<config>)")
+    r.add_argument("--dry-run", action="store_true", help="connect and print the setpoints it would send; arm nothing")
+    r.set_defaults(fn=cmd_mission_run)
+
+    for name, hlp in (
+        ("status", "mode, armed, position, battery and link of each vehicle"),
+        ("arm", "arm"),
+        ("disarm", "disarm (refused by the autopilot while flying)"),
+        ("kill", "forced disarm: motors stop at once, even in the air (needs --yes)"),
+        ("takeoff", "arm if needed, then take off to MIS_TAKEOFF_ALT"),
+        ("land", "land where it is"),
+        ("hold", "switch to Hold (AUTO.LOITER)"),
+    ):
+        p = sub.add_parser(name, help=hlp, epilog=EPILOG_VEHICLE, formatter_class=fmt)
+        who = p.add_mutually_exclusive_group()
+        who.add_argument("--vehicle", type=int, choices=(1, 2), help="only this vehicle (1 or 2)")
+        who.add_argument("--all", action="store_true", help="every vehicle (the default)")
+        p.add_argument("--config", help="take URLs and sysids from this config's [[vehicle]] tables")
+        p.add_argument("--url", action="append", metavar="URL", help="vehicle URL (repeat for vehicle 2)")
+        p.add_argument("--sysid", action="append", type=int, metavar="N", help="expected sysid (repeat)")
+        p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a heartbeat (default 5)")
+        if name == "status":
+            p.add_argument("--watch", action="store_true", help="refresh every second until Ctrl-C")
+        if name == "kill":
+            p.add_argument("--yes", action="store_true", help="confirm: the vehicle will fall")
+        p.set_defaults(fn=cmd_vehicle, action=name)
+
+
+# --- mission run ---------------------------------------------------------------------------------------------
+
+
+def cmd_mission_run(args: argparse.Namespace) -> int:
+    from mavlift.emulator_process import EmulatorError, open_link_pair, start_emulator
+    from mavlift.offboard.mission import Mission
+    from mavlift.runlog.run import RunFolder, default_run_dir
+    from mavlift.sim.metrics import metrics_table
+
+    urls = list(args.url or [])
+    if args.emulator and urls:
+        raise FlyUsageError("--emulator and --url exclude each other")
+    if len(urls) not in (0, 2):
+        raise FlyUsageError(f"--url must be given twice (UAV 1, UAV 2), got {len(urls)}")
+    cfg = load_mission(args.config, urls=(urls[0], urls[1]) if urls else (None, None))
+    if args.law:
+        cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, law=args.law))
+    for w in cfg.rate_warnings():
+        sys.stderr.write(f"mavlift: warning: {w}\n")
+    run = None
+    if not args.dry_run:
+        out = Path(args.out) if args.out else default_run_dir(cfg.scenario.name)
+        run = RunFolder(out, config_file=Path(args.config))
+    tlog = run.tlog if run is not None else None
+    emu = None
+    try:
+        if args.emulator:
+            l1, l2 = open_link_pair(tlog=tlog)
+            emu = start_emulator(Path(args.config), l1.endpoint.port, lockstep=True,
+                                 log_dir=run.path if run is not None else None)  # fmt: skip
+            links = [l1, l2]
+            sysids = [1, 2]
+        else:
+            links = [MavlinkLink(v.url, tlog=tlog) for v in cfg.vehicles]
+            sysids = [v.sysid for v in cfg.vehicles]
+        fleet = Fleet([Vehicle(i, sysids[i], links[i]) for i in (0, 1)], MonotonicClock())
+        mission = Mission(cfg, fleet, run, out=sys.stderr, dry_run=args.dry_run)
+        result = mission.run()
+    except EmulatorError as exc:
+        sys.stderr.write(f"mavlift: error: {exc}\n")
+        if run is not None:
+            run.close()
+        return 1
+    finally:
+        if emu is not None:
+            emu.stop()
+    if result.metrics is not None:
+        print(metrics_table({cfg.mission.law: result.metrics}, title=cfg.scenario.name))
+    print(f"exit status: {result.status.name} ({result.reason})")
+    if run is not None:
+        print(f"results in {run.path}")
+    return result.status.exit_code
+
+
+# --- per-vehicle commands ------------------------------------------------------------------------------------
+
+
+def _targets(args: argparse.Namespace) -> list[tuple[str, int]]:
+    if args.config:
+        cfg = load_mission(args.config)
+        pairs = [(v.url.url, v.sysid) for v in cfg.vehicles]
+    else:
+        urls = args.url or [default_url(0).url, default_url(1).url]
+        sysids = args.sysid or list(range(1, len(urls) + 1))
+        if len(sysids) != len(urls):
+            raise FlyUsageError(f"{len(urls)} --url but {len(sysids)} --sysid")
+        for u in urls:
+            parse_url(u)
+        pairs = list(zip(urls, sysids, strict=True))
+    if args.vehicle:
+        if args.vehicle > len(pairs):
+            raise FlyUsageError(f"--vehicle {args.vehicle}: only {len(pairs)} vehicle(s) configured")
+        pairs = [pairs[args.vehicle - 1]]
+    return pairs
+
+
+def cmd_vehicle(args: argparse.Namespace) -> int:
+    if args.action == "kill" and not args.yes:
+        raise FlyUsageError("kill stops the motors at once, in the air too: add --yes to confirm")
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise FlyUsageError(f"--timeout must be a positive number of seconds, got {args.timeout}")
+    pairs = _targets(args)
+    links = [MavlinkLink(u) for u, _ in pairs]
+    vehicles = [Vehicle(i, sid, link) for i, (link, (_, sid)) in enumerate(zip(links, pairs, strict=True))]
+    fleet = Fleet(vehicles, MonotonicClock())
+    try:
+        for v in vehicles:
+
+            def seen(v: Vehicle = v) -> bool:
+                return v.cache.heartbeat is not None
+
+            try:
+                fleet.wait_until(seen, args.timeout, v.name)
+            except WaitTimeoutError:
+                sys.stderr.write(f"mavlift: error: {v.name}: no HEARTBEAT within {args.timeout:g} s\n")
+                return 2
+        if args.action == "status":
+            return _status(fleet, watch=args.watch)
+        failed = 0
+        for v in vehicles:
+            try:
+                _act(fleet, v, args.action)
+                print(f"{v.name}: {args.action}: accepted")
+            except (CommandError, WaitTimeoutError) as exc:
+                print(f"mavlift: error: {exc}", file=sys.stderr)
+                failed += 1
+        return 1 if failed else 0
+    finally:
+        for link in links:
+            link.close()
+
+
+def _act(fleet: Fleet, v: Vehicle, action: str) -> None:
+    if action == "arm":
+        fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm")
+    elif action == "disarm":
+        fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (0.0,), label="disarm")
+    elif action == "kill":
+        fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (0.0, float(px4.FORCE_ARM_DISARM_MAGIC)), label="kill")
+    elif action == "takeoff":
+        hb = v.cache.heartbeat
+        if hb is None or not hb.value.armed:
+            fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm")
+        nan = math.nan
+        fleet.command(v, px4.Cmd.NAV_TAKEOFF, (-1.0, 0.0, 0.0, nan, nan, nan, nan), label="takeoff")
+    elif action == "land":
+        nan = math.nan
+        fleet.command(v, px4.Cmd.NAV_LAND, (0.0, 0.0, 0.0, nan, nan, nan, nan), label="land")
+    elif action == "hold":
+        mode = px4.Px4Mode.AUTO_LOITER
+        fleet.command(v, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub),
+                      label="hold")  # fmt: skip
+    else:  # pragma: no cover - argparse limits the choices
+        raise FlyUsageError(f"unknown action {action}")
+
+
+def _status(fleet: Fleet, *, watch: bool) -> int:
+    last = {v.sysid: (v.link.stats.rx_packets, fleet.clock.now()) for v in fleet.vehicles}
+    try:
+        while True:
+            t_end = fleet.clock.now() + 1.0
+            while fleet.clock.now() < t_end:
+                fleet.pump()
+                fleet.idle()
+            for v in fleet.vehicles:
+                c = v.cache
+                hb = c.heartbeat.value if c.heartbeat else None
+                lp = c.local_position.value if c.local_position else None
+                pos = "no position" if lp is None else "NED " + " ".join(f"{x:+.2f}" for x in lp.position_ned_m) + " m"
+                batt = f"battery {c.battery_remaining_pct.value}%" if c.battery_remaining_pct else "battery ?"
+                n0, t0 = last[v.sysid]
+                now = fleet.clock.now()
+                rate = (v.link.stats.rx_packets - n0) / max(now - t0, 1e-9)
+                last[v.sysid] = (v.link.stats.rx_packets, now)
+                mode = hb.mode_label if hb else "?"
+                armed = "ARMED" if hb and hb.armed else "disarmed"
+                print(f"{v.name}: {mode} {armed} | {pos} | {batt} | link {rate:.0f} msg/s, {v.link.stats.rx_bad} bad")
+            sys.stdout.flush()
+            if not watch:
+                return 0
+            time.sleep(0.0)
+    except KeyboardInterrupt:
+        return 0
