@@ -90,9 +90,7 @@ def random_params(rng: np.random.Generator, eps: float = 1e-2) -> PlantParams:
 
 def random_state(rng: np.random.Generator, shape: tuple[int, ...] = ()) -> tuple[FloatArray, FloatArray]:
     """Random (q, q_dot) of shape (*shape, 7): positions within 20 m, angles within (-1.4, 1.4) rad."""
-    q = np.concatenate(
-        [rng.uniform(-20, 20, (*shape, 4)), rng.uniform(-1.4, 1.4, (*shape, 3))], axis=-1
-    )
+    q = np.concatenate([rng.uniform(-20, 20, (*shape, 4)), rng.uniform(-1.4, 1.4, (*shape, 3))], axis=-1)
     q_dot = rng.uniform(-3, 3, (*shape, 7))
     return q, q_dot
 

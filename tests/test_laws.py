@@ -45,8 +45,9 @@ from mavlift.model.params import FloatArray, PlantParams, State
 from mavlift.sim import simulate
 from mavlift.sim.scenario import Scenario
 
-HYP = settings(max_examples=150, deadline=None, database=None,
-               suppress_health_check=[HealthCheck.function_scoped_fixture])
+HYP = settings(
+    max_examples=150, deadline=None, database=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 
 # --------------------------------------------------------------------------------------------------------
 # 7. LQR design against the paper's printed gains
@@ -85,8 +86,11 @@ def _cart_pendulum_lqr(m_uav: float, m_bob: float, length: float, g: float) -> F
     T = m_uav / 2 * (yd**2 + zd**2) + m_bob / 2 * (bdot[0] ** 2 + bdot[1] ** 2)
     V = g * (m_uav * z + m_bob * bz)
     M = sp.hessian(T, qd)
-    rhs = sp.Matrix([uy, uz + (m_uav + m_bob) * g, 0]) - sp.Matrix([sp.diff(V, v) for v in q]) - (
-        sp.Matrix([sp.diff(T, v) for v in qd]).jacobian(q) * qd - sp.Matrix([sp.diff(T, v) for v in q]))
+    rhs = (
+        sp.Matrix([uy, uz + (m_uav + m_bob) * g, 0])
+        - sp.Matrix([sp.diff(V, v) for v in q])
+        - (sp.Matrix([sp.diff(T, v) for v in qd]).jacobian(q) * qd - sp.Matrix([sp.diff(T, v) for v in q]))
+    )
     acc = M.LUsolve(rhs)
     x = [y, yd, z, zd, th, thd]  # the paper's state order
     f = [yd, acc[0], zd, acc[1], thd, acc[2]]
@@ -144,7 +148,8 @@ def test_storage_check_has_teeth(group: int, group1: Scenario, group2: Scenario)
 def _states(n_angles_max: float = 1.5) -> st.SearchStrategy[FloatArray]:
     """x = [q, q_dot] with positions within 50 m, speeds within 20, angles within +-1.5 rad."""
     return arrays(np.float64, 14, elements=st.floats(-1.0, 1.0)).map(
-        lambda u: u * np.array([50.0] * 4 + [n_angles_max] * 3 + [20.0] * 7))
+        lambda u: u * np.array([50.0] * 4 + [n_angles_max] * 3 + [20.0] * 7)
+    )
 
 
 @HYP
@@ -204,8 +209,12 @@ LIMITS = ActuatorLimits(f_max_n=(300.0, 250.0), tilt_max_rad=math.radians(40.0),
 
 
 @HYP
-@given(f1=st.floats(5.001, 299.99), f2=st.floats(5.001, 249.99), phi1=st.floats(-0.698, 0.698),
-       phi2=st.floats(-0.698, 0.698))  # fmt: skip  (strictly inside LIMITS: 5..300/250 N, 40 deg)
+@given(
+    f1=st.floats(5.001, 299.99),
+    f2=st.floats(5.001, 249.99),
+    phi1=st.floats(-0.698, 0.698),
+    phi2=st.floats(-0.698, 0.698),
+)  # strictly inside LIMITS: 5..300/250 N, 40 deg
 def test_remark1_round_trip_from_thrust_and_attitude(f1: float, f2: float, phi1: float, phi2: float,
                                                      params1: PlantParams) -> None:  # fmt: skip
     p = params1
@@ -243,8 +252,12 @@ def test_remark1_limits_and_flags(u: FloatArray, params1: PlantParams) -> None:
     assert ta.a2_n == pytest.approx(a2, rel=1e-12, abs=1e-9)
     if not ta.clipped:  # unclipped: the commanded force is reproduced exactly
         h1, h2 = hover_thrust(p.m1, p.m3, p.g), hover_thrust(p.m2, p.m3, p.g)
-        back = [-ta.f1_n * math.sin(ta.phi1_rad), ta.f1_n * math.cos(ta.phi1_rad) - h1,
-                ta.f2_n * math.sin(ta.phi2_rad), ta.f2_n * math.cos(ta.phi2_rad) - h2]
+        back = [
+            -ta.f1_n * math.sin(ta.phi1_rad),
+            ta.f1_n * math.cos(ta.phi1_rad) - h1,
+            ta.f2_n * math.sin(ta.phi2_rad),
+            ta.f2_n * math.cos(ta.phi2_rad) - h2,
+        ]
         np.testing.assert_allclose(back, u, atol=1e-9)
 
 
@@ -258,6 +271,14 @@ def test_remark1_mirrored_attitude_sign(params1: PlantParams) -> None:
     ta0 = remark1(ForceCommand(0.0, 0.0, 0.0, 0.0), params1, LIMITS)
     assert ta0.f1_n == pytest.approx(hover_thrust(10.0, 5.0, 9.8)) and ta0.phi1_rad == 0.0
     assert ta0.f2_n == pytest.approx(hover_thrust(10.0, 5.0, 9.8)) and ta0.phi2_rad == 0.0
+    # Thrust below f_min is raised to f_min and reported (UAV 1 only; UAV 2 hovers).
+    low = remark1(ForceCommand(1.0, 2.0 - hover_thrust(10.0, 5.0, 9.8), 0.0, 0.0), params1, LIMITS)
+    assert low.clipped_f1 and not low.clipped_f2 and not low.clipped_tilt1
+    assert low.f1_n == LIMITS.f_min_n
+    assert low.phi1_rad == pytest.approx(math.atan2(-1.0, 2.0))
+    # Thrust above f_max is cut to f_max and reported (UAV 2 only).
+    high = remark1(ForceCommand(0.0, 0.0, 0.0, 400.0), params1, LIMITS)
+    assert high.clipped_f2 and not high.clipped_f1 and high.f2_n == LIMITS.f_max_n[1]
     # Tilt clipping keeps the thrust magnitude.
     big = remark1(ForceCommand(-200.0, 0.0, 0.0, 0.0), params1, LIMITS)
     assert big.clipped_tilt1 and not big.clipped_f1 and not big.clipped_tilt2

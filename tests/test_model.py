@@ -378,7 +378,7 @@ def test_functions_accept_leading_batch_axes(params1: PlantParams) -> None:
 def _free_flight(p: PlantParams, x0: FloatArray, duration: float, dt: float) -> tuple[FloatArray, FloatArray]:
     """run_kernel with a zero linear law and unreachable thrust limits, so Remark 1 gives U = 0 exactly."""
     n = round(duration / dt)
-    out_every = round(0.1 / dt)
+    out_every = round(0.2 / dt)
     n_out = n // out_every + 1
     out_t, out_x, out_cmd = np.zeros(n_out), np.zeros((n_out, N_X)), np.zeros((n_out, N_CMD))
     ctrl = np.array([p.m1, p.m2, p.m3, p.g])
@@ -394,10 +394,18 @@ def _free_flight(p: PlantParams, x0: FloatArray, duration: float, dt: float) -> 
     return out_t, out_x
 
 
-def test_energy_conserved_without_input(params1: PlantParams) -> None:
-    p = params1  # eps = 1e-2, the default
+@pytest.mark.parametrize("which", ["config default", "2 ms", "unequal UAVs"])
+def test_energy_conserved_without_input(which: str, params1: PlantParams, group1: Scenario) -> None:
+    """U = 0: total_energy is conserved by the integrator at the shipped step (the config's dt_s, now 4 ms)
+    and at the 2 ms of the original brief; eps = 1e-2, the default. The unequal-UAV plant also checks that
+    Remark 1 and the thrust map use each UAV's own mass (else U != 0 and energy would drift)."""
+    p = params1
+    assert p.eps == group1.params.eps == 1e-2
+    dt = group1.dt_s if which == "config default" else 2e-3
+    if which == "unequal UAVs":
+        p = dataclasses.replace(params1, m1=8.0, m2=13.0, l2=6.5)
     x0 = np.array([0.3, 8.0, 2.1, 8.2, 0.25, -0.2, 0.3, 0.5, -0.3, 0.2, 0.4, 0.3, -0.2, 0.25])
-    _, x = _free_flight(p, x0, duration=100.0, dt=2e-3)
+    _, x = _free_flight(p, x0, duration=100.0, dt=dt)
     E = total_energy(x[:, :7], x[:, 7:], p)
     assert E[0] > 10.0  # a non-trivial state: kinetic plus swing energy of tens of joules
     assert np.abs(E - E[0]).max() / E[0] < 1e-6
@@ -477,7 +485,7 @@ def run_reduced(red: Reduced, s: Scenario, t_eval: FloatArray, kick_at: float | 
 
 
 def _with_eps(s: Scenario, eps: float, dt: float) -> Scenario:
-    return s.with_(params=dataclasses.replace(s.params, eps=eps), dt_s=dt)
+    return s.with_(params=dataclasses.replace(s.params, eps=eps), dt_s=dt, output_dt_s=0.01)
 
 
 EPS_DT = ((1e-2, 2e-3), (1e-3, 1e-3), (1e-4, 5e-4))
