@@ -18,11 +18,11 @@ import numpy as np
 
 from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
 from mavlift.control.laws import LAW_NAMES, Target
-from mavlift.control.remarks import ActuatorLimits, remark2
+from mavlift.control.remarks import ActuatorLimits, min_loop_rate_hz, remark2
 from mavlift.frames import PlaneMapping, ThrustMap
 from mavlift.link.urls import LinkUrlError, parse_url
 from mavlift.model.params import PlantParams, State
-from mavlift.offboard.settings import MIN_RATE_HZ_PAPER_GAINS, MissionConfig, MissionSettings, VehicleLink, default_url
+from mavlift.offboard.settings import MissionConfig, MissionSettings, VehicleLink, default_url
 from mavlift.sim.disturbance import Disturbance
 from mavlift.sim.scenario import GainSet, Scenario
 
@@ -328,10 +328,12 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
         if not (ylo <= y <= yhi and zlo <= z <= zhi):
             raise ConfigError(f"{src}: target: UAV {label} target ({y:g}, {z:g}) is outside the geofence "
                               f"y {list(settings.geofence_y_m)}, z {list(settings.geofence_z_m)}")  # fmt: skip
-    if settings.rate_hz <= MIN_RATE_HZ_PAPER_GAINS and settings.law == "energy" and not settings.allow_low_rate:
-        raise ConfigError(
-            f"{src}: mission.rate_hz: {settings.rate_hz:g} Hz is too slow for the energy law's coordination term "
-            f"(needs > {MIN_RATE_HZ_PAPER_GAINS:g} Hz, docs/model.md); "
-            "set mission.allow_low_rate = true to fly it anyway"
-        )
+    if settings.law in ("energy", "energy-basic"):
+        need = min_loop_rate_hz(scenario.gains.energy, scenario.controller_params, basic=settings.law == "energy-basic")
+        if settings.rate_hz <= need and not settings.allow_low_rate:
+            raise ConfigError(
+                f"{src}: mission.rate_hz: {settings.rate_hz:g} Hz is too slow for these gains: the {settings.law} "
+                f"law's fastest mode needs more than {need:.0f} Hz (docs/model.md); "
+                "set mission.allow_low_rate = true to fly it anyway"
+            )
     return cfg

@@ -125,3 +125,25 @@ def remark2(gains: EnergyGains, p: PlantParams, *, basic: bool = False) -> Remar
         sums_n=(s1, s2),
         bounds_n=((2 * p.m1 + p.m3) * p.g / math.pi, (2 * p.m2 + p.m3) * p.g / math.pi),
     )
+
+
+def fastest_mode_1_s(gains: EnergyGains, p: PlantParams, *, basic: bool = False) -> float:
+    """The largest closed-loop rate [1/s] the improved law puts on the UAVs, for choosing a loop rate.
+
+    Linearised about the target (atan' = 1), the coordination term (14) damps the UAVs' velocity difference
+    with k_z (k_z1^2 + k_z2^2) N s/m on top of k_d: a real mode at about (k_d + k_z (k_z1^2 + k_z2^2)) / m,
+    taking the lighter UAV and the stiffer of the horizontal and vertical axes. For the paper's gains this
+    is (12 + 10 * 200) / 10 = 201 1/s, the "eigenvalue near -200" of the notes. A zero-order-hold loop at
+    period T is stable for this mode only if T < 2 / rate (docs/model.md, "Integrator").
+    """
+    m = min(p.m1, p.m2)
+    kd = max(gains.k_d)
+    if basic:
+        return kd / m
+    coord = max(gains.k_y * (gains.k_y1**2 + gains.k_y2**2), gains.k_z * (gains.k_z1**2 + gains.k_z2**2))
+    return (kd + coord) / m
+
+
+def min_loop_rate_hz(gains: EnergyGains, p: PlantParams, *, basic: bool = False) -> float:
+    """The loop rate [Hz] below which the sampled law is unstable in its linearisation: rate / 2."""
+    return fastest_mode_1_s(gains, p, basic=basic) / 2.0

@@ -10,13 +10,10 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from mavlift.control.remarks import min_loop_rate_hz
 from mavlift.frames import PlaneMapping, ThrustMap
 from mavlift.link.urls import Endpoint, parse_url
 from mavlift.sim.scenario import Scenario
-
-#: Below this loop rate the paper's gains do not hold the coordination term's -200 1/s mode
-#: (docs/model.md, "Integrator"): the loop refuses to start unless the config says ``allow_low_rate``.
-MIN_RATE_HZ_PAPER_GAINS = 100.0
 
 
 @dataclass(frozen=True)
@@ -84,11 +81,14 @@ class MissionConfig:
     mission: MissionSettings
 
     def rate_warnings(self) -> list[str]:
-        if self.mission.law == "energy" and self.mission.rate_hz <= MIN_RATE_HZ_PAPER_GAINS:
-            return [
-                f"mission.rate_hz: {self.mission.rate_hz:g} Hz is at or below {MIN_RATE_HZ_PAPER_GAINS:g} Hz, where "
-                "the coordination term of the paper's gains turns into a limit cycle (docs/model.md)"
-            ]
+        """A loop with less than a 2x margin over the law's stability limit works, but poorly."""
+        m = self.mission
+        if m.law not in ("energy", "energy-basic"):
+            return []
+        s = self.scenario
+        need = min_loop_rate_hz(s.gains.energy, s.controller_params, basic=m.law == "energy-basic")
+        if m.rate_hz < 2 * need:
+            return [f"mission.rate_hz: {m.rate_hz:g} Hz is less than twice the {need:.0f} Hz this law needs at least"]
         return []
 
 
