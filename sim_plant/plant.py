@@ -231,7 +231,9 @@ def rhs_kernel(t: float, x: FloatArray, phi1: float, phi2: float, f1: float, f2:
     """x_dot = [q_dot, q_ddot] for actual attitudes phi_i [rad] and thrusts f_i [N] at time t [s].
 
     U = thrust_to_u (eq. (1)) + wind + active gust + active force rows of the scenario's disturbances
-    (the same test ``t0 <= t < t1`` as the offline integrator). Held vehicles do not accelerate.
+    (the same test ``t0 <= t < t1`` as the offline integrator). Held vehicles do not accelerate. ``t`` only
+    gates the windows; the RK4 step passes its start time to all four stages, as the offline integrator
+    does, so pulses on the step grid are integrated to RK4's order.
     """
     thrust_to_u_kernel(f1, f2, phi1, phi2, prm[0], prm[1], prm[2], prm[6], U)
     for i in range(4, 7):
@@ -341,13 +343,13 @@ def step_kernel(n: int, k0: int, dt: float, x: FloatArray, phi: FloatArray, held
         rhs_kernel(t, x, phi[0], phi[1], f1, f2, held, prm, dist, ext, U, qdd, k1)
         for i in range(14):
             xs[i] = x[i] + half * k1[i]
-        rhs_kernel(t + half, xs, p1h, p2h, f1, f2, held, prm, dist, ext, U, qdd, k2)
+        rhs_kernel(t, xs, p1h, p2h, f1, f2, held, prm, dist, ext, U, qdd, k2)
         for i in range(14):
             xs[i] = x[i] + half * k2[i]
-        rhs_kernel(t + half, xs, p1h, p2h, f1, f2, held, prm, dist, ext, U, qdd, k3)
+        rhs_kernel(t, xs, p1h, p2h, f1, f2, held, prm, dist, ext, U, qdd, k3)
         for i in range(14):
             xs[i] = x[i] + dt * k3[i]
-        rhs_kernel(t + dt, xs, p1e, p2e, f1, f2, held, prm, dist, ext, U, qdd, k4)
+        rhs_kernel(t, xs, p1e, p2e, f1, f2, held, prm, dist, ext, U, qdd, k4)
         for i in range(14):
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         phi[0] = p1e

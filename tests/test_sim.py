@@ -288,16 +288,11 @@ def test_force_window_is_respected(group1: Scenario) -> None:
     assert pushed.q_dot[i, 0] - plain.q_dot[i, 0] > 0.3
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: force windows are tested at each RK4 stage time, so a pulse's "
-    "edge steps deliver an extra/missing k4 or k1 stage: O(dt) error (see the report)",
-)
 def test_rk4_force_pulse_is_fourth_order(group1: Scenario) -> None:
-    """A force pulse on [2, 3) s whose edges sit on the step grid should be integrated as accurately as the
-    smooth parts (4th order). Today the step ending at 2.0 s sees the force in its last stage (t = 2.0) and
-    the step ending at 3.0 s does not: the pulse is effectively moved dt/6 earlier, ~1 mm of position error
-    at dt = 4 ms for a 30 N pulse, halving with dt (first order)."""
+    """A force pulse on [2, 3) s whose edges sit on the step grid is integrated as accurately as the smooth
+    parts (4th order). Regression: the windows used to be tested at each RK4 stage's time, so the step
+    ending at 2.0 s saw the force in its last stage and the step ending at 3.0 s did not: the pulse moved
+    dt/6 earlier, ~1 mm of position error at dt = 4 ms for a 30 N pulse, halving with dt (first order)."""
     s = group1.with_(duration_s=6.0, disturbances=(Disturbance("force", 2.0, 3.0, (30.0, -20.0, 10.0, 5.0)),))
     ref = simulate(s, "pd", method="DOP853", rtol=1e-11, atol=1e-11)
     err = [np.abs(simulate(s.with_(dt_s=dt), "pd").q - ref.q).max() for dt in (4e-3, 2e-3)]

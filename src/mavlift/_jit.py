@@ -1,22 +1,60 @@
-"""One place that decides whether the numerical kernels are compiled.
+"""One place that decides whether the numerical kernels are compiled, and where their cache lives.
 
 The kernels (plant right-hand side, laws, Remark 1, integrator) are written once as plain scalar Python
 that numba can compile. ``MAVLIFT_NO_JIT=1`` runs the very same source uncompiled, which is how the
 tests check that compilation changes nothing but speed.
+
+Numba's ``cache=True`` checks only the source file of the function it compiled, not the files of the
+kernels it calls: change ``model/dynamics.py`` and ``sim/integrate.py``'s cached closed loop would keep the
+old physics. So the cache directory is keyed on a hash of every source file of mavlift and sim_plant: any
+edit starts a fresh cache. ``NUMBA_CACHE_DIR``, if set, is the parent of those keyed directories.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import os
+import tempfile
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 JIT_ENABLED = os.environ.get("MAVLIFT_NO_JIT", "") not in ("1", "true", "yes")
 
+
+def source_stamp() -> str:
+    """A short hash of the kernels' source: mavlift's and sim_plant's .py files, names and contents."""
+    roots = [Path(__file__).resolve().parent]
+    spec = importlib.util.find_spec("sim_plant")
+    if spec is not None and spec.submodule_search_locations:
+        roots += [Path(p) for p in spec.submodule_search_locations]
+    h = hashlib.sha256()
+    for root in roots:
+        for f in sorted(root.rglob("*.py")):
+            h.update(f.relative_to(root.parent).as_posix().encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
+    path = Path(base) / "mavlift-numba" / source_stamp()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        path = Path(tempfile.gettempdir()) / "mavlift-numba" / source_stamp()
+        path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
 if JIT_ENABLED:
     import numba
+
+    # Read by numba when each cached dispatcher is created, i.e. at the decorators below: set it first.
+    numba.config.CACHE_DIR = str(cache_dir())
 
     def njit(fn: F) -> F:
         return numba.njit(cache=True, fastmath=False)(fn)  # type: ignore[return-value]

@@ -60,15 +60,21 @@ def command_kernel(
 
 
 @njit
-def rhs_kernel(t: float, x: FloatArray, u4: FloatArray, dist: FloatArray, prm: FloatArray,
+def rhs_kernel(t_win: float, x: FloatArray, u4: FloatArray, dist: FloatArray, prm: FloatArray,
                U: FloatArray, qdd: FloatArray, out: FloatArray) -> None:  # fmt: skip
-    """x_dot = [q_dot, q_ddot] with U = [u_t, 0, 0, 0] + active force disturbances."""
+    """x_dot = [q_dot, q_ddot] with U = [u_t, 0, 0, 0] + the force disturbances active at ``t_win``.
+
+    ``t_win`` only decides which disturbance windows are on. The RK4 loop passes the step's *start* time
+    for all four stages, so a pulse whose edges lie on the step grid is constant over each step and is
+    integrated to RK4's order. Checking each stage's own time instead delivers the pulse about dt/6
+    early, a first-order error.
+    """
     for i in range(4):
         U[i] = u4[i]
     for i in range(4, 7):
         U[i] = 0.0
     for r in range(dist.shape[0]):
-        if dist[r, 0] == KIND_FORCE and dist[r, 1] <= t < dist[r, 2]:
+        if dist[r, 0] == KIND_FORCE and dist[r, 1] <= t_win < dist[r, 2]:
             for i in range(7):
                 U[i] += dist[r, 3 + i]
     qddot_kernel(x, U, prm, qdd)
@@ -149,17 +155,17 @@ def run_kernel(
             xs[i] = x[i] + half * k1[i]
         if continuous:
             command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
-        rhs_kernel(t + half, xs, u4, dist, prm, U, qdd, k2)
+        rhs_kernel(t, xs, u4, dist, prm, U, qdd, k2)
         for i in range(14):
             xs[i] = x[i] + half * k2[i]
         if continuous:
             command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
-        rhs_kernel(t + half, xs, u4, dist, prm, U, qdd, k3)
+        rhs_kernel(t, xs, u4, dist, prm, U, qdd, k3)
         for i in range(14):
             xs[i] = x[i] + dt * k3[i]
         if continuous:
             command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
-        rhs_kernel(t + dt, xs, u4, dist, prm, U, qdd, k4)
+        rhs_kernel(t, xs, u4, dist, prm, U, qdd, k4)
         for i in range(14):
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return status, n_out

@@ -90,9 +90,11 @@ def _simulate_ivp(s: Scenario, law: Law, method: str, rtol: float, atol: float) 
     dist = pack_disturbances(s.disturbances, s.params)
     U, qdd, u4, rec, dx = np.zeros(7), np.zeros(7), np.zeros(4), np.zeros(N_CMD), np.zeros(N_X)
 
-    def f(t: float, x: FloatArray) -> FloatArray:
+    t_win = [0.0]  # the segment's midpoint: which disturbance windows are on is constant per segment
+
+    def f(_t: float, x: FloatArray) -> FloatArray:
         command_kernel(x, spec.law_id, spec.gains, tgt, prm, ctrl, lim, u4, rec)
-        rhs_kernel(t, x, u4, dist, prm, U, qdd, dx)
+        rhs_kernel(t_win[0], x, u4, dist, prm, U, qdd, dx)
         return dx.copy()
 
     t_eval = np.arange(_n_out(s)) * s.output_dt_s
@@ -101,6 +103,7 @@ def _simulate_ivp(s: Scenario, law: Law, method: str, rtol: float, atol: float) 
     x = s.start.x.copy()
     ts, xs = [], []
     for a, b in itertools.pairwise(bounds):
+        t_win[0] = 0.5 * (a + b)
         for row in dist:
             if row[0] == KIND_KICK and abs(row[1] - a) < 1e-12:
                 x[:7] += row[3:10]
