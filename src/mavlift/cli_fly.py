@@ -83,7 +83,7 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
 
 def cmd_mission_run(args: argparse.Namespace) -> int:
     from mavlift.emulator_process import EmulatorError, open_link_pair, start_emulator
-    from mavlift.offboard.mission import Mission
+    from mavlift.offboard.mission import Mission, MissionAbortError, MissionStatus
     from mavlift.runlog.run import RunFolder, default_run_dir
     from mavlift.sim.metrics import metrics_table
 
@@ -115,6 +115,15 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             sysids = [v.sysid for v in cfg.vehicles]
         fleet = Fleet([Vehicle(i, sysids[i], links[i]) for i in (0, 1)], MonotonicClock())
         mission = Mission(cfg, fleet, run, out=sys.stderr, dry_run=args.dry_run)
+        if emu is not None:
+            proc = emu
+
+            def emulator_alive() -> None:
+                if proc.proc.poll() is not None:
+                    code = proc.proc.returncode
+                    raise MissionAbortError(MissionStatus.LINK_LOST, f"the emulator exited ({code}): {proc.last_words()}")
+
+            fleet.watchdogs.append(emulator_alive)
         result = mission.run()
     except EmulatorError as exc:
         sys.stderr.write(f"mavlift: error: {exc}\n")

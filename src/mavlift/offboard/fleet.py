@@ -43,6 +43,8 @@ class Fleet:
         self.heartbeat_period_s = heartbeat_period_s
         self.idle_wait_s = idle_wait_s
         self.on_tick: Callable[[], None] | None = None
+        #: Called on every pass of every wait; may raise to end it (e.g. "the emulator process died").
+        self.watchdogs: list[Callable[[], None]] = []
         self._next_heartbeat = -math.inf
 
     def pump(self) -> int:
@@ -70,6 +72,8 @@ class Fleet:
         deadline = self.clock.now() + timeout_s
         while True:
             self.pump()
+            for check in self.watchdogs:
+                check()
             if predicate():
                 return
             if self.on_tick is not None:
