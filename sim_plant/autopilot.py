@@ -1,0 +1,662 @@
+"""A PX4-like autopilot per vehicle: arming and its checks, modes, the offboard watchdog and its failsafe,
+auto-disarm, and PX4 parameters. It owns no socket and no physics: ``sim_plant.server`` feeds it commands,
+setpoints and the vehicle's kinematics and applies what it returns to the plant.
+
+What follows PX4 (sources in docs/emulator.md):
+
+* Mode changes (``Commander.cpp handle_command`` DO_SET_MODE, ``UserModeIntention.cpp``): always accepted
+  while disarmed; while armed only if the mode can run, else TEMPORARILY_REJECTED.
+* Mode requirements (``ModeUtil/mode_requirements.cpp``, ``checks/modeCheck.cpp``): OFFBOARD needs a live
+  offboard signal; MANUAL, STABILIZED, ALTCTL and ACRO need stick input (the emulator has none); Land and
+  Return prevent arming; Mission needs a mission (the emulator has none).
+* Arming (``Commander::arm``): the checks run for every MAVLink request, forced (21196) or not. Disarming
+  needs "landed" unless forced (kill). Auto-disarm after COM_DISARM_LAND once landed after a flight, or
+  COM_DISARM_PRFLT after arming if the vehicle never took off. After a disarm the mode returns to the last
+  mode that allows arming (``UserModeIntention::onDisarm``).
+* Offboard signal (``checks/offboardCheck.cpp``): any valid setpoint younger than COM_OF_LOSS_T; no minimum
+  streaming time. Loss while armed in OFFBOARD is a mode-fallback failsafe (``failsafe.cpp
+  checkModeFallback``): the action of COM_OBL_RC_ACT, system_status CRITICAL while it lasts, cleared when
+  the signal returns (the user's OFFBOARD intention is kept) or on a user mode change.
+
+Where it differs: stick modes need RC, which never exists here, except POSCTL, which holds position as with
+centred sticks (PX4 SITL without RC was seen to fall back to Position after an offboard loss); the land
+detector is the plant's support contact (no 1-2 s land-detector hysteresis); Return flies to home at the
+current height and lands; Terminate disarms.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import IntEnum
+from typing import NamedTuple
+
+from pymavlink.dialects.v20 import common as _mav
+
+from mavlift.control.remarks import ActuatorLimits
+from mavlift.model.params import PlantParams
+from mavlift.px4 import FORCE_ARM_DISARM_MAGIC, ParamType, Px4Mode, Result, base_mode_for
+from sim_plant.flight_control import (
+    AutoSettings,
+    PlaneKinematics,
+    PositionGains,
+    hold_command,
+    idle_command,
+    land_command,
+    takeoff_command,
+    takeoff_done,
+    velocity_command,
+)
+
+# MAV_SEVERITY for STATUSTEXT.
+SEV_CRITICAL = _mav.MAV_SEVERITY_CRITICAL
+SEV_WARNING = _mav.MAV_SEVERITY_WARNING
+SEV_NOTICE = _mav.MAV_SEVERITY_NOTICE
+SEV_INFO = _mav.MAV_SEVERITY_INFO
+
+
+class LandedState(IntEnum):
+    """EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE)."""
+
+    UNDEFINED = _mav.MAV_LANDED_STATE_UNDEFINED
+    ON_GROUND = _mav.MAV_LANDED_STATE_ON_GROUND
+    IN_AIR = _mav.MAV_LANDED_STATE_IN_AIR
+    TAKEOFF = _mav.MAV_LANDED_STATE_TAKEOFF
+    LANDING = _mav.MAV_LANDED_STATE_LANDING
+
+
+class SystemStatus(IntEnum):
+    """HEARTBEAT.system_status (MAV_STATE) values PX4 uses."""
+
+    STANDBY = _mav.MAV_STATE_STANDBY
+    ACTIVE = _mav.MAV_STATE_ACTIVE
+    CRITICAL = _mav.MAV_STATE_CRITICAL
+    FLIGHT_TERMINATION = _mav.MAV_STATE_FLIGHT_TERMINATION
+
+
+#: Modes that need stick input (mode_req_manual_control), except POSCTL (see the module docstring).
+NEEDS_STICKS = frozenset({Px4Mode.MANUAL, Px4Mode.STABILIZED, Px4Mode.ALTCTL, Px4Mode.ACRO})
+#: Modes that prevent arming (mode_req_prevent_arming).
+PREVENTS_ARMING = frozenset({Px4Mode.AUTO_LAND, Px4Mode.AUTO_RTL, Px4Mode.AUTO_FOLLOW_TARGET, Px4Mode.AUTO_PRECLAND})
+#: Modes the emulator cannot run at all (no mission, no follow target, no precision-landing beacon).
+NEVER_RUNS = frozenset({Px4Mode.AUTO_MISSION, Px4Mode.AUTO_FOLLOW_TARGET, Px4Mode.AUTO_PRECLAND, Px4Mode.AUTO_READY})
+
+#: COM_OBL_RC_ACT -> the mode the failsafe flies (failsafe.cpp fromOffboardLossActParam; 6 Terminate and
+#: 7 Disarm handled apart).
+OBL_ACTIONS: dict[int, Px4Mode] = {
+    0: Px4Mode.POSCTL,
+    1: Px4Mode.ALTCTL,
+    2: Px4Mode.STABILIZED,
+    3: Px4Mode.AUTO_RTL,
+    4: Px4Mode.AUTO_LAND,
+    5: Px4Mode.AUTO_LOITER,
+}
+
+# --- parameters ------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ParamDef:
+    """One parameter: PX4 name (<= 16 chars), type, default, range, meaning [units]; read-only ones describe
+    the plant and cannot change at run time."""
+
+    name: str
+    ptype: ParamType
+    default: float
+    min: float
+    max: float
+    doc: str
+    read_only: bool = False
+
+    def __post_init__(self) -> None:
+        if not (0 < len(self.name) <= 16):
+            raise ValueError(f"param name {self.name!r} must have 1..16 characters")
+        if not (self.min <= self.default <= self.max):
+            raise ValueError(f"param {self.name}: default {self.default} outside [{self.min}, {self.max}]")
+
+
+_GAINS = PositionGains()
+_AUTO = AutoSettings()
+
+
+def param_table(index: int, plant_params: PlantParams, vehicle_tau_s: float, vehicle_tilt_max_rad: float,
+                hover_thrust_norm: float, max_thrust_n: float, physics_rate_hz: float,
+                gains: PositionGains = _GAINS, auto: AutoSettings = _AUTO) -> tuple[ParamDef, ...]:  # fmt: skip
+    """Vehicle ``index``'s parameters: PX4 ones it uses (PX4 names, defaults and ranges from
+    ``commander_params.c``, ``mc_pos_control_params.c``, ``navigator/mission_params.c``) and the plant's
+    settings under SIM_ (read-only: the physics cannot change while it runs)."""
+    i32, f32 = ParamType.INT32, ParamType.REAL32
+    m_i = plant_params.m1 if index == 0 else plant_params.m2
+    l_i = plant_params.l1 if index == 0 else plant_params.l2
+    return (
+        ParamDef("COM_OF_LOSS_T", f32, 1.0, 0.0, 60.0, "offboard signal timeout [s]"),
+        ParamDef("COM_OBL_RC_ACT", i32, 0, 0, 7, "offboard loss action: 0 Position, 1 Altitude, 2 Manual, "
+                 "3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm"),
+        ParamDef("COM_DISARM_LAND", f32, 2.0, -1.0, 20.0, "auto-disarm this long after landing [s] (<= 0: off)"),
+        ParamDef("COM_DISARM_PRFLT", f32, 10.0, -1.0, 30.0, "auto-disarm if no takeoff this long after arming [s]"),
+        ParamDef("MAV_SYS_ID", i32, index + 1, 1, 250, "MAVLink system id (takes effect after a restart)"),
+        ParamDef("MAV_COMP_ID", i32, 1, 1, 250, "MAVLink component id of the autopilot", read_only=True),
+        ParamDef("MAV_TYPE", i32, _mav.MAV_TYPE_QUADROTOR, 0, 100, "MAV_TYPE in HEARTBEAT", read_only=True),
+        ParamDef("MIS_TAKEOFF_ALT", f32, auto.takeoff_alt_m, 0.0, 80.0, "takeoff height above the support [m]"),
+        ParamDef("MPC_TKO_SPEED", f32, auto.takeoff_speed_m_s, 0.1, 5.0, "takeoff climb rate [m/s]"),
+        ParamDef("MPC_LAND_SPEED", f32, auto.land_speed_m_s, 0.1, 5.0, "landing descent rate [m/s]"),
+        ParamDef("MPC_TILTMAX_AIR", f32, math.degrees(vehicle_tilt_max_rad), 20.0, 89.0,
+                 "tilt limit of the position controller [deg]"),
+        # The plant's true hover thrust at start; changing it moves nothing, as in PX4 attitude offboard.
+        ParamDef("MPC_THR_HOVER", f32, hover_thrust_norm, 0.1, 0.8, "hover thrust (0..1)"),
+        ParamDef("MPC_XY_P", f32, gains.pos_p_xy, 0.0, 2.0, "horizontal position gain [1/s]"),
+        ParamDef("MPC_Z_P", f32, gains.pos_p_z, 0.0, 1.5, "vertical position gain [1/s]"),
+        ParamDef("MPC_XY_VEL_P_ACC", f32, gains.vel_p_xy, 1.2, 5.0, "horizontal velocity gain [1/s]"),
+        ParamDef("MPC_Z_VEL_P_ACC", f32, gains.vel_p_z, 2.0, 15.0, "vertical velocity gain [1/s]"),
+        ParamDef("SIM_RATE_HZ", f32, physics_rate_hz, 1.0, 10000.0, "physics rate [Hz]", read_only=True),
+        ParamDef("SIM_TAU", f32, vehicle_tau_s, 0.0, 10.0, "attitude lag time constant [s]", read_only=True),
+        ParamDef("SIM_TILT_MAX", f32, math.degrees(vehicle_tilt_max_rad), 0.0, 90.0, "inner-loop tilt limit [deg]",
+                 read_only=True),
+        ParamDef("SIM_HOVER_THR", f32, hover_thrust_norm, 0.0, 1.0, "true hover thrust (0..1) carrying the "
+                 "vehicle and half the payload", read_only=True),
+        ParamDef("SIM_T_MAX", f32, max_thrust_n, 0.0, 1e6, "thrust at normalised thrust 1 [N] (linear map)",
+                 read_only=True),
+        ParamDef("SIM_MASS", f32, m_i, 0.0, 1e6, "vehicle mass [kg]", read_only=True),
+        ParamDef("SIM_PAY_MASS", f32, plant_params.m3, 0.0, 1e6, "payload mass [kg]", read_only=True),
+        ParamDef("SIM_CABLE_LEN", f32, l_i, 0.0, 1e6, "this vehicle's cable length [m]", read_only=True),
+        ParamDef("SIM_PAY_L0", f32, plant_params.l0, 0.0, 1e6, "distance between the cables' payload ends [m]",
+                 read_only=True),
+        ParamDef("SIM_PAY_L3", f32, plant_params.l3, 0.0, 1e6, "half the payload's thickness [m]", read_only=True),
+        ParamDef("SIM_GRAVITY", f32, plant_params.g, 0.0, 100.0, "gravity [m/s^2]", read_only=True),
+    )  # fmt: skip
+
+
+class Params:
+    """A vehicle's parameter values, listed in name order (as PX4 lists them)."""
+
+    def __init__(self, defs: tuple[ParamDef, ...], overrides: dict[str, float] | None = None) -> None:
+        self.defs = {d.name: d for d in sorted(defs, key=lambda d: d.name)}
+        self.names = list(self.defs)
+        self._values: dict[str, float] = {d.name: self._typed(d, d.default) for d in self.defs.values()}
+        self.version = 0
+        for name, value in (overrides or {}).items():
+            d = self.defs.get(name)
+            if d is None:
+                raise ValueError(f"autopilot.params: unknown parameter {name!r}")
+            err = self._check(d, value)
+            if err:
+                raise ValueError(f"autopilot.params.{name}: {err}")
+            self._values[name] = self._typed(d, value)
+
+    @staticmethod
+    def _typed(d: ParamDef, v: float) -> float:
+        return float(int(v)) if d.ptype is ParamType.INT32 else float(v)
+
+    @staticmethod
+    def _check(d: ParamDef, v: float) -> str:
+        if not math.isfinite(v):
+            return f"must be finite, got {v!r}"
+        if d.ptype is ParamType.INT32 and v != int(v):
+            return f"must be an integer, got {v!r}"
+        if not d.min <= v <= d.max:
+            return f"must be in [{d.min:g}, {d.max:g}], got {v:g}"
+        return ""
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._values
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+    def set(self, name: str, value: float) -> str:
+        """Set a value; returns "" if done, else why not (unknown, read-only, non-finite, out of range).
+
+        PX4 itself accepts out-of-range values (the ranges are GCS metadata); the emulator refuses them, and
+        NaN/inf, because these numbers feed its physics and its controllers.
+        """
+        d = self.defs.get(name)
+        if d is None:
+            return f"unknown parameter {name}"
+        if d.read_only:
+            return f"{name} is read-only in the emulator"
+        err = self._check(d, value)
+        if err:
+            return f"{name} {err}"
+        self._values[name] = self._typed(d, value)
+        self.version += 1
+        return ""
+
+
+# --- setpoints and outputs ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """SET_ATTITUDE_TARGET after validation: q [w, x, y, z] NED -> body FRD, normalised thrust 0..1."""
+
+    q: tuple[float, float, float, float]
+    thrust: float
+
+
+@dataclass(frozen=True)
+class PositionSetpoint:
+    """SET_POSITION_TARGET_LOCAL_NED with a position, as a target in the paper's plane (y, z) [m]."""
+
+    y_m: float
+    z_m: float
+
+
+@dataclass(frozen=True)
+class VelocitySetpoint:
+    """SET_POSITION_TARGET_LOCAL_NED with a velocity only, in the paper's plane [m/s]."""
+
+    y_dot_m_s: float
+    z_dot_m_s: float
+
+
+Setpoint = AttitudeSetpoint | PositionSetpoint | VelocitySetpoint
+
+
+class PlaneCommand(NamedTuple):
+    """Command vehicle i's paper attitude [rad] and thrust [N] (``Plant.command_plane``)."""
+
+    phi_rad: float
+    thrust_n: float
+
+
+class AttitudeCommand(NamedTuple):
+    """Command vehicle i from a MAVLink attitude setpoint (``Plant.command_attitude``)."""
+
+    q: tuple[float, float, float, float]
+    thrust_norm: float
+
+
+@dataclass(frozen=True)
+class VehicleView:
+    """What the autopilot's estimator knows of its vehicle: plane kinematics and support contact."""
+
+    kin: PlaneKinematics
+    on_support: bool
+
+
+@dataclass
+class _Failsafe:
+    mode: Px4Mode
+    cause: str
+
+
+class Autopilot:
+    """One vehicle's autopilot. Times are emulator seconds; positions in the paper's plane [m].
+
+    ``params`` its parameters; ``plant_params`` the masses its position controller uses for the hover share
+    (PX4 learns the hover thrust; the emulator is given it); ``max_thrust_n`` both vehicles' thrust limits
+    [N]; ``home_*`` where it booted (its support). ``events`` collects (severity, text) for STATUSTEXT and
+    ``changed`` says a mode or arming change wants an immediate HEARTBEAT; the server drains both.
+    """
+
+    def __init__(self, index: int, params: Params, plant_params: PlantParams, max_thrust_n: tuple[float, float],
+                 home_y_m: float, home_z_m: float) -> None:  # fmt: skip
+        self.index = index
+        self.params = params
+        self.plant_params = plant_params
+        self.max_thrust_n = max_thrust_n
+        self.home_y_m = home_y_m
+        self.home_z_m = home_z_m
+        self.armed = False
+        self.user_mode = Px4Mode.AUTO_LOITER  # PX4 boots in Hold (UserModeIntention.hpp)
+        self.events: list[tuple[int, str]] = []
+        self.changed = False
+        self._after_disarm = Px4Mode.AUTO_LOITER
+        self._failsafe: _Failsafe | None = None
+        self._terminated = False
+        self._armed_at = 0.0
+        self._taken_off = False
+        self._landed_since: float | None = None
+        self._setpoint: Setpoint | None = None
+        self._setpoint_t = -math.inf
+        self._hold_target: tuple[float, float] | None = None
+        self._takeoff_target: tuple[float, float] | None = None
+        self._takeoff_alt_m: float | None = None
+        self._land_y: float | None = None
+        self._rtl_landing = False
+        self._nav_prev: Px4Mode | None = None
+        self._apply_attitude = False
+        self._gains_version = -1
+        self._gains = PositionGains()
+        self._auto = AutoSettings()
+        self._limits = ActuatorLimits(f_max_n=self.max_thrust_n, tilt_max_rad=math.radians(45.0))
+        self.setpoints_accepted = 0
+        self._refresh_settings()
+
+    # -- state reported on the wire --
+
+    @property
+    def nav_mode(self) -> Px4Mode:
+        """The mode actually flown (the failsafe's while one is active), what HEARTBEAT reports."""
+        if self._failsafe is not None:
+            return self._failsafe.mode
+        return self.user_mode
+
+    @property
+    def in_failsafe(self) -> bool:
+        return self._failsafe is not None
+
+    @property
+    def setpoint(self) -> Setpoint | None:
+        return self._setpoint
+
+    @property
+    def position_target(self) -> tuple[float, float] | None:
+        """The (y, z) [m] the position controller is flying to now, if any (POSITION_TARGET_LOCAL_NED)."""
+        if not self.armed:
+            return None
+        nav = self.nav_mode
+        if nav is Px4Mode.OFFBOARD:
+            sp = self._setpoint
+            return (sp.y_m, sp.z_m) if isinstance(sp, PositionSetpoint) else None
+        if nav is Px4Mode.AUTO_TAKEOFF:
+            return self._takeoff_target
+        return self._hold_target
+
+    def heartbeat(self) -> tuple[int, int, int]:
+        """(base_mode, custom_mode, system_status) for HEARTBEAT."""
+        mode = self.nav_mode
+        if self._terminated:
+            status = SystemStatus.FLIGHT_TERMINATION
+        elif not self.armed:
+            status = SystemStatus.STANDBY
+        elif self._failsafe is not None:
+            status = SystemStatus.CRITICAL
+        else:
+            status = SystemStatus.ACTIVE
+        # TERMINATION reports as MANUAL (px4_custom_mode.h get_px4_custom_mode).
+        shown = Px4Mode.MANUAL if self._terminated else mode
+        return base_mode_for(shown, self.armed), shown.custom_mode, int(status)
+
+    def landed_state(self, view: VehicleView) -> LandedState:
+        if view.on_support:
+            return LandedState.ON_GROUND
+        mode = self.nav_mode
+        if self.armed and mode is Px4Mode.AUTO_TAKEOFF:
+            return LandedState.TAKEOFF
+        if self.armed and (mode is Px4Mode.AUTO_LAND or (mode is Px4Mode.AUTO_RTL and self._rtl_landing)):
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    # -- checks --
+
+    def offboard_signal_ok(self, now: float) -> bool:
+        """Any valid setpoint younger than COM_OF_LOSS_T (offboardCheck.cpp)."""
+        return self._setpoint is not None and now < self._setpoint_t + self.params["COM_OF_LOSS_T"]
+
+    def can_run(self, mode: Px4Mode, now: float) -> tuple[bool, str]:
+        """Whether ``mode`` can run now, and if not why (modeCheck.cpp texts)."""
+        if mode in NEVER_RUNS:
+            return False, "No valid mission available" if mode is Px4Mode.AUTO_MISSION else "Mode not supported"
+        if mode in NEEDS_STICKS:
+            return False, "No manual control input"
+        if mode is Px4Mode.OFFBOARD and not self.offboard_signal_ok(now):
+            return False, "No offboard signal"
+        return True, ""
+
+    def arming_check(self, now: float) -> str:
+        """"" if arming is allowed in the current mode, else the reason."""
+        mode = self.user_mode
+        if self._terminated:
+            return "Flight termination active"
+        if mode in PREVENTS_ARMING:
+            return "Mode not suitable for arming"
+        ok, why = self.can_run(mode, now)
+        return "" if ok else why
+
+    def prearm_ok(self, now: float) -> bool:
+        """SYS_STATUS PREARM_CHECK health bit (MAVSDK's is_armable)."""
+        return self.armed or self.arming_check(now) == ""
+
+    # -- commands --
+
+    def _event(self, severity: int, text: str) -> None:
+        self.events.append((severity, text[:50]))
+
+    def command_arm_disarm(self, p1: float, p2: float, now: float, view: VehicleView) -> Result:
+        """MAV_CMD_COMPONENT_ARM_DISARM (Commander.cpp): p1 1 arm / 0 disarm, p2 21196 forces."""
+        if not (math.isfinite(p1) and round(p1) in (0, 1)):
+            self._event(SEV_CRITICAL, f"Unsupported ARM_DISARM param: {p1:.3f}")
+            return Result.UNSUPPORTED  # PX4 leaves cmd_result at UNSUPPORTED here
+        forced = math.isfinite(p2) and round(p2) == FORCE_ARM_DISARM_MAGIC
+        if round(p1) == 1:
+            return self.arm(now, view)
+        return self.disarm(now, view, forced=forced, reason="external command")
+
+    def arm(self, now: float, view: VehicleView) -> Result:
+        if self.armed:
+            return Result.ACCEPTED  # TRANSITION_NOT_CHANGED
+        why = self.arming_check(now)
+        if why:
+            self._event(SEV_CRITICAL, f"Arming denied: {why}")
+            return Result.TEMPORARILY_REJECTED
+        self.armed = True
+        self._armed_at = now
+        self._taken_off = not view.on_support
+        self._landed_since = None
+        self._takeoff_target = None
+        self._hold_target = None
+        if view.on_support:
+            # PX4 sets home on arming (COM_HOME_EN): the place the vehicle takes off from.
+            self.home_y_m, self.home_z_m = view.kin.y_m, view.kin.z_m
+        if self.user_mode is Px4Mode.OFFBOARD:
+            self._apply_attitude = True
+        self.changed = True
+        self._event(SEV_INFO, "Armed by external command")
+        return Result.ACCEPTED
+
+    def disarm(self, now: float, view: VehicleView, forced: bool, reason: str) -> Result:
+        if not self.armed:
+            return Result.ACCEPTED
+        if not forced and not view.on_support:
+            self._event(SEV_CRITICAL, "Disarming denied: not landed")
+            return Result.TEMPORARILY_REJECTED
+        self.armed = False
+        self._failsafe = None
+        self._taken_off = False
+        self._landed_since = None
+        self.user_mode = self._after_disarm
+        self.changed = True
+        self._event(SEV_INFO, f"Disarmed by {reason}")
+        return Result.ACCEPTED
+
+    def set_mode(self, mode: Px4Mode | None, now: float) -> Result:
+        """A user mode change (DO_SET_MODE, SET_MODE, takeoff, land): UserModeIntention::change."""
+        if mode is None:
+            return Result.ACCEPTED  # no mode named: PX4 changes nothing and answers ACCEPTED
+        if self._terminated:
+            self._event(SEV_CRITICAL, f"Switching to {mode.label} is currently not available")
+            return Result.TEMPORARILY_REJECTED
+        if self.armed:
+            ok, why = self.can_run(mode, now)
+            if not ok:
+                self._event(SEV_CRITICAL, f"Switching to {mode.label} is currently not available: {why}"[:50])
+                return Result.TEMPORARILY_REJECTED
+        if mode is not self.user_mode or self._failsafe is not None:
+            self.changed = True
+        self.user_mode = mode
+        self._failsafe = None  # a user mode change takes over from a failsafe (allowUserTakeover Always)
+        if mode not in PREVENTS_ARMING:
+            self._after_disarm = mode
+        self._on_enter(mode)
+        return Result.ACCEPTED
+
+    def takeoff(self, alt_above_home_m: float | None, now: float) -> Result:
+        """MAV_CMD_NAV_TAKEOFF: switch to AUTO.TAKEOFF (climb to MIS_TAKEOFF_ALT, or ``alt``, then Hold)."""
+        res = self.set_mode(Px4Mode.AUTO_TAKEOFF, now)
+        if res is Result.ACCEPTED:
+            self._takeoff_alt_m = alt_above_home_m
+            self._takeoff_target = None
+        return res
+
+    def land(self, now: float) -> Result:
+        """MAV_CMD_NAV_LAND: switch to AUTO.LAND at the current position."""
+        res = self.set_mode(Px4Mode.AUTO_LAND, now)
+        if res is Result.ACCEPTED:
+            self._event(SEV_INFO, "Landing at current position")
+        return res
+
+    def _on_enter(self, mode: Px4Mode) -> None:
+        # Targets are taken at the next update, from the kinematics then.
+        self._hold_target = None
+        self._land_y = None
+        self._rtl_landing = False
+        if mode is Px4Mode.OFFBOARD:
+            self._apply_attitude = True
+
+    def accept_setpoint(self, sp: Setpoint, now: float) -> bool:
+        """A validated setpoint: it refreshes the offboard signal. True if an attitude setpoint should reach
+        the plant now (armed and flying OFFBOARD), as PX4 publishes setpoints only in OFFBOARD."""
+        self._setpoint = sp
+        self._setpoint_t = now
+        self.setpoints_accepted += 1
+        return isinstance(sp, AttitudeSetpoint) and self.armed and self.nav_mode is Px4Mode.OFFBOARD
+
+    def force_disarm(self, reason: str) -> None:
+        """Disarm whatever the state (kill from a failsafe)."""
+        if self.armed:
+            self.armed = False
+            self._failsafe = None
+            self._taken_off = False
+            self.user_mode = self._after_disarm
+            self.changed = True
+            self._event(SEV_CRITICAL, f"Disarmed by {reason}")
+
+    # -- the periodic update --
+
+    def _refresh_settings(self) -> None:
+        p = self.params
+        if p.version == self._gains_version:
+            return
+        self._gains_version = p.version
+        self._gains = replace(PositionGains(), pos_p_xy=max(p["MPC_XY_P"], 1e-3), pos_p_z=max(p["MPC_Z_P"], 1e-3),
+                              vel_p_xy=p["MPC_XY_VEL_P_ACC"], vel_p_z=p["MPC_Z_VEL_P_ACC"])  # fmt: skip
+        self._auto = replace(AutoSettings(), takeoff_alt_m=max(p["MIS_TAKEOFF_ALT"], 0.05),
+                             takeoff_speed_m_s=p["MPC_TKO_SPEED"], land_speed_m_s=p["MPC_LAND_SPEED"])  # fmt: skip
+        self._limits = ActuatorLimits(f_max_n=self.max_thrust_n, tilt_max_rad=math.radians(p["MPC_TILTMAX_AIR"]))
+
+    def update(self, now: float, view: VehicleView) -> PlaneCommand | AttitudeCommand | None:
+        """Advance the state machine to ``now`` and say what the plant should fly (None: keep the current
+        command, i.e. the latest offboard attitude setpoint)."""
+        self._refresh_settings()
+        self._watch_offboard(now)
+        self._watch_landing(now, view)
+        nav = self.nav_mode
+        if nav is not self._nav_prev:
+            self._nav_prev = nav
+            self._hold_target = None
+            if nav is Px4Mode.OFFBOARD:
+                self._apply_attitude = True
+        if not self.armed:
+            return PlaneCommand(*idle_command())
+        return self._fly(nav, view)
+
+    def _watch_offboard(self, now: float) -> None:
+        if not self.armed or self.user_mode is not Px4Mode.OFFBOARD:
+            return
+        lost = not self.offboard_signal_ok(now)
+        if lost and self._failsafe is None:
+            act = int(self.params["COM_OBL_RC_ACT"])
+            if act == 7:
+                self._event(SEV_CRITICAL, "Failsafe: no offboard signal, disarming")
+                self.force_disarm("failsafe")
+                return
+            if act == 6:
+                self._event(SEV_CRITICAL, "Failsafe: no offboard signal, terminating")
+                self._terminated = True
+                self.force_disarm("failsafe")
+                return
+            mode = OBL_ACTIONS.get(act, Px4Mode.POSCTL)
+            self._failsafe = _Failsafe(mode, "offboard signal lost")
+            self.changed = True
+            self._event(SEV_CRITICAL, f"Failsafe: no offboard signal, switching to {mode.label}"[:50])
+        elif not lost and self._failsafe is not None:
+            # Mode fallback clears when its condition clears (failsafe.cpp checkModeFallback).
+            self._failsafe = None
+            self.changed = True
+            self._apply_attitude = True
+            self._event(SEV_INFO, "Failsafe cleared: offboard signal regained")
+
+    def _watch_landing(self, now: float, view: VehicleView) -> None:
+        if not self.armed:
+            return
+        if not view.on_support:
+            self._taken_off = True
+            self._landed_since = None
+            return
+        if self._landed_since is None:
+            self._landed_since = now
+        if self._taken_off:
+            limit = self.params["COM_DISARM_LAND"]
+            if limit > 0 and now - self._landed_since >= limit:
+                self.disarm(now, view, forced=False, reason="landing")
+        else:
+            limit = self.params["COM_DISARM_PRFLT"]
+            if limit > 0 and now - self._armed_at >= limit:
+                self.disarm(now, view, forced=False, reason="auto preflight disarming")
+
+    def _fly(self, nav: Px4Mode, view: VehicleView) -> PlaneCommand | AttitudeCommand | None:
+        kin = view.kin
+        i, pp, g, lim, auto = self.index, self.plant_params, self._gains, self._limits, self._auto
+        if nav is Px4Mode.OFFBOARD:
+            sp = self._setpoint
+            if isinstance(sp, AttitudeSetpoint):
+                if self._apply_attitude:
+                    self._apply_attitude = False
+                    return AttitudeCommand(sp.q, sp.thrust)
+                return None
+            if isinstance(sp, PositionSetpoint):
+                return PlaneCommand(*hold_command(i, kin, (sp.y_m, sp.z_m), pp, g, lim))
+            if isinstance(sp, VelocitySetpoint):
+                return PlaneCommand(*velocity_command(i, kin, (sp.y_dot_m_s, sp.z_dot_m_s), pp, g, lim))
+            return PlaneCommand(*idle_command())
+        if nav is Px4Mode.AUTO_TAKEOFF:
+            if self._takeoff_target is None:
+                alt = self._takeoff_alt_m if self._takeoff_alt_m is not None else auto.takeoff_alt_m
+                if kin.z_m >= self.home_z_m + alt - auto.takeoff_tol_m and not view.on_support:
+                    self._event(SEV_INFO, "Already higher than takeoff altitude")
+                    self._switch_auto(Px4Mode.AUTO_LOITER)
+                    return self._fly(Px4Mode.AUTO_LOITER, view)
+                self._takeoff_target = (kin.y_m, self.home_z_m + alt)
+            if not view.on_support and takeoff_done(kin, self._takeoff_target, auto):
+                target = self._takeoff_target
+                self._switch_auto(Px4Mode.AUTO_LOITER)
+                self._hold_target = target
+                return PlaneCommand(*hold_command(i, kin, target, pp, g, lim))
+            return PlaneCommand(*takeoff_command(i, kin, self._takeoff_target, pp, g, lim, auto))
+        if nav is Px4Mode.AUTO_LAND or (nav is Px4Mode.AUTO_RTL and self._rtl_landing):
+            if view.on_support:
+                return PlaneCommand(*idle_command())
+            if self._land_y is None:
+                self._land_y = kin.y_m
+            return PlaneCommand(*land_command(i, kin, self._land_y, pp, g, lim, auto))
+        if nav is Px4Mode.AUTO_RTL:
+            if view.on_support:
+                return PlaneCommand(*idle_command())
+            if self._hold_target is None:
+                self._hold_target = (self.home_y_m, max(kin.z_m, self.home_z_m + auto.takeoff_alt_m))
+            if abs(kin.y_m - self._hold_target[0]) < 0.3 and abs(kin.y_dot_m_s) < 0.3:
+                self._rtl_landing = True
+                self._land_y = self._hold_target[0]
+            return PlaneCommand(*hold_command(i, kin, self._hold_target, pp, g, lim))
+        # Hold, Position and the failsafe's Altitude/Stabilized stand-ins: hold where the mode began; on the
+        # support, stay idle (PX4's loiter does not take off from the ground).
+        if view.on_support:
+            return PlaneCommand(*idle_command())
+        if self._hold_target is None:
+            self._hold_target = (kin.y_m, kin.z_m)
+        return PlaneCommand(*hold_command(i, kin, self._hold_target, pp, g, lim))
+
+    def _switch_auto(self, mode: Px4Mode) -> None:
+        """A mode change made by the autopilot itself (takeoff done -> Hold)."""
+        self.user_mode = mode
+        self._after_disarm = mode
+        self._nav_prev = mode
+        self._hold_target = None
+        self.changed = True

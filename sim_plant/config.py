@@ -1,0 +1,454 @@
+"""The emulator's own settings (TOML): network ports, home position, clock, autopilot parameters, telemetry
+rates, the swing sensor, faults and the plant's vehicle models. ``configs/emulator.toml`` documents every key.
+
+The scenario (paper geometry, start, targets) comes from a mavlift scenario file; this file says how the
+emulator presents it. Every key is optional: the defaults are PX4 SITL's (ports, rates, parameters) and
+the physics helper's (``sim_plant.plant.PlantConfig``). Validation errors are one line,
+``FILE: TABLE.KEY: problem`` (``mavlift.config.ConfigError``), like the scenario files'.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from mavlift.config import ConfigError, _Table
+from mavlift.px4 import SWING_COMPONENT_ID
+from sim_plant.plant import GustConfig, PlantConfig, VehicleModel
+
+__all__ = [
+    "AutopilotConfig",
+    "ClockConfig",
+    "ConfigError",
+    "EmulatorConfig",
+    "FaultConfig",
+    "HomeConfig",
+    "LinkFault",
+    "NetworkConfig",
+    "PlantSetup",
+    "SwingSensorConfig",
+    "TelemetryConfig",
+    "load_emulator_config",
+]
+
+
+def _port(v: int, what: str) -> None:
+    if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 65535):
+        raise ValueError(f"{what}: must be a port number 0..65535, got {v!r}")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """UDP links of the PX4 multi-vehicle SITL convention.
+
+    ``api_*``: the offboard/API link (PX4 binds 14580+i, sends to 14540+i); ``gcs_*``: the GCS link
+    (binds 18570+i, sends to 14550 for every vehicle). Each port is a base (vehicle i adds i; the GCS remote
+    port is shared) or an explicit pair (vehicle 0, vehicle 1); a bind port 0 takes any free port (the
+    ready lines say which). ``control_port``: the loopback sim-control socket (JSON over UDP,
+    docs/emulator.md; 0 = any free port, -1 = none). ``batch``: pack the messages due at one instant into
+    one datagram per link (PX4 sends one message per datagram; MAVLink over UDP allows both).
+    """
+
+    bind: str = "127.0.0.1"
+    remote_host: str = "127.0.0.1"
+    api_bind_port: int | tuple[int, int] = 14580
+    api_remote_port: int | tuple[int, int] = 14540
+    gcs_enabled: bool = True
+    gcs_bind_port: int | tuple[int, int] = 18570
+    gcs_remote_port: int | tuple[int, int] = 14550
+    control_port: int = 14600
+    batch: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("api_bind_port", "api_remote_port", "gcs_bind_port", "gcs_remote_port"):
+            v = getattr(self, name)
+            if isinstance(v, list):
+                v = tuple(v)
+                object.__setattr__(self, name, v)
+            for p in v if isinstance(v, tuple) else (v,):
+                _port(p, f"network.{name}")
+            if isinstance(v, tuple) and len(v) != 2:
+                raise ValueError(f"network.{name}: must be a port or a list of two ports, got {v!r}")
+        if self.control_port != -1:
+            _port(self.control_port, "network.control_port")
+
+    @staticmethod
+    def _pick(v: int | tuple[int, int], i: int, shared: bool = False) -> int:
+        if isinstance(v, tuple):
+            return v[i]
+        if v == 0 or shared:
+            return v
+        return v + i
+
+    def api_ports(self, i: int) -> tuple[int, int]:
+        """(bind, remote) UDP ports of vehicle i's API link."""
+        return self._pick(self.api_bind_port, i), self._pick(self.api_remote_port, i)
+
+    def gcs_ports(self, i: int) -> tuple[int, int]:
+        """(bind, remote) UDP ports of vehicle i's GCS link (a base remote port is shared by all vehicles)."""
+        return self._pick(self.gcs_bind_port, i), self._pick(self.gcs_remote_port, i, shared=True)
+
+
+@dataclass(frozen=True)
+class HomeConfig:
+    """Global position of the paper frame's origin (Y = 0, Z = 0): lat/lon [deg], altitude AMSL [m].
+
+    Each vehicle's home (where it boots, its local NED origin) is its start position placed around this
+    point along the plane's mapping. Defaults: PX4 SITL's PX4_HOME_LAT/LON/ALT (Zurich, 488 m).
+    """
+
+    lat_deg: float = 47.397742
+    lon_deg: float = 8.545594
+    alt_m: float = 488.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lat_deg) and -89.0 < self.lat_deg < 89.0):
+            raise ValueError(f"home.lat_deg: must be in (-89, 89), got {self.lat_deg!r}")
+        if not (math.isfinite(self.lon_deg) and -180.0 <= self.lon_deg <= 180.0):
+            raise ValueError(f"home.lon_deg: must be in [-180, 180], got {self.lon_deg!r}")
+        if not math.isfinite(self.alt_m):
+            raise ValueError(f"home.alt_m: must be finite, got {self.alt_m!r}")
+
+
+@dataclass(frozen=True)
+class ClockConfig:
+    """Pacing. ``free_speed``: speed-up while lockstep runs free (no vehicle armed in OFFBOARD) [x real
+    time]; ``lockstep_timeout_s``: wall time a lockstep gate waits for a setpoint before it lets that vehicle
+    run free until its next one [s]; ``max_lag_s``: how far behind its schedule a paced run may fall before
+    it stops trying to catch up [wall s]."""
+
+    free_speed: float = 4.0
+    lockstep_timeout_s: float = 0.5
+    max_lag_s: float = 0.25
+
+    def __post_init__(self) -> None:
+        for name in ("free_speed", "lockstep_timeout_s", "max_lag_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"clock.{name}: must be a positive number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    """The emulated autopilot: its position-control rate [Hz] (Hold, Takeoff, Land, Position, offboard
+    position setpoints) and initial values of PX4 parameters (by name; see docs/emulator.md)."""
+
+    control_rate_hz: float = 100.0
+    params: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.control_rate_hz) and 1.0 <= self.control_rate_hz <= 1000.0):
+            raise ValueError(f"autopilot.control_rate_hz: must be in [1, 1000], got {self.control_rate_hz!r}")
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    """Stream-rate overrides [Hz] by message name per link kind; 0 turns a stream off. Unnamed streams keep
+    PX4's defaults (``sim_plant.server.DEFAULT_RATES``)."""
+
+    api: dict[str, float] = field(default_factory=dict)
+    gcs: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SwingSensorConfig:
+    """The payload-swing sensor component (docs/interfaces.md).
+
+    It publishes on vehicle ``vehicle``'s links (as that vehicle's system, component ``component_id``),
+    sampling the true th1..th3 and rates every 1/``rate_hz`` s, adding Gaussian noise (std ``noise_deg``,
+    ``noise_rate_deg_s``) and a constant ``bias_deg``, and sending each sample ``delay_s`` after it was
+    taken. ``seed`` makes the noise reproducible.
+    """
+
+    enabled: bool = True
+    vehicle: int = 0
+    component_id: int = SWING_COMPONENT_ID
+    links: tuple[str, ...] = ("api",)
+    rate_hz: float = 100.0
+    noise_deg: float = 0.0
+    noise_rate_deg_s: float = 0.0
+    bias_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    delay_s: float = 0.0
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        if self.vehicle not in (0, 1):
+            raise ValueError(f"swing_sensor.vehicle: must be 0 or 1, got {self.vehicle!r}")
+        if not (isinstance(self.component_id, int) and 2 <= self.component_id <= 255):
+            raise ValueError(f"swing_sensor.component_id: must be in 2..255, got {self.component_id!r}")
+        if not self.links or any(k not in ("api", "gcs") for k in self.links):
+            raise ValueError(f"swing_sensor.links: must name 'api' and/or 'gcs', got {self.links!r}")
+        if not (math.isfinite(self.rate_hz) and 0 < self.rate_hz <= 1000):
+            raise ValueError(f"swing_sensor.rate_hz: must be in (0, 1000], got {self.rate_hz!r}")
+        for name in ("noise_deg", "noise_rate_deg_s", "delay_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0 <= v <= (10.0 if name == "delay_s" else 90.0)):
+                raise ValueError(f"swing_sensor.{name}: must be >= 0 (and reasonable), got {v!r}")
+        if len(self.bias_deg) != 3 or not all(math.isfinite(b) and abs(b) < 90 for b in self.bias_deg):
+            raise ValueError(f"swing_sensor.bias_deg: must be 3 finite angles, got {self.bias_deg!r}")
+
+
+@dataclass(frozen=True)
+class LinkFault:
+    """Faults on a vehicle's links: fraction of MAVLink packets dropped emulator -> client (``loss_down``)
+    and client -> emulator (``loss_up``), and one-way latency [s of emulator time] per direction."""
+
+    loss_down: float = 0.0
+    loss_up: float = 0.0
+    latency_down_s: float = 0.0
+    latency_up_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("loss_down", "loss_up"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ValueError(f"faults.{name}: must be a fraction in [0, 1], got {v!r}")
+        for name in ("latency_down_s", "latency_up_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v <= 10.0):
+                raise ValueError(f"faults.{name}: must be in [0, 10] s, got {v!r}")
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """Faults active from the start (they can be changed at run time through the control socket)."""
+
+    links: tuple[LinkFault, LinkFault] = (LinkFault(), LinkFault())
+    freeze: tuple[bool, bool] = (False, False)
+    freeze_mode: Literal["stale", "silent"] = "stale"
+    swing_sensor_stopped: bool = False
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.freeze_mode not in ("stale", "silent"):
+            raise ValueError(f"faults.freeze_mode: must be 'stale' or 'silent', got {self.freeze_mode!r}")
+
+
+@dataclass(frozen=True)
+class PlantSetup:
+    """How the physics is built: the plant's own config plus the plane's placement in NED."""
+
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    y_axis: Literal["north", "east"] = "north"
+    yaw_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.y_axis not in ("north", "east"):
+            raise ValueError(f"plant.y_axis: must be 'north' or 'east', got {self.y_axis!r}")
+        if not math.isfinite(self.yaw_deg):
+            raise ValueError(f"plant.yaw_deg: must be finite, got {self.yaw_deg!r}")
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """Everything ``python -m sim_plant`` needs besides the scenario."""
+
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    home: HomeConfig = field(default_factory=HomeConfig)
+    clock: ClockConfig = field(default_factory=ClockConfig)
+    autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    swing_sensor: SwingSensorConfig = field(default_factory=SwingSensorConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    plant: PlantSetup = field(default_factory=PlantSetup)
+
+
+# --- loading ---------------------------------------------------------------------------------------------------
+
+
+def _build(t: _Table, fn: Any, **kw: Any) -> Any:
+    """Construct a validated dataclass; its ValueError becomes ``FILE: TABLE.KEY: problem``."""
+    try:
+        return fn(**kw)
+    except ValueError as exc:
+        msg = str(exc)
+        if ":" in msg:
+            where, problem = msg.split(":", 1)
+            raise t.err(where.split(".")[-1], problem.strip()) from None
+        raise ConfigError(f"{t.src}: {t.path}: {msg}") from None
+
+
+def _pair(t: _Table, key: str, default: float, *, positive: bool = False) -> tuple[float, float]:
+    """A number for both vehicles, or a list of two (vehicle 0, vehicle 1)."""
+    if t.has(key) and isinstance(t.data[key], list):
+        a, b = t.numbers(key, 2)
+        vals = (a, b)
+    else:
+        v = t.number(key, default)
+        vals = (v, v)
+    if positive and not all(v > 0 for v in vals):
+        raise t.err(key, f"must be positive, got {t.data.get(key)!r}")
+    return vals
+
+
+def _int(t: _Table, key: str, default: int) -> int:
+    v = t.raw(key, default)
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise t.err(key, f"must be an integer, got {v!r}")
+    return v
+
+
+def _ports(t: _Table, key: str, default: Any) -> int | tuple[int, int]:
+    v = t.raw(key, default)
+    if isinstance(v, list):
+        if len(v) != 2 or not all(isinstance(p, int) and not isinstance(p, bool) for p in v):
+            raise t.err(key, f"must be a port or a list of two ports, got {v!r}")
+        return (v[0], v[1])
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise t.err(key, f"must be a port number or a list of two, got {v!r}")
+    return v
+
+
+def _str(t: _Table, key: str, default: str) -> str:
+    v = t.raw(key, default)
+    if not isinstance(v, str) or not v:
+        raise t.err(key, f"must be a non-empty string, got {v!r}")
+    return v
+
+
+def _rates(t: _Table | None) -> dict[str, float]:
+    if t is None:
+        return {}
+    out = {}
+    for key in list(t.data):
+        v = t.number(key)
+        if v < 0:
+            raise t.err(key, f"must be a rate >= 0 Hz (0 = off), got {v!r}")
+        out[key.upper()] = v
+    t.done()
+    return out
+
+
+def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
+    """Validate a parsed emulator TOML (``src`` names it in errors)."""
+    root = _Table(data, "", src)
+
+    nt = root.sub("network", optional=True) or _Table({}, "network", src)
+    d = NetworkConfig()
+    network = _build(
+        nt, NetworkConfig,
+        bind=_str(nt, "bind", d.bind), remote_host=_str(nt, "remote_host", d.remote_host),
+        api_bind_port=_ports(nt, "api_bind_port", d.api_bind_port),
+        api_remote_port=_ports(nt, "api_remote_port", d.api_remote_port),
+        gcs_enabled=nt.boolean("gcs_enabled", d.gcs_enabled),
+        gcs_bind_port=_ports(nt, "gcs_bind_port", d.gcs_bind_port),
+        gcs_remote_port=_ports(nt, "gcs_remote_port", d.gcs_remote_port),
+        control_port=_int(nt, "control_port", d.control_port),
+        batch=nt.boolean("batch", d.batch),
+    )  # fmt: skip
+    nt.done()
+
+    ht = root.sub("home", optional=True) or _Table({}, "home", src)
+    dh = HomeConfig()
+    home = _build(ht, HomeConfig, lat_deg=ht.number("lat_deg", dh.lat_deg), lon_deg=ht.number("lon_deg", dh.lon_deg),
+                  alt_m=ht.number("alt_m", dh.alt_m))  # fmt: skip
+    ht.done()
+
+    ct = root.sub("clock", optional=True) or _Table({}, "clock", src)
+    dc = ClockConfig()
+    clock = _build(ct, ClockConfig, free_speed=ct.number("free_speed", dc.free_speed),
+                   lockstep_timeout_s=ct.number("lockstep_timeout_s", dc.lockstep_timeout_s),
+                   max_lag_s=ct.number("max_lag_s", dc.max_lag_s))  # fmt: skip
+    ct.done()
+
+    at = root.sub("autopilot", optional=True) or _Table({}, "autopilot", src)
+    pt = at.sub("params", optional=True)
+    params: dict[str, float] = {}
+    if pt is not None:
+        for key in list(pt.data):
+            params[key.upper()] = pt.number(key)
+        pt.done()
+    autopilot = _build(at, AutopilotConfig, control_rate_hz=at.number("control_rate_hz", 100.0), params=params)
+    at.done()
+
+    tt = root.sub("telemetry", optional=True) or _Table({}, "telemetry", src)
+    telemetry = TelemetryConfig(api=_rates(tt.sub("api", optional=True)), gcs=_rates(tt.sub("gcs", optional=True)))
+    tt.done()
+
+    st = root.sub("swing_sensor", optional=True) or _Table({}, "swing_sensor", src)
+    ds = SwingSensorConfig()
+    links = st.raw("links", list(ds.links))
+    if not isinstance(links, list) or not all(isinstance(x, str) for x in links):
+        raise st.err("links", f"must be a list of link names ('api', 'gcs'), got {links!r}")
+    swing = _build(
+        st, SwingSensorConfig,
+        enabled=st.boolean("enabled", ds.enabled), vehicle=_int(st, "vehicle", ds.vehicle),
+        component_id=_int(st, "component_id", ds.component_id), links=tuple(links),
+        rate_hz=st.number("rate_hz", ds.rate_hz), noise_deg=st.number("noise_deg", ds.noise_deg),
+        noise_rate_deg_s=st.number("noise_rate_deg_s", ds.noise_rate_deg_s),
+        bias_deg=tuple(st.numbers("bias_deg", 3, list(ds.bias_deg))), delay_s=st.number("delay_s", ds.delay_s),
+        seed=_int(st, "seed", ds.seed),
+    )  # fmt: skip
+    st.done()
+
+    ft = root.sub("faults", optional=True) or _Table({}, "faults", src)
+    loss_down = _pair(ft, "loss_down", 0.0)
+    loss_up = _pair(ft, "loss_up", 0.0)
+    lat_down = _pair(ft, "latency_down_s", 0.0)
+    lat_up = _pair(ft, "latency_up_s", 0.0)
+    link_faults = tuple(
+        _build(ft, LinkFault, loss_down=loss_down[i], loss_up=loss_up[i], latency_down_s=lat_down[i],
+               latency_up_s=lat_up[i])
+        for i in range(2)
+    )  # fmt: skip
+    freeze_raw = ft.raw("freeze_vehicles", [])
+    if not isinstance(freeze_raw, list) or not all(v in (0, 1) and not isinstance(v, bool) for v in freeze_raw):
+        raise ft.err("freeze_vehicles", f"must be a list of vehicle indices (0, 1), got {freeze_raw!r}")
+    faults = _build(
+        ft, FaultConfig,
+        links=link_faults, freeze=(0 in freeze_raw, 1 in freeze_raw),
+        freeze_mode=ft.string("freeze_mode", ("stale", "silent"), "stale"),
+        swing_sensor_stopped=ft.boolean("swing_sensor_stopped", False), seed=_int(ft, "seed", 0),
+    )  # fmt: skip
+    ft.done()
+
+    plt = root.sub("plant", optional=True) or _Table({}, "plant", src)
+    dv = VehicleModel()
+    tau = _pair(plt, "tau_s", dv.tau_s)
+    tilt = _pair(plt, "tilt_max_deg", math.degrees(dv.tilt_max_rad), positive=True)
+    hover = _pair(plt, "hover_thrust", dv.hover_thrust_norm, positive=True)
+    max_thrust: tuple[float | None, float | None] = (None, None)
+    if plt.has("max_thrust_n"):
+        max_thrust = _pair(plt, "max_thrust_n", 0.0, positive=True)
+    vehicles = tuple(
+        _build(plt, VehicleModel, tau_s=tau[i], tilt_max_rad=math.radians(tilt[i]), hover_thrust_norm=hover[i],
+               max_thrust_n=max_thrust[i])
+        for i in range(2)
+    )  # fmt: skip
+    gust = None
+    gt = plt.sub("gust", optional=True)
+    if gt is not None:
+        gust = _build(gt, GustConfig, force_n=tuple(gt.numbers("force_n", 4)), period_s=gt.number("period_s"),
+                      duration_s=gt.number("duration_s"), start_s=gt.number("start_s", 0.0))  # fmt: skip
+        gt.done()
+    plant_cfg = _build(
+        plt, PlantConfig,
+        physics_rate_hz=plt.number("physics_rate_hz", 500.0, positive=True), vehicles=vehicles,
+        wind_force_n=tuple(plt.numbers("wind_force_n", 4, [0.0, 0.0, 0.0, 0.0])), gust=gust,
+    )  # fmt: skip
+    plant = _build(plt, PlantSetup, plant=plant_cfg, y_axis=plt.string("y_axis", ("north", "east"), "north"),
+                   yaw_deg=plt.number("yaw_deg", 0.0))  # fmt: skip
+    plt.done()
+    root.done()
+    return EmulatorConfig(network=network, home=home, clock=clock, autopilot=autopilot, telemetry=telemetry,
+                          swing_sensor=swing, faults=faults, plant=plant)  # fmt: skip
+
+
+def load_emulator_config(path: str | Path | None) -> EmulatorConfig:
+    """Read and validate an emulator TOML; None gives the defaults. Raises ConfigError (one line)."""
+    if path is None:
+        return EmulatorConfig()
+    p = Path(path)
+    src = str(p)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{src}: file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{src}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{src}: not valid TOML: {exc}") from None
+    return emulator_config_from_dict(data, src)
