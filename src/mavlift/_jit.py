@@ -54,7 +54,7 @@ if JIT_ENABLED:
     import numba
 
     # Read by numba when each cached dispatcher is created, i.e. at the decorators below: set it first.
-    numba.config.CACHE_DIR = str(cache_dir())
+    numba.config.CACHE_DIR = str(cache_dir())  # type: ignore[attr-defined]
 
     def njit(fn: F) -> F:
         return numba.njit(cache=True, fastmath=False)(fn)  # type: ignore[return-value]

@@ -104,6 +104,7 @@ class Mission:
         self.phase = "connect"
         self._last_lp_t: list[float | None] = [None, None]
         self._last_step: StepOutput | None = None
+        self._last_step_tb_ms = 0
         self._last_send = -math.inf
         self._streaming = False
         self._settled_since: float | None = None
@@ -112,6 +113,7 @@ class Mission:
         self._interrupts = 0
         self._next_status = 0.0
         self.rows: list[list[float]] = []
+        self.row_phase: list[str] = []
         self.steps = 0
         self.resends = 0
         self.clip_steps = 0
@@ -237,6 +239,7 @@ class Mission:
             s.controller_params, s.limits, (self.cfg.vehicles[0].thrust_map, self.cfg.vehicles[1].thrust_map),
         )  # fmt: skip
         self._last_step = out
+        self._last_step_tb_ms = int(self.vehicle_now() * 1e3)
         self.steps += 1
         if self._streaming:
             self.send(out)
@@ -245,7 +248,9 @@ class Mission:
             self.check_settled(out)
 
     def send(self, out: StepOutput) -> None:
-        tb = int(self.vehicle_now() * 1e3)
+        # time_boot_ms says when the setpoint was computed: a repeat keeps its original stamp, so a lockstep
+        # emulator can tell it from an answer to its latest telemetry.
+        tb = self._last_step_tb_ms
         for v, sp in zip(self.vehicles, out.setpoints, strict=True):
             v.send_attitude_target(sp.q, sp.thrust_norm, tb)
         self._last_send = self.fleet.clock.now()
@@ -268,6 +273,7 @@ class Mission:
             ta.f1_n, ta.f2_n, ta.phi1_rad, ta.phi2_rad, float(flags), ta.a1_n, ta.a2_n, V,
         ]  # fmt: skip
         self.rows.append(row)
+        self.row_phase.append(self.phase)
         if self.run_folder is not None:
             sp1, sp2 = out.setpoints
             self.run_folder.row([
@@ -536,12 +542,17 @@ class Mission:
             "links": {v.name: vars(v.link.stats) | {"foreign": v.foreign, "rejected": v.cache.rejected}
                       for v in self.vehicles},
         }  # fmt: skip
-        if self.rows:
-            arr = np.array(self.rows)
-            t, q = arr[:, 0], arr[:, 1:8]
+        fly = [r for r, ph in zip(self.rows, self.row_phase, strict=True) if ph == "fly"]
+        if fly:
+            # Scored like the simulator: from the switch to OFFBOARD to the start of the landing.
+            arr = np.array(fly)
+            col = {name: k for k, name in enumerate(CSV_COLUMNS)}
+            t = arr[:, col["t"]] - arr[0, col["t"]]
             m = compute_metrics(
-                t, q, s.target_state(), s.start.q[:4], f=arr[:, 20:22], phi=arr[:, 22:24], a=arr[:, 25:27],
-                clip=arr[:, 24].astype(int), V=arr[:, 27], exit_status=status.name,
+                t, arr[:, col["y1"] : col["theta3"] + 1], s.target_state(), s.start.q[:4],
+                f=arr[:, [col["f1"], col["f2"]]], phi=arr[:, [col["phi1"], col["phi2"]]],
+                a=arr[:, [col["a1"], col["a2"]]], clip=arr[:, col["clip_flags"]].astype(int), V=arr[:, col["V"]],
+                exit_status=status.name,
             )  # fmt: skip
             self.metrics = m
             out["metrics"] = m.as_dict()
