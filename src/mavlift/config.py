@@ -273,10 +273,15 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
     hover = scenario.params.hover_thrust_n
     for i in range(2):
         t = _Table(raw_v[i] if i < len(raw_v) else {}, f"vehicle[{i}]", src)
-        url_text = urls[i] if i < len(urls) and urls[i] else t.raw("url", None)
+        from_cli = i < len(urls) and bool(urls[i])
+        url_text = urls[i] if from_cli else t.raw("url", None)
+        if from_cli:
+            t.raw("url", None)  # the command line wins; the file's value is still a known key
         try:
             url = parse_url(url_text) if url_text else default_url(i)
         except LinkUrlError as exc:
+            if from_cli:
+                raise ConfigError(f"--url for vehicle {i + 1}: {exc}") from None
             raise t.err("url", str(exc)) from None
         sysid = t.number("sysid", i + 1)
         if sysid != int(sysid) or not 1 <= sysid <= 255:

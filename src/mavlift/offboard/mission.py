@@ -295,10 +295,14 @@ class Mission:
 
     @property
     def settled(self) -> bool:
-        return (
-            self._settled_since is not None
-            and self.vehicle_now() - self._settled_since >= self.cfg.mission.settle_hold_s
-        )
+        since = self._settled_since
+        if since is None or self.vehicle_now() - since < self.cfg.mission.settle_hold_s:
+            return False
+        # A scenario with scheduled disturbances (the emulator applies them in its own time, which its
+        # timestamps carry) is only done once the last one is over and the payload has settled again.
+        vt = self.vehicles[0].cache.vehicle_time_s
+        last = max((d.end_s for d in self.cfg.scenario.disturbances), default=-math.inf)
+        return vt is not None and vt > last and since > self.vehicles[0].to_bridge_time(last)
 
     def print_status(self) -> None:
         if self._last_step is None and self.phase == "connect":
@@ -488,12 +492,39 @@ class Mission:
     def abort_actions(self, status: MissionStatus) -> None:
         """After an abort: land on user abort and timeout, else the configured failsafe mode."""
         self.fleet.on_tick = self._tick_abort
-        if status in (MissionStatus.USER_ABORT, MissionStatus.TIMEOUT) or self.cfg.mission.on_failsafe == "land":
+        if status in (MissionStatus.ARM_REJECTED, MissionStatus.OFFBOARD_REJECTED):
+            problems = self._disarm_on_ground()
+        elif status in (MissionStatus.USER_ABORT, MissionStatus.TIMEOUT) or self.cfg.mission.on_failsafe == "land":
             problems = self.land_all()
         else:
             problems = self._leave_offboard(px4.Px4Mode.AUTO_LOITER)
         for p in problems:
             self.out.write(f"mavlift: warning: {p}\n")
+
+    def _disarm_on_ground(self) -> list[str]:
+        """Nothing took off: leave OFFBOARD if any got there, then disarm each armed vehicle (land it if the
+        autopilot refuses, e.g. because it already left the ground)."""
+        problems = self._leave_offboard(px4.Px4Mode.AUTO_LOITER) if self._any_offboard() else []
+        self._streaming = False
+        for v in self.vehicles:
+            hb = v.cache.heartbeat
+            if hb is None or not hb.value.armed:
+                continue
+            try:
+                self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (0.0,), label="disarm")
+            except CommandError:
+                try:
+                    self.fleet.command(v, px4.Cmd.NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan),
+                                       label="land")  # fmt: skip
+                except CommandError as exc:
+                    problems.append(str(exc))
+        return problems
+
+    def _any_offboard(self) -> bool:
+        return any(
+            v.cache.heartbeat is not None and v.cache.heartbeat.value.mode is px4.Px4Mode.OFFBOARD
+            for v in self.vehicles
+        )
 
     def _tick_abort(self) -> None:
         """While aborting: keep the stream alive until each vehicle is out of OFFBOARD; no safety raises."""

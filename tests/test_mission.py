@@ -1,0 +1,279 @@
+"""The offboard bridge flying the bundled emulator: real processes, real UDP on loopback, lockstep.
+
+Each test starts ``python -m sim_plant`` on free ports (``mavlift.emulator_process``), flies a mission
+with the bridge and checks the outcome from the outside: the run folder, the tlog, the emulator's own
+state through its sim-control socket.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from mavlift.config import load_mission
+from mavlift.control.remarks import remark1
+from mavlift.emulator_process import EmulatorProcess, open_link_pair, start_emulator
+from mavlift.link.clock import MonotonicClock
+from mavlift.offboard.fleet import Fleet
+from mavlift.offboard.mission import Mission, MissionResult, MissionStatus
+from mavlift.offboard.vehicle import Vehicle
+from mavlift.runlog.run import RunFolder
+
+pytestmark = pytest.mark.integration
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
+
+
+def control(emu: EmulatorProcess, req: dict[str, Any]) -> dict[str, Any]:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(2.0)
+        s.sendto(json.dumps(req).encode(), ("127.0.0.1", emu.control_port))
+        reply: dict[str, Any] = json.loads(s.recv(65535).decode())
+    assert reply.get("ok"), reply
+    return reply
+
+
+def final_heartbeats(tlog: Path) -> dict[int, Any]:
+    """The last autopilot HEARTBEAT of each system in a tlog."""
+    log = mavutil.mavlink_connection(str(tlog))
+    last: dict[int, Any] = {}
+    while (m := log.recv_match(type="HEARTBEAT")) is not None:
+        if m.get_srcComponent() == 1 and m.get_srcSystem() in (1, 2):
+            last[m.get_srcSystem()] = m
+    return last
+
+
+class Flight:
+    """A mission flown in-process against a fresh emulator; ``hooks`` run on every wait pass."""
+
+    def __init__(self, config: Path, tmp: Path, *, extra_toml: str = "", mission_toml: str = "") -> None:
+        cfg_path = config
+        if mission_toml:
+            cfg_path = tmp / config.name
+            cfg_path.write_text(config.read_text() + "\n" + mission_toml)
+        self.cfg = load_mission(cfg_path)
+        self.run = RunFolder(tmp / "run", config_file=cfg_path)
+        l1, l2 = open_link_pair(tlog=self.run.tlog)
+        self.emu = start_emulator(cfg_path, l1.endpoint.port, lockstep=True, extra_toml=extra_toml, log_dir=tmp)
+        self.fleet = Fleet([Vehicle(0, 1, l1), Vehicle(1, 2, l2)], MonotonicClock())
+        self.mission = Mission(self.cfg, self.fleet, self.run, out=sys.stderr)
+
+    def hook(self, fn: Callable[[Mission], None]) -> None:
+        self.fleet.watchdogs.append(lambda: fn(self.mission))
+
+    def fly(self) -> MissionResult:
+        try:
+            return self.mission.run()
+        finally:
+            for v in self.fleet.vehicles:
+                v.link.close()
+
+    def close(self) -> None:
+        self.emu.stop()
+
+
+@pytest.fixture
+def flight(tmp_path: Path) -> Iterator[Callable[..., Flight]]:
+    made: list[Flight] = []
+
+    def make(config: Path, **kw: Any) -> Flight:
+        f = Flight(config, tmp_path, **kw)
+        made.append(f)
+        return f
+
+    yield make
+    for f in made:
+        f.close()
+
+
+def offline_peak_th3(config: Path, tau_s: float, rate_hz: float) -> float:
+    """Peak |th3| [deg] of the same law, rate and inner-loop lag, flown offline on the emulator's plant."""
+    from sim_plant.plant import Plant, PlantConfig, VehicleModel
+
+    cfg = load_mission(config)
+    s = cfg.scenario
+    plant = Plant(s, PlantConfig(vehicles=(VehicleModel(tau_s=tau_s), VehicleModel(tau_s=tau_s))))
+    law = s.law(cfg.mission.law)
+    k = round(plant.config.physics_rate_hz / rate_hz)
+    peak = 0.0
+    for _ in range(int(20.0 * rate_hz)):
+        st = plant.paper_state()
+        ta = remark1(law.update(st, s.target), s.controller_params, s.limits)
+        plant.command_plane(0, ta.phi1_rad, ta.f1_n)
+        plant.command_plane(1, ta.phi2_rad, ta.f2_n)
+        plant.step(k)
+        peak = max(peak, abs(float(np.degrees(plant.swing()[0][2]))))
+    return peak
+
+
+@pytest.mark.slow
+def test_group1_mission_completes_like_the_offline_run(flight: Callable[..., Flight]) -> None:
+    f = flight(CONFIGS / "paper_group1.toml")
+    result = f.fly()
+    assert result.status is MissionStatus.COMPLETE, result.reason
+    summary = json.loads((f.run.path / "summary.json").read_text())
+    assert summary["exit_status"] == "COMPLETE"
+    assert max(summary["final_error_m"]) < 0.05
+    hb = final_heartbeats(f.run.path / "flight.tlog")
+    assert set(hb) == {1, 2}
+    for m in hb.values():
+        assert not m.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, "both vehicles must end disarmed"
+    state = control(f.emu, {"cmd": "state"})
+    assert all(v["on_support"] and not v["armed"] for v in state["vehicles"])
+    # The same law at the same rate through the same 50 ms inner loop, flown offline: peak swing within 15 %.
+    offline = offline_peak_th3(CONFIGS / "paper_group1.toml", tau_s=0.05, rate_hz=f.cfg.mission.rate_hz)
+    flown = summary["peak_theta_deg"][2]
+    assert abs(flown - offline) <= 0.15 * offline, (flown, offline)
+    # control.csv: one row per step, the simulator's columns first, parseable to the end.
+    with (f.run.path / "control.csv").open() as fh:
+        head = fh.readline().strip().split(",")
+        rows = [ln.split(",") for ln in fh]
+    assert head[:8] == ["t", "y1", "z1", "y2", "z2", "theta1", "theta2", "theta3"]
+    assert len(rows) == summary["steps"] and all(len(r) == len(head) for r in rows)
+
+
+def test_frozen_telemetry_sends_both_to_hold_link_lost(flight: Callable[..., Flight]) -> None:
+    f = flight(CONFIGS / "paper_group1.toml")
+    fired: dict[str, float] = {}
+
+    def freeze(m: Mission) -> None:
+        if "t" not in fired and m.phase == "fly" and m.vehicle_now() - (m._offboard_t or 0) > 2.0:
+            control(f.emu, {"cmd": "fault", "vehicle": 1, "freeze": True})
+            fired["t"] = m.vehicle_now()
+
+    f.hook(freeze)
+    result = f.fly()
+    assert result.status is MissionStatus.LINK_LOST, result.reason
+    assert "vehicle 2" in result.reason
+    detected = f.mission.failsafe_at
+    assert detected is not None and detected - fired["t"] < 0.6, "the stale limit is 0.3 s of vehicle time"
+    state = control(f.emu, {"cmd": "state"})
+    assert [v["mode"] for v in state["vehicles"]] == ["AUTO.LOITER", "AUTO.LOITER"], state["vehicles"]
+    assert state["t_s"] - fired["t"] < 5.0
+
+
+def test_swing_sensor_loss_aborts(flight: Callable[..., Flight]) -> None:
+    f = flight(CONFIGS / "paper_group1.toml")
+
+    def stop(m: Mission) -> None:
+        if m.phase == "fly" and m.steps > 400 and not getattr(m, "_stopped", False):
+            control(f.emu, {"cmd": "fault", "swing_sensor_stopped": True})
+            m._stopped = True  # type: ignore[attr-defined]
+
+    f.hook(stop)
+    result = f.fly()
+    assert result.status is MissionStatus.SWING_LOST, result.reason
+    state = control(f.emu, {"cmd": "state"})
+    assert all(v["mode"] != "OFFBOARD" for v in state["vehicles"]), "no vehicle is left in OFFBOARD"
+
+
+def test_offboard_refused_aborts_cleanly(flight: Callable[..., Flight]) -> None:
+    # COM_OF_LOSS_T of 1 ms: the 250 Hz stream (4 ms apart) never counts as live, so PX4 refuses OFFBOARD.
+    f = flight(CONFIGS / "paper_group1.toml", extra_toml="\n[autopilot.params]\nCOM_OF_LOSS_T = 0.001\n")
+    result = f.fly()
+    assert result.status is MissionStatus.OFFBOARD_REJECTED, result.reason
+    assert "OFFBOARD" in result.reason
+    state = control(f.emu, {"cmd": "state"})
+    assert all(not v["armed"] and v["on_support"] for v in state["vehicles"]), state["vehicles"]
+
+
+def test_sigint_during_flight_lands_both_and_keeps_the_log(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "mavlift", "mission", "run", str(CONFIGS / "paper_group1.toml"), "--emulator",
+         "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            csv_path = out / "control.csv"
+            if csv_path.exists() and sum(1 for ln in csv_path.open() if ln.endswith(",fly\n")) > 300:
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("the mission never reached the flight phase")
+        p.send_signal(signal.SIGINT)
+        _stdout, stderr = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 1, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["exit_status"] == "USER_ABORT"
+    hb = final_heartbeats(out / "flight.tlog")
+    assert set(hb) == {1, 2} and all(not m.base_mode & 128 for m in hb.values()), "landed and disarmed"
+    lines = (out / "control.csv").read_text().splitlines()
+    assert len(lines) - 1 == summary["steps"], "the log holds every step"
+    assert "landing both vehicles" in stderr
+
+
+def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "mavlift", *args], capture_output=True, text=True, timeout=timeout,
+                          cwd=ROOT)  # fmt: skip
+
+
+def test_unreachable_vehicle_is_one_line_exit_2(tmp_path: Path) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text((CONFIGS / "paper_group1.toml").read_text() + "\n[mission]\nconnect_timeout_s = 1.0\n")
+    r = run_cli("mission", "run", str(cfg), "--url", "udpin://127.0.0.1:1", "--url", "udpin://127.0.0.1:2",
+                "--out", str(tmp_path / "o"))  # fmt: skip
+    assert r.returncode == 2
+    assert "CONNECT_FAILED" in r.stderr and "vehicle 1 (sysid 1" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_wrong_sysid_connects_nothing_and_arms_nothing(flight: Callable[..., Flight], tmp_path: Path) -> None:
+    f = flight(CONFIGS / "paper_group1.toml", mission_toml="[mission]\nconnect_timeout_s = 1.5\n")
+    f.fleet.vehicles[1].sysid = 7  # the config expects sysid 7 where the emulator's vehicle 2 is sysid 2
+    result = f.fly()
+    assert result.status is MissionStatus.CONNECT_FAILED and "sysid 7" in result.reason
+    assert result.status.exit_code == 2
+    state = control(f.emu, {"cmd": "state"})
+    assert all(not v["armed"] for v in state["vehicles"])
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--url", "udpin://0.0.0.0"], "--url must be given twice"),
+        (["--url", "udpin://0.0.0.0:14540", "--url", "bogus"], "--url for vehicle 2: 'bogus': not a link URL"),
+        (["--url", "udpin://0.0.0.0:99999", "--url", "udpin://0.0.0.0:14541"], "1..65535"),
+        (["--emulator", "--url", "a", "--url", "b"], "exclude each other"),
+    ],
+)
+def test_bad_mission_arguments_one_line_exit_2(args: list[str], needle: str, tmp_path: Path) -> None:
+    r = run_cli("mission", "run", str(CONFIGS / "paper_group1.toml"), *args, "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_mission_config_errors_exit_2(tmp_path: Path) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text((CONFIGS / "paper_group1.toml").read_text() + "\n[mission]\nrate_hz = 50.0\n")
+    r = run_cli("mission", "run", str(cfg), "--emulator", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "mission.rate_hz: 50 Hz is too slow" in r.stderr
+    cfg.write_text((CONFIGS / "paper_group1.toml").read_text() + "\n[mission]\ngeofence_z_m = [0.0, 5.0]\n")
+    r = run_cli("mission", "run", str(cfg), "--emulator", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "outside the geofence" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("group", [2, 3])
+def test_groups_2_and_3_complete(flight: Callable[..., Flight], group: int) -> None:
+    f = flight(CONFIGS / f"paper_group{group}.toml")
+    result = f.fly()
+    assert result.status is MissionStatus.COMPLETE, result.reason
+    assert max(result.summary["final_error_m"]) < 0.05
