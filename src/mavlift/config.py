@@ -314,8 +314,9 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
             kw[name] = mt.number(name, positive=True)
     if mt.has("law"):
         kw["law"] = mt.string("law", LAW_NAMES)
-    if mt.has("allow_low_rate"):
-        kw["allow_low_rate"] = mt.boolean("allow_low_rate")
+    for name in ("allow_low_rate", "quiet_streams"):
+        if mt.has(name):
+            kw[name] = mt.boolean(name)
     if mt.has("swing"):
         kw["swing"] = mt.string("swing", ("required", "disabled"))
     if mt.has("on_failsafe"):

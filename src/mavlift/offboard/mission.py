@@ -49,6 +49,7 @@ class MissionStatus(enum.Enum):
     SWING_LIMIT = "swing limit"
     GEOFENCE = "geofence"
     OFFBOARD_REJECTED = "offboard rejected"
+    OFFBOARD_LOST = "a vehicle left offboard"
     ARM_REJECTED = "arm rejected"
     PREFLIGHT_FAILED = "preflight failed"
     CONNECT_FAILED = "connect failed"
@@ -72,6 +73,14 @@ class MissionAbortError(Exception):
         self.status = status
         self.reason = reason
 
+
+#: Streams of PX4's onboard (API) link the bridge never reads; ``mission.quiet_streams`` turns them off on
+#: that link (SET_MESSAGE_INTERVAL -1), which spares the link and both ends' CPU. The GCS link keeps them.
+UNUSED_STREAMS: tuple[int, ...] = tuple(
+    getattr(mavlink2, f"MAVLINK_MSG_ID_{n}")
+    for n in ("ATTITUDE", "HIGHRES_IMU", "GLOBAL_POSITION_INT", "ODOMETRY", "ATTITUDE_TARGET",
+              "POSITION_TARGET_LOCAL_NED", "VFR_HUD", "ALTITUDE", "GPS_RAW_INT", "TIMESYNC")
+)  # fmt: skip
 
 #: Extra columns of control.csv after the simulator's (``CSV_COLUMNS``).
 EXTRA_COLUMNS: tuple[str, ...] = (
@@ -211,6 +220,9 @@ class Mission:
             raise MissionAbortError(MissionStatus.USER_ABORT, "interrupted (Ctrl-C / SIGTERM)")
         if self.phase in ("stream", "fly"):
             self.check_safety()
+        if self.phase == "fly" and (gone := self._not_flying()):
+            # The autopilot left OFFBOARD or disarmed on its own (its failsafe, an operator, a kill).
+            raise MissionAbortError(MissionStatus.OFFBOARD_LOST, "; ".join(gone))
         lp = [v.cache.local_position for v in self.vehicles]
         fresh = all(
             e is not None and e.vehicle_s is not None and (last is None or e.vehicle_s > last)
@@ -356,6 +368,9 @@ class Mission:
                 problems.append(f"{v.name}: already armed (land it first: mavlift land)")
             # Position at the loop rate: the loop steps on every new pair of positions.
             v.request_interval(mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, m.rate_hz)
+            if m.quiet_streams:
+                for msg_id in UNUSED_STREAMS:
+                    v.send_command(px4.Cmd.SET_MESSAGE_INTERVAL, (msg_id, -1.0))
         if problems:
             raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, "; ".join(problems))
         try:
@@ -373,17 +388,23 @@ class Mission:
                                         "set mission.swing = 'disabled' to fly without one") from None  # fmt: skip
 
     def arm_and_offboard(self) -> None:
+        """Stream first, then arm both and switch both to OFFBOARD at once.
+
+        PX4 wants the stream live before OFFBOARD (px4-facts §2.1); arming last keeps the time a vehicle sits
+        armed on the ground short (PX4 disarms an armed vehicle that does not take off: COM_DISARM_PRFLT).
+        The stream is timed in vehicle time, so a sped-up emulator does not stretch it.
+        """
         m = self.cfg.mission
         self.phase = "stream"
-        self._streaming = True  # PX4 wants the stream live before OFFBOARD (px4-facts §2.1)
+        self._streaming = True
+        t_stream = self.vehicle_now()
+        self.fleet.wait_until(lambda: self.vehicle_now() - t_stream >= m.stream_before_offboard_s,
+                              10 * m.stream_before_offboard_s + 5.0, "setpoint stream")  # fmt: skip
         for v in self.vehicles:
             try:
                 self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm")
             except CommandError as exc:
                 raise MissionAbortError(MissionStatus.ARM_REJECTED, str(exc)) from None
-        t_stream = self.fleet.clock.now()
-        self.fleet.wait_until(lambda: self.fleet.clock.now() - t_stream >= m.stream_before_offboard_s,
-                              m.stream_before_offboard_s + 1.0, "setpoint stream")  # fmt: skip
         off = px4.Px4Mode.OFFBOARD
         for v in self.vehicles:
             try:
@@ -391,17 +412,36 @@ class Mission:
                                    label="set mode OFFBOARD")  # fmt: skip
             except CommandError as exc:
                 raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, str(exc)) from None
+        # An ACK is not the state: believe the HEARTBEATs (PX4 sends one right after a mode change).
+        try:
+            self.fleet.wait_until(lambda: not self._not_flying(), 2.0, "both vehicles armed in OFFBOARD")
+        except WaitTimeoutError:
+            raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, "; ".join(self._not_flying())) from None
         self.phase = "fly"
         self._offboard_t = self.vehicle_now()
+
+    def _not_flying(self) -> list[str]:
+        """Vehicles whose latest HEARTBEAT is not 'armed in OFFBOARD', with what it says instead."""
+        out = []
+        for v in self.vehicles:
+            hb = v.cache.heartbeat
+            if hb is None or not hb.value.armed or hb.value.mode is not px4.Px4Mode.OFFBOARD:
+                state = (
+                    "no heartbeat"
+                    if hb is None
+                    else f"{hb.value.mode_label}, {'armed' if hb.value.armed else 'disarmed'}"
+                )
+                out.append(f"{v.name} is {state}")
+        return out
 
     def fly(self) -> None:
         self.fleet.wait_until(lambda: self.settled, self.cfg.mission.timeout_s * 10 + 60, "settling")
 
     def land_all(self, *, timeout_s: float | None = None) -> list[str]:
         """NAV_LAND to every reachable vehicle (leaving OFFBOARD), then wait for touchdown and disarm."""
+        self.phase = "land"  # first: leaving OFFBOARD is now intended, not a fault for tick() to catch
         problems = self._leave_offboard(px4.Px4Mode.AUTO_LAND)
         limit = self.cfg.mission.land_timeout_s if timeout_s is None else timeout_s
-        self.phase = "land"
 
         def down() -> bool:
             if self._interrupts >= 2:
@@ -497,6 +537,7 @@ class Mission:
         elif status in (MissionStatus.USER_ABORT, MissionStatus.TIMEOUT) or self.cfg.mission.on_failsafe == "land":
             problems = self.land_all()
         else:
+            self.phase = "hold"
             problems = self._leave_offboard(px4.Px4Mode.AUTO_LOITER)
         for p in problems:
             self.out.write(f"mavlift: warning: {p}\n")

@@ -49,6 +49,7 @@ class MissionSettings:
     timeout_s: float = 150.0  # flight phase, from the switch to OFFBOARD
     stale_s: float = 0.3  # vehicle time: telemetry older than this triggers the failsafe
     link_timeout_wall_s: float = 2.0  # real seconds with no message at all from a vehicle: link lost
+    quiet_streams: bool = True  # turn off API-link streams the bridge does not read (mission.UNUSED_STREAMS)
     swing: Literal["required", "disabled"] = "required"
     swing_limit_deg: float = 30.0
     on_failsafe: Literal["hold", "land"] = "hold"
