@@ -277,3 +277,45 @@ def test_groups_2_and_3_complete(flight: Callable[..., Flight], group: int) -> N
     result = f.fly()
     assert result.status is MissionStatus.COMPLETE, result.reason
     assert max(result.summary["final_error_m"]) < 0.05
+
+
+def test_a_vehicle_leaving_offboard_on_its_own_aborts(flight: Callable[..., Flight]) -> None:
+    # Regression: a vehicle auto-disarmed before the switch once flew on "in OFFBOARD" unnoticed. Here vehicle
+    # 1's uplink dies, so after COM_OF_LOSS_T its own failsafe takes it out of OFFBOARD: the bridge must see
+    # that in its HEARTBEAT, stop, and take the other vehicle out of OFFBOARD too.
+    f = flight(CONFIGS / "paper_group1.toml")
+    fired: dict[str, float] = {}
+
+    def cut(m: Mission) -> None:
+        if "t" not in fired and m.phase == "fly" and m.steps > 500:
+            control(f.emu, {"cmd": "fault", "vehicle": 0, "loss_up": 1.0})
+            fired["t"] = m.vehicle_now()
+
+    f.hook(cut)
+    result = f.fly()
+    assert result.status is MissionStatus.OFFBOARD_LOST, result.reason
+    assert "vehicle 1" in result.reason
+    state = control(f.emu, {"cmd": "state"})
+    assert all(v["mode"] != "OFFBOARD" for v in state["vehicles"]), state["vehicles"]
+    assert state["vehicles"][1]["mode"] == "AUTO.LOITER"
+
+
+def test_dry_run_prints_setpoints_and_arms_nothing(tmp_path: Path) -> None:
+    l1, l2 = open_link_pair()
+    port = l1.endpoint.port
+    l1.close()
+    l2.close()  # the CLI binds them next (a small window; the pair was free a moment ago)
+    emu = start_emulator(CONFIGS / "paper_group1.toml", port, lockstep=True, log_dir=tmp_path)
+    try:
+        r = run_cli("mission", "run", str(CONFIGS / "paper_group1.toml"), "--dry-run",
+                    "--url", f"udpin://127.0.0.1:{port}", "--url", f"udpin://127.0.0.1:{port + 1}")  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        lines = [ln for ln in r.stderr.splitlines() if ln.startswith("setpoint ")]
+        assert len(lines) == 5 and "UAV1 q=" in lines[0] and "thrust=" in lines[0]
+        assert "DRY_RUN" in r.stdout
+        state = control(emu, {"cmd": "state"})
+        assert all(not v["armed"] and v["mode"] != "OFFBOARD" for v in state["vehicles"])
+        stats = control(emu, {"cmd": "stats"})
+        assert stats["setpoints_accepted"] == [0, 0], "a dry run sends no setpoint"
+    finally:
+        emu.stop()
