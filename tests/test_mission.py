@@ -319,3 +319,39 @@ def test_dry_run_prints_setpoints_and_arms_nothing(tmp_path: Path) -> None:
         assert stats["setpoints_accepted"] == [0, 0], "a dry run sends no setpoint"
     finally:
         emu.stop()
+
+
+def test_vehicle_commands_against_the_emulator(tmp_path: Path) -> None:
+    l1, l2 = open_link_pair()
+    port = l1.endpoint.port
+    l1.close()
+    l2.close()
+    emu = start_emulator(CONFIGS / "paper_group1.toml", port, lockstep=False, speed=4.0, log_dir=tmp_path)
+    urls = ["--url", f"udpin://127.0.0.1:{port}", "--url", f"udpin://127.0.0.1:{port + 1}"]
+    try:
+        r = run_cli("status", *urls)
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.count("AUTO.LOITER disarmed") == 2 and "NED" in r.stdout
+        r = run_cli("takeoff", "--vehicle", "2", *urls)
+        assert r.returncode == 0 and "vehicle 2 (sysid 2" in r.stdout and "takeoff: accepted" in r.stdout, r.stderr
+        state = control(emu, {"cmd": "state"})
+        assert [v["armed"] for v in state["vehicles"]] == [False, True]
+        assert state["vehicles"][1]["mode"] in ("AUTO.TAKEOFF", "AUTO.LOITER")
+        time.sleep(2.0)  # 8 s of emulator time: up at the takeoff height
+        r = run_cli("hold", "--vehicle", "2", *urls)
+        assert r.returncode == 0, r.stderr
+        assert control(emu, {"cmd": "state"})["vehicles"][1]["mode"] == "AUTO.LOITER"
+        r = run_cli("kill", "--vehicle", "2", *urls)
+        assert r.returncode == 2 and "--yes" in r.stderr, "kill needs confirmation"
+        assert control(emu, {"cmd": "state"})["vehicles"][1]["armed"]
+        r = run_cli("land", "--vehicle", "2", *urls)
+        assert r.returncode == 0, r.stderr
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and control(emu, {"cmd": "state"})["vehicles"][1]["armed"]:
+            time.sleep(0.2)
+        v2 = control(emu, {"cmd": "state"})["vehicles"][1]
+        assert not v2["armed"] and v2["on_support"], "landed and auto-disarmed"
+        r = run_cli("disarm", "--vehicle", "1", *urls)
+        assert r.returncode == 0, r.stderr
+    finally:
+        emu.stop()

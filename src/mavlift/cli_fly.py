@@ -121,7 +121,9 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             def emulator_alive() -> None:
                 if proc.proc.poll() is not None:
                     code = proc.proc.returncode
-                    raise MissionAbortError(MissionStatus.LINK_LOST, f"the emulator exited ({code}): {proc.last_words()}")
+                    raise MissionAbortError(
+                        MissionStatus.LINK_LOST, f"the emulator exited ({code}): {proc.last_words()}"
+                    )
 
             fleet.watchdogs.append(emulator_alive)
         result = mission.run()
@@ -144,7 +146,8 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
 # --- per-vehicle commands ------------------------------------------------------------------------------------
 
 
-def _targets(args: argparse.Namespace) -> list[tuple[str, int]]:
+def _targets(args: argparse.Namespace) -> list[tuple[int, str, int]]:
+    """(index, url, sysid) of each vehicle the command is for; the index keeps its number in messages."""
     if args.config:
         cfg = load_mission(args.config)
         pairs = [(v.url.url, v.sysid) for v in cfg.vehicles]
@@ -156,11 +159,12 @@ def _targets(args: argparse.Namespace) -> list[tuple[str, int]]:
         for u in urls:
             parse_url(u)
         pairs = list(zip(urls, sysids, strict=True))
+    indexed = [(i, u, sid) for i, (u, sid) in enumerate(pairs)]
     if args.vehicle:
         if args.vehicle > len(pairs):
             raise FlyUsageError(f"--vehicle {args.vehicle}: only {len(pairs)} vehicle(s) configured")
-        pairs = [pairs[args.vehicle - 1]]
-    return pairs
+        indexed = [indexed[args.vehicle - 1]]
+    return indexed
 
 
 def cmd_vehicle(args: argparse.Namespace) -> int:
@@ -168,9 +172,9 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
         raise FlyUsageError("kill stops the motors at once, in the air too: add --yes to confirm")
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise FlyUsageError(f"--timeout must be a positive number of seconds, got {args.timeout}")
-    pairs = _targets(args)
-    links = [MavlinkLink(u) for u, _ in pairs]
-    vehicles = [Vehicle(i, sid, link) for i, (link, (_, sid)) in enumerate(zip(links, pairs, strict=True))]
+    targets = _targets(args)
+    links = [MavlinkLink(u) for _, u, _ in targets]
+    vehicles = [Vehicle(i, sid, link) for link, (i, _, sid) in zip(links, targets, strict=True)]
     fleet = Fleet(vehicles, MonotonicClock())
     try:
         for v in vehicles:

@@ -526,6 +526,8 @@ class Mission:
         summary = self.summary(status, reason, time.monotonic() - wall0)
         if self.run_folder is not None:
             self.run_folder.write_summary(summary)
+            if self.metrics is not None:  # the same file, and keys, as `mavlift simulate` writes
+                self.run_folder.write_json("metrics.json", {self.cfg.mission.law: self.metrics.as_dict()})
             self.run_folder.close()
         return MissionResult(status, reason, summary, self.metrics)
 

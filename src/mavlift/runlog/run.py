@@ -86,9 +86,12 @@ class RunFolder:
 
     def write_summary(self, summary: Mapping[str, Any]) -> Path:
         """summary.json, atomically (temp file + rename); non-finite floats become null."""
-        final = self.path / "summary.json"
+        return self.write_json("summary.json", summary)
+
+    def write_json(self, name: str, data: Mapping[str, Any]) -> Path:
+        final = self.path / name
         tmp = final.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+        tmp.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
         os.replace(tmp, final)
         return final
 
