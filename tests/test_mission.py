@@ -98,7 +98,7 @@ def flight(tmp_path: Path) -> Iterator[Callable[..., Flight]]:
         f.close()
 
 
-def offline_peak_th3(config: Path, tau_s: float, rate_hz: float) -> float:
+def offline_peak_th3(config: Path, tau_s: float, rate_hz: float, duration_s: float = 20.0) -> float:
     """Peak |th3| [deg] of the same law, rate and inner-loop lag, flown offline on the emulator's plant."""
     from sim_plant.plant import Plant, PlantConfig, VehicleModel
 
@@ -108,7 +108,7 @@ def offline_peak_th3(config: Path, tau_s: float, rate_hz: float) -> float:
     law = s.law(cfg.mission.law)
     k = round(plant.config.physics_rate_hz / rate_hz)
     peak = 0.0
-    for _ in range(int(20.0 * rate_hz)):
+    for _ in range(int(duration_s * rate_hz)):
         st = plant.paper_state()
         ta = remark1(law.update(st, s.target), s.controller_params, s.limits)
         plant.command_plane(0, ta.phi1_rad, ta.f1_n)
@@ -220,6 +220,44 @@ def test_sigint_during_flight_lands_both_and_keeps_the_log(tmp_path: Path) -> No
     assert "landing both vehicles" in stderr
 
 
+def _start_and_wait_for_flight(out: Path) -> subprocess.Popen[str]:
+    p = subprocess.Popen(
+        [sys.executable, "-m", "mavlift", "mission", "run", str(CONFIGS / "paper_group1.toml"), "--emulator",
+         "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        csv_path = out / "control.csv"
+        if csv_path.exists() and sum(1 for ln in csv_path.open() if ln.endswith(",fly\n")) > 600:
+            return p
+        time.sleep(0.2)
+    p.kill()
+    pytest.fail("the mission never reached the flight phase")
+
+
+def test_second_sigint_kills_the_motors(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    p = _start_and_wait_for_flight(out)
+    try:
+        p.send_signal(signal.SIGINT)
+        time.sleep(0.3)
+        p.send_signal(signal.SIGINT)
+        _stdout, stderr = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 1, stderr
+    assert "Ctrl-C again to KILL" in stderr and "KILL, forced disarm" in stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["exit_status"] == "KILLED"
+    hb = final_heartbeats(out / "flight.tlog")
+    assert all(not m.base_mode & 128 for m in hb.values()), "forced disarm"
+    # Killed in the air: the last logged heights are well above the 8 m supports.
+    last = (out / "control.csv").read_text().splitlines()[-1].split(",")
+    assert float(last[2]) > 8.5 and float(last[4]) > 8.5
+
+
 def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "mavlift", *args], capture_output=True, text=True, timeout=timeout,
                           cwd=ROOT)  # fmt: skip
@@ -277,6 +315,13 @@ def test_groups_2_and_3_complete(flight: Callable[..., Flight], group: int) -> N
     result = f.fly()
     assert result.status is MissionStatus.COMPLETE, result.reason
     assert max(result.summary["final_error_m"]) < 0.05
+    hb = final_heartbeats(f.run.path / "flight.tlog")
+    assert set(hb) == {1, 2} and all(not m.base_mode & 128 for m in hb.values()), "landed and disarmed"
+    # Group 3 flies through both pulses (30 s, 60 s of emulator time) before it may settle.
+    duration = 75.0 if group == 3 else 25.0
+    offline = offline_peak_th3(CONFIGS / f"paper_group{group}.toml", 0.05, f.cfg.mission.rate_hz, duration)
+    flown = result.summary["peak_theta_deg"][2]
+    assert abs(flown - offline) <= 0.15 * offline, (flown, offline)
 
 
 def test_a_vehicle_leaving_offboard_on_its_own_aborts(flight: Callable[..., Flight]) -> None:
@@ -355,3 +400,18 @@ def test_vehicle_commands_against_the_emulator(tmp_path: Path) -> None:
         assert r.returncode == 0, r.stderr
     finally:
         emu.stop()
+
+
+def test_origin_from_home_positions(flight: Callable[..., Flight]) -> None:
+    # Vehicle 2's local origin is not configured: the bridge places it from both vehicles' GPS_GLOBAL_ORIGIN.
+    # The emulator boots each vehicle at its start position (paper (2, 8) for vehicle 2, 2 m North of
+    # vehicle 1), so that is what must come out, and the mission must fly to the right place with it.
+    f = flight(CONFIGS / "paper_group1.toml",
+               mission_toml='[[vehicle]]\norigin_m = [0.0, 8.0]\n\n[[vehicle]]\norigin = "home"\n')  # fmt: skip
+    result = f.fly()
+    assert result.status is MissionStatus.COMPLETE, result.reason
+    m2 = f.mission.mappings[1]
+    assert abs(m2.origin_y_m - 2.0) < 0.05 and abs(m2.origin_z_m - 8.0) < 0.05, m2
+    state = control(f.emu, {"cmd": "state"})
+    assert max(result.summary["final_error_m"]) < 0.05
+    assert abs(state["q"][2] - 4.0) < 0.1, "vehicle 2 ended at its target's Y before landing"

@@ -288,6 +288,11 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
             raise t.err("sysid", f"must be an integer 1..255, got {sysid:g}")
         y_axis = t.string("y_axis", ("north", "east"), "north")
         start = scenario.start.q
+        from_home = t.string("origin", ("configured", "home"), "configured") == "home"
+        if from_home and i == 0:
+            raise t.err("origin", "'home' places vehicle 2 relative to vehicle 1; vehicle 1 needs origin_m")
+        if from_home and t.has("origin_m"):
+            raise t.err("origin_m", "give origin_m or origin = 'home', not both")
         origin = t.numbers("origin_m", 2, [float(start[2 * i]), float(start[2 * i + 1])])
         yaw = math.radians(t.number("yaw_deg", 0.0))
         if t.has("max_thrust_n") and t.has("hover_thrust_norm"):
@@ -302,7 +307,9 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
         t.done()
         mapping = _build(t, "y_axis", PlaneMapping, y_axis=y_axis, origin_y_m=origin[0], origin_z_m=origin[1],
                          yaw_rad=yaw)  # fmt: skip
-        links.append(VehicleLink(url=url, sysid=int(sysid), mapping=mapping, thrust_map=tmap))
+        links.append(
+            VehicleLink(url=url, sysid=int(sysid), mapping=mapping, thrust_map=tmap, origin_from_home=from_home)
+        )
     if links[0].url == links[1].url and links[0].sysid == links[1].sysid:
         raise ConfigError(f"{src}: vehicle[1]: same URL and sysid as vehicle[0]")
 

@@ -15,6 +15,7 @@ Safety rules every path keeps:
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 import signal
@@ -29,6 +30,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlift import px4
 from mavlift.control.laws import Law
+from mavlift.frames import PlaneMapping
 from mavlift.model.dynamics import storage_function
 from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
 from mavlift.offboard.settings import MissionConfig
@@ -110,6 +112,7 @@ class Mission:
         self.dry_run = dry_run
         self.status_period_s = status_period_s
         self.law: Law = cfg.scenario.law(cfg.mission.law)
+        self.mappings: tuple[PlaneMapping, PlaneMapping] = (cfg.vehicles[0].mapping, cfg.vehicles[1].mapping)
         self.phase = "connect"
         self._last_lp_t: list[float | None] = [None, None]
         self._last_step: StepOutput | None = None
@@ -129,6 +132,7 @@ class Mission:
         self.min_margin = [math.inf, math.inf]
         self.failsafe_at: float | None = None
         self.metrics: Metrics | None = None
+        self.killed = False
 
     @property
     def vehicles(self) -> list[Vehicle]:
@@ -247,7 +251,7 @@ class Mission:
             return
         s = self.cfg.scenario
         out = control_step(
-            snaps, self._swing(), (self.cfg.vehicles[0].mapping, self.cfg.vehicles[1].mapping), self.law, s.target,
+            snaps, self._swing(), self.mappings, self.law, s.target,
             s.controller_params, s.limits, (self.cfg.vehicles[0].thrust_map, self.cfg.vehicles[1].thrust_map),
         )  # fmt: skip
         self._last_step = out
@@ -379,6 +383,8 @@ class Mission:
         except WaitTimeoutError:
             missing = [v.name for v in self.vehicles if v.cache.local_position is None]
             raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, f"no LOCAL_POSITION_NED from {missing}") from None
+        if any(v.origin_from_home for v in self.cfg.vehicles):
+            self.resolve_origins()
         if m.swing == "required":
             try:
                 self.fleet.wait_until(lambda: self._swing_entry() is not None, 3.0, "swing estimate")
@@ -386,6 +392,36 @@ class Mission:
                 raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED,
                                         "no swing estimate (DEBUG_FLOAT_ARRAY 'SWING'); "
                                         "set mission.swing = 'disabled' to fly without one") from None  # fmt: skip
+
+    def resolve_origins(self) -> None:
+        """Place each ``origin = "home"`` vehicle's local NED origin in the paper's plane from the vehicles'
+        GPS_GLOBAL_ORIGIN: its offset from vehicle 1's origin (PX4's map projection, ``px4.global_to_ned``),
+        taken along the plane's axes, added to vehicle 1's configured origin."""
+        try:
+            self.fleet.wait_until(lambda: all(v.cache.global_origin is not None for v in self.vehicles), 3.0,
+                                  "GPS_GLOBAL_ORIGIN")  # fmt: skip
+        except WaitTimeoutError:
+            missing = [v.name for v in self.vehicles if v.cache.global_origin is None]
+            why = f"origin = 'home' needs GPS_GLOBAL_ORIGIN; none from {missing}"
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, why) from None
+        ref = self.vehicles[0].cache.global_origin
+        assert ref is not None
+        lat0, lon0, alt0 = ref.value
+        anchor = self.mappings[0]
+        out = list(self.mappings)
+        for i, (v, link) in enumerate(zip(self.vehicles, self.cfg.vehicles, strict=True)):
+            if not link.origin_from_home:
+                continue
+            go = v.cache.global_origin
+            assert go is not None
+            n, e = px4.global_to_ned(go.value[0], go.value[1], lat0, lon0)
+            d_ned = np.array([n, e, -(go.value[2] - alt0)])
+            dy = float(d_ned @ anchor.y_unit_ned)
+            out[i] = dataclasses.replace(link.mapping, origin_y_m=anchor.origin_y_m + dy,
+                                         origin_z_m=anchor.origin_z_m - float(d_ned[2]))  # fmt: skip
+            self.out.write(f"mavlift: {v.name}: origin from its home: paper ({out[i].origin_y_m:.3f}, "
+                           f"{out[i].origin_z_m:.3f}) m\n")  # fmt: skip
+        self.mappings = (out[0], out[1])
 
     def arm_and_offboard(self) -> None:
         """Stream first, then arm both and switch both to OFFBOARD at once.
@@ -475,6 +511,7 @@ class Mission:
         return failed
 
     def kill_all(self) -> None:
+        self.killed = True
         self.out.write("mavlift: second interrupt: KILL, forced disarm of every vehicle\n")
         for v in self.vehicles:
             for _ in range(3):
@@ -523,6 +560,8 @@ class Mission:
             self.fleet.on_tick = None
             for s, h in old.items():
                 signal.signal(s, h)
+        if self.killed:
+            status, reason = MissionStatus.KILLED, "motors killed after a second interrupt"
         summary = self.summary(status, reason, time.monotonic() - wall0)
         if self.run_folder is not None:
             self.run_folder.write_summary(summary)

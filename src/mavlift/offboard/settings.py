@@ -29,6 +29,7 @@ class VehicleLink:
     sysid: int
     mapping: PlaneMapping
     thrust_map: ThrustMap
+    origin_from_home: bool = False  # place this vehicle's origin from its GPS_GLOBAL_ORIGIN vs vehicle 1's
 
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 255:

@@ -73,6 +73,7 @@ class TelemetryCache:
     swing: Stamped[px4.SwingEstimate] | None = None
     battery_remaining_pct: Stamped[int] | None = None
     home_ned_m: Stamped[FloatArray] | None = None
+    global_origin: Stamped[tuple[float, float, float]] | None = None  # local NED origin: lat, lon [deg], alt [m]
     vehicle_time_s: float | None = None  # the newest vehicle timestamp seen in any message
     statustext: deque[tuple[float, int, str]] = field(default_factory=lambda: deque(maxlen=50))
     rejected: int = 0  # messages with non-finite or impossible fields, dropped
@@ -119,6 +120,10 @@ class TelemetryCache:
             home = (msg.x, msg.y, msg.z)
             if all(math.isfinite(v) for v in home):
                 self.home_ned_m = Stamped(np.array(home), now_s, None)
+        elif t == "GPS_GLOBAL_ORIGIN":
+            lat, lon, alt = msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3
+            if abs(lat) <= 90 and abs(lon) <= 180 and math.isfinite(alt):
+                self.global_origin = Stamped((lat, lon, alt), now_s, None)
         elif t == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("ascii", "replace")
             self.statustext.append((now_s, int(msg.severity), text.rstrip("\x00")))
