@@ -476,7 +476,9 @@ class Autopilot:
         if self.armed:
             ok, why = self.can_run(mode, now)
             if not ok:
-                self._event(SEV_CRITICAL, f"Switching to {mode.label} is currently not available: {why}"[:50])
+                # PX4 says "Switching to <mode> is currently not available"; a STATUSTEXT holds 50 characters,
+                # so the reason goes first.
+                self._event(SEV_CRITICAL, f"{mode.label} rejected: {why}")
                 return Result.TEMPORARILY_REJECTED
         if mode is not self.user_mode or self._failsafe is not None:
             self.changed = True

@@ -134,10 +134,14 @@ class ClockConfig:
 @dataclass(frozen=True)
 class AutopilotConfig:
     """The emulated autopilot: its position-control rate [Hz] (Hold, Takeoff, Land, Position, offboard
-    position setpoints) and initial values of PX4 parameters (by name; see docs/emulator.md)."""
+    position setpoints) and initial values of PX4 parameters by name, (vehicle 0, vehicle 1)."""
 
     control_rate_hz: float = 100.0
-    params: dict[str, float] = field(default_factory=dict)
+    params: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    def params_of(self, i: int) -> dict[str, float]:
+        """Vehicle i's parameter overrides."""
+        return {name: pair[i] for name, pair in self.params.items()}
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.control_rate_hz) and 1.0 <= self.control_rate_hz <= 1000.0):
@@ -356,10 +360,10 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
 
     at = root.sub("autopilot", optional=True) or _Table({}, "autopilot", src)
     pt = at.sub("params", optional=True)
-    params: dict[str, float] = {}
+    params: dict[str, tuple[float, float]] = {}
     if pt is not None:
         for key in list(pt.data):
-            params[key.upper()] = pt.number(key)
+            params[key.upper()] = _pair(pt, key, 0.0)  # a number for both vehicles, or [vehicle 0, vehicle 1]
         pt.done()
     autopilot = _build(at, AutopilotConfig, control_rate_hz=at.number("control_rate_hz", 100.0), params=params)
     at.done()

@@ -53,6 +53,12 @@ class FaultState:
         self._rng = random.Random(cfg.seed)
         self.dropped_down = [0, 0]
         self.dropped_up = [0, 0]
+        self.down_active = [False, False]
+        self._refresh()
+
+    def _refresh(self) -> None:
+        # A flag per vehicle so the send path costs nothing while no downlink fault is set.
+        self.down_active = [lf.loss_down > 0 or lf.latency_down_s > 0 for lf in self.links]
 
     def drop_down(self, i: int) -> bool:
         """Whether to drop one packet sent to vehicle i's clients (counted)."""
@@ -117,6 +123,7 @@ class FaultState:
             if not isinstance(req["swing_sensor_stopped"], bool):
                 raise ValueError("swing_sensor_stopped must be true or false")
             self.swing_stopped = req["swing_sensor_stopped"]
+        self._refresh()
         return self.describe()
 
     def describe(self) -> dict[str, Any]:

@@ -143,8 +143,6 @@ FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
 
 _EPS_T = 1e-9
 _I32_MAX = 2**31 - 1
-_SAT = struct.Struct("<I4fffffBBB3f")  # SET_ATTITUDE_TARGET with the thrust_body[3] extension (51 bytes)
-_SET_ATT_LEN = _SAT.size
 # Earth magnetic field at the default home, NED [gauss] (for HIGHRES_IMU; no consumer relies on it).
 _MAG_NED = (0.216, 0.0, 0.42)
 
@@ -214,6 +212,32 @@ class AttitudeMap:
         return (2 * w[1], 2 * w[2], 2 * w[3])
 
 
+def quat_to_euler(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) [rad] of a unit q = [w, x, y, z]: ``frames.quaternion_to_euler`` (ZYX) without numpy.
+
+    The same formulas on the same rotation-matrix entries; tests pin the two equal. Telemetry needs this
+    hundreds of times per emulated second, where numpy's per-call overhead dominates.
+    """
+    w, x, y, z = q
+    r20 = 2 * (x * z - w * y)
+    r21 = 2 * (y * z + w * x)
+    r22 = 1 - 2 * (x * x + y * y)
+    r10 = 2 * (x * y + w * z)
+    r00 = 1 - 2 * (y * y + z * z)
+    return math.atan2(r21, r22), math.asin(max(-1.0, min(1.0, -r20))), math.atan2(r10, r00)
+
+
+def ned_to_body(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """R(q)^T v: a NED vector in body FRD (``frames.quaternion_to_dcm(q).T @ v`` without numpy; pinned by tests)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    return (
+        (1 - 2 * (y * y + z * z)) * vx + 2 * (x * y + w * z) * vy + 2 * (x * z - w * y) * vz,
+        2 * (x * y - w * z) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z + w * x) * vz,
+        2 * (x * z + w * y) * vx + 2 * (y * z - w * x) * vy + (1 - 2 * (x * x + y * y)) * vz,
+    )
+
+
 def _canon(q: Any) -> tuple[float, float, float, float]:
     w, x, y, z = (float(v) for v in q)
     return (w, x, y, z) if w >= 0 else (-w, -x, -y, -z)
@@ -262,7 +286,7 @@ class Sample:
             amap = self.srv.attitude_maps[self.i]
             phi = p.attitude_rad(self.i)
             q = amap.quaternion(phi)
-            self._att = (q, frames.quaternion_to_euler(np.array(q)), amap.body_rate(phi, p.attitude_rate_rad_s(self.i)))
+            self._att = (q, quat_to_euler(q), amap.body_rate(phi, p.attitude_rate_rad_s(self.i)))
         return self._att
 
     def acc(self) -> tuple[float, float, float]:
@@ -322,6 +346,8 @@ class Link:
         self._seq: dict[int, int] = {}
         self.out: list[tuple[bytes, int]] = []  # (frame, content time [ms] or -1 if not a state message)
         self.delayed: DelayLine[tuple[bytes, int]] = DelayLine()
+        self.stream_due = 0.0
+        self.refresh_due()
         self.tx_datagrams = 0
         self.tx_frames = 0
         self.tx_errors = 0
@@ -341,10 +367,13 @@ class Link:
         self._seq[compid] = (s + 1) & 0xFF
         return s
 
+    def refresh_due(self) -> None:
+        """Recompute when the next stream is due (after sending or changing streams)."""
+        self.stream_due = min((s.next_due for s in self.streams.values()), default=math.inf)
+
     def next_due(self) -> float:
-        t = min((s.next_due for s in self.streams.values()), default=math.inf)
         d = self.delayed.next_due()
-        return t if d is None else min(t, d)
+        return self.stream_due if d is None else min(self.stream_due, d)
 
     def flush(self) -> int:
         """Send what is queued; returns the newest state-content time [ms] sent (-1 if none)."""
@@ -475,14 +504,13 @@ def _i16(v: float) -> int:
 def _b_imu(srv: Server, i: int, s: Sample) -> bytes:
     q, _, (wx, wy, wz) = s.att()
     an = s.acc()
-    R = frames.quaternion_to_dcm(np.array(q))
-    g = srv.plant.params.g
-    sf = R.T @ np.array([an[0], an[1], an[2] - g])
-    mag = R.T @ np.array(_MAG_NED)
+    # The accelerometer reads the specific force R^T (a - g) in body FRD: (0, 0, -g) at rest, level.
+    sf = ned_to_body(q, (an[0], an[1], an[2] - srv.plant.params.g))
+    mag = ned_to_body(q, _MAG_NED)
     alt = s.geo()[2]
     p_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588  # ISA barometric formula
-    return wire.spec("HIGHRES_IMU").pack(s.us, float(sf[0]), float(sf[1]), float(sf[2]), wx, wy, wz, float(mag[0]),
-                                         float(mag[1]), float(mag[2]), p_hpa, 0.0, alt, 25.0, 0x1FFF, 0)  # fmt: skip
+    return wire.spec("HIGHRES_IMU").pack(s.us, sf[0], sf[1], sf[2], wx, wy, wz, mag[0], mag[1], mag[2], p_hpa, 0.0,
+                                         alt, 25.0, 0x1FFF, 0)  # fmt: skip
 
 
 @_builder("EXTENDED_SYS_STATE")
@@ -654,7 +682,6 @@ class Server:
             n, e, d = frames.paper_to_ned(float(start[2 * i]), float(start[2 * i + 1]), m0)
             lat, lon = ned_to_global(float(n), float(e), cfg.home.lat_deg, cfg.home.lon_deg)
             self.origins.append((lat, lon, cfg.home.alt_m - float(d)))
-        overrides = dict(cfg.autopilot.params)
         self.sysids = [1, 2]
         self.autopilots: list[Autopilot] = []
         for i in range(2):
@@ -663,10 +690,10 @@ class Server:
             defs = param_table(i, self.plant.params, vm.tau_s, vm.tilt_max_rad, vm.hover_thrust_norm, tm.max_thrust_n,
                                setup.plant.physics_rate_hz)  # fmt: skip
             try:
-                params = Params(defs, overrides)
+                params = Params(defs, cfg.autopilot.params_of(i))
             except ValueError as exc:
-                raise ConfigError(str(exc)) from None
-            self.sysids[i] = int(params["MAV_SYS_ID"]) if "MAV_SYS_ID" in overrides else i + 1
+                raise ConfigError(f"vehicle {i}: {exc}") from None
+            self.sysids[i] = int(params["MAV_SYS_ID"])
             self.autopilots.append(Autopilot(
                 index=i, params=params, plant_params=self.plant.params,
                 max_thrust_n=(self.plant.thrust_maps[0].max_thrust_n, self.plant.thrust_maps[1].max_thrust_n),
@@ -801,10 +828,11 @@ class Server:
              content_ms: int = -1) -> None:  # fmt: skip
         """Queue one message on a link, through the fault layer (loss, latency)."""
         i = link.vehicle
-        if self.faults.drop_down(i):
+        faults = self.faults
+        if faults.down_active[i] and faults.drop_down(i):
             return
         fr = wire.frame(wire.spec(name), payload, link.seq(compid), self.sysids[i], compid)
-        lat = self.faults.latency_down(i)
+        lat = faults.latency_down(i) if faults.down_active[i] else 0.0
         if lat > 0:
             link.delayed.push(self.t + lat, (fr, content_ms))
         else:
@@ -859,6 +887,8 @@ class Server:
             elif not frozen:
                 self._frozen[i] = None
             for link in self.links[i]:
+                if link.stream_due > t + _EPS_T:
+                    continue
                 for st in link.streams.values():
                     if st.next_due > t + _EPS_T:
                         continue
@@ -866,6 +896,7 @@ class Server:
                     if st.next_due <= t + _EPS_T:
                         st.next_due = t + st.interval
                     self._send_stream(i, link, st.name)
+                link.refresh_due()
             self._flush(i)
 
     def _send_stream(self, i: int, link: Link, name: str) -> None:
@@ -1131,6 +1162,7 @@ class Server:
         else:
             # PX4 caps a stream at the link's loop rate; 1 ms is the emulator's floor.
             st.set_interval(max(interval_f * 1e-6, 1e-3), self.t)
+        link.refresh_due()
         return Result.ACCEPTED
 
     def _reject(self, i: int, kind: str, why: str) -> None:
@@ -1176,8 +1208,10 @@ class Server:
     def _attitude_setpoint(self, i: int, msg: Any, payload: bytes) -> AttitudeSetpoint | bool:
         if not self._setpoint_target_ok(i, msg):
             return self._drop_setpoint(i, "not for this vehicle")
-        raw = payload[:_SET_ATT_LEN].ljust(_SET_ATT_LEN, b"\x00")
-        _, w, x, y, z, _, _, _, thrust, _, _, mask, tb0, tb1, tb2 = _SAT.unpack(raw)
+        mask = msg.type_mask
+        w, x, y, z = msg.q
+        thrust = msg.thrust
+        tb0, tb1, tb2 = msg.thrust_body
         if mask & ATT_IGNORE_ATTITUDE:
             rates = not (mask & ATT_IGNORE_ROLL_RATE) and not (mask & ATT_IGNORE_PITCH_RATE)
             return self._drop_setpoint(i, "body-rate setpoints unsupported" if rates else "no attitude")

@@ -99,6 +99,42 @@ def frame(s: MessageSpec, payload: bytes, seq: int, sysid: int, compid: int) -> 
 
 # --- incoming ------------------------------------------------------------------------------------------------
 
+_SAT_ID = mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
+_SAT_CRC_EXTRA = mavlink.MAVLink_set_attitude_target_message.crc_extra
+#: SET_ATTITUDE_TARGET payload with the thrust_body[3] extension (newer than pymavlink's common.xml copy).
+SET_ATTITUDE_TARGET_EXT = struct.Struct("<I4fffffBBB3f")
+
+
+class AttitudeTargetMessage:
+    """A decoded SET_ATTITUDE_TARGET, the message an offboard controller streams at every control step.
+
+    Decoded here rather than by pymavlink (which costs ~30 us and drops the thrust_body extension): the
+    fields a pymavlink message has plus ``thrust_body`` (3,), and the same get_type/get_src* accessors.
+    """
+
+    __slots__ = ("_src", "body_pitch_rate", "body_roll_rate", "body_yaw_rate", "q", "target_component",
+                 "target_system", "thrust", "thrust_body", "time_boot_ms", "type_mask")  # fmt: skip
+
+    def __init__(self, payload: bytes, src_system: int, src_component: int) -> None:
+        n = SET_ATTITUDE_TARGET_EXT.size
+        v = SET_ATTITUDE_TARGET_EXT.unpack(payload[:n].ljust(n, b"\x00"))  # MAVLink 2 trims trailing zeros
+        self.time_boot_ms = v[0]
+        self.q = (v[1], v[2], v[3], v[4])
+        self.body_roll_rate, self.body_pitch_rate, self.body_yaw_rate, self.thrust = v[5], v[6], v[7], v[8]
+        self.target_system, self.target_component, self.type_mask = v[9], v[10], v[11]
+        self.thrust_body = (v[12], v[13], v[14])
+        self._src = (src_system, src_component)
+
+    def get_type(self) -> str:
+        return "SET_ATTITUDE_TARGET"
+
+    def get_srcSystem(self) -> int:
+        return self._src[0]
+
+    def get_srcComponent(self) -> int:
+        return self._src[1]
+
+
 
 @dataclass
 class RxStats:
@@ -196,6 +232,19 @@ class Decoder:
                 st.unknown_msgid += 1
                 st.last_error = f"unknown message id {msg_id}"
                 p += total  # the CRC cannot be checked; skip what the header announced
+                continue
+            if msg_id == _SAT_ID and hlen == HEADER_LEN_V2 and not incompat & IFLAG_SIGNED:
+                end = p + hlen + plen
+                crc = crc16(bytes(data[p + 1 : end]) + bytes((_SAT_CRC_EXTRA,)))
+                if crc != data[end] | (data[end + 1] << 8):
+                    st.bad_crc += 1
+                    st.last_error = f"invalid MAVLink CRC in msgID {msg_id}"
+                    p += 1
+                    continue
+                st.frames_ok += 1
+                body = bytes(data[p + hlen : end])
+                out.append((AttitudeTargetMessage(body, data[p + 5], data[p + 6]), body))
+                p += total
                 continue
             fr = bytearray(data[p : p + total])
             try:

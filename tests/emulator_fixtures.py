@@ -1,0 +1,281 @@
+"""Helpers for the emulator's tests: start ``python -m sim_plant`` as a real subprocess on loopback ports
+chosen at run time, and talk to it as a client would (pymavlink over UDP) or through its JSON control socket.
+
+No port is assumed free: the clients bind first (port 0, the OS picks) and the emulator is told to send to
+them; the emulator binds its own ports as 0 too and prints them, and the tests read them from its ready
+lines. Nothing is mocked: every test talks to the real process over real sockets.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO = REPO / "configs" / "paper_group1.toml"
+GCS_SYSID, GCS_COMPID = 245, 190  # MAVSDK's defaults, which the emulator's ACKs must address
+
+
+def free_udp_port() -> int:
+    """A UDP port free right now (for clients such as MAVSDK that must bind it themselves)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Client:
+    """A MAVLink client on its own UDP socket (like pymavlink's ``udpin``): it learns the emulator's address
+    from the first datagram and keeps every decoded message, in order, with its arrival time."""
+
+    def __init__(self, sysid: int = GCS_SYSID, compid: int = GCS_COMPID) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.sock.setblocking(False)
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.peer: tuple[str, int] | None = None
+        self.peers: dict[int, tuple[str, int]] = {}  # by sysid: a GCS socket hears several vehicles
+        self.inbox: list[Any] = []
+        self.newest_ms = -1  # newest autopilot timestamp seen [ms of emulator time]
+        self.datagrams = 0
+
+    @property
+    def port(self) -> int:
+        return int(self.sock.getsockname()[1])
+
+    def close(self) -> None:
+        self.sock.close()
+
+    # -- receive --
+
+    def pump(self, timeout: float = 0.0) -> int:
+        """Read every datagram available (waiting up to ``timeout`` s for the first); returns how many."""
+        import select
+
+        n = 0
+        r, _, _ = select.select([self.sock], [], [], timeout)
+        while r:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except BlockingIOError:
+                break
+            self.peer = addr
+            self.datagrams += 1
+            n += 1
+            for m in self.mav.parse_buffer(data) or []:
+                if m.get_type() == "BAD_DATA":
+                    continue
+                self.peers[m.get_srcSystem()] = addr
+                self.inbox.append(m)
+                stamp = _stamp_ms(m)
+                if stamp is not None and m.get_srcComponent() == 1:
+                    self.newest_ms = max(self.newest_ms, stamp)
+        return n
+
+    def take(self, kinds: str | Iterable[str] | None = None) -> list[Any]:
+        """Remove and return the received messages of these types (all types if None)."""
+        if kinds is None:
+            out, self.inbox = self.inbox, []
+            return out
+        ks = {kinds} if isinstance(kinds, str) else set(kinds)
+        out = [m for m in self.inbox if m.get_type() in ks]
+        self.inbox = [m for m in self.inbox if m.get_type() not in ks]
+        return out
+
+    def wait(self, kind: str, pred: Callable[[Any], bool] = lambda m: True, timeout: float = 3.0) -> Any | None:
+        """First message of type ``kind`` satisfying ``pred`` (searching what arrived, then waiting); it is
+        removed from the inbox, the others stay."""
+        deadline = time.monotonic() + timeout
+        while True:
+            for k, m in enumerate(self.inbox):
+                if m.get_type() == kind and pred(m):
+                    del self.inbox[k]
+                    return m
+            rem = deadline - time.monotonic()
+            if rem <= 0:
+                return None
+            self.pump(min(rem, 0.05))
+
+    def drain(self, seconds: float) -> list[Any]:
+        """Everything that arrives in the next ``seconds`` of wall time (plus what is waiting)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.pump(min(0.02, max(end - time.monotonic(), 0.0)))
+        return self.take()
+
+    def wait_connected(self, timeout: float = 10.0) -> Any:
+        hb = self.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout=timeout)
+        assert hb is not None, "no HEARTBEAT from the emulator's autopilot"
+        return hb
+
+    # -- send --
+
+    def send(self, msg: Any, to_sysid: int | None = None) -> None:
+        """Send to the emulator (to the vehicle ``to_sysid``'s address on a shared GCS socket)."""
+        dest = self.peers[to_sysid] if to_sysid is not None else self.peer
+        assert dest is not None, "no datagram from the emulator yet"
+        self.sock.sendto(msg.pack(self.mav), dest)
+
+    def send_raw(self, data: bytes) -> None:
+        assert self.peer is not None
+        self.sock.sendto(data, self.peer)
+
+    def command(self, target: int, cmd: int, *params: float, comp: int = 1, confirmation: int = 0) -> None:
+        p = list(params) + [math.nan] * (7 - len(params))
+        self.send(mavlink.MAVLink_command_long_message(target, comp, cmd, confirmation, *p))
+
+    def command_ack(self, target: int, cmd: int, *params: float, timeout: float = 2.0, comp: int = 1) -> Any | None:
+        """Send a COMMAND_LONG and wait for its COMMAND_ACK (the first one for that command)."""
+        self.take("COMMAND_ACK")
+        self.command(target, cmd, *params, comp=comp)
+        return self.wait("COMMAND_ACK", lambda m: m.command == cmd, timeout=timeout)
+
+    def attitude_setpoint(self, target: int, q: Iterable[float], thrust: float, mask: int = 7,
+                          stamp_ms: int | None = None) -> None:  # fmt: skip
+        ms = self.newest_ms if stamp_ms is None else stamp_ms
+        self.send(mavlink.MAVLink_set_attitude_target_message(max(ms, 0), target, 1, mask, list(q), 0.0, 0.0, 0.0,
+                                                              thrust))  # fmt: skip
+
+
+def _stamp_ms(m: Any) -> int | None:
+    if hasattr(m, "time_boot_ms"):
+        return int(m.time_boot_ms)
+    if hasattr(m, "time_usec") and m.get_type() in ("ODOMETRY", "HIGHRES_IMU", "ALTITUDE", "GPS_RAW_INT"):
+        return int(m.time_usec // 1000)
+    return None
+
+
+@dataclass
+class Emulator:
+    """A running ``python -m sim_plant`` and the two API clients it sends to."""
+
+    proc: subprocess.Popen[str]
+    clients: tuple[Client, Client]
+    lines: list[str]
+    control_port: int | None
+    api_ports: tuple[int, int]
+    stderr_path: Path
+    extra_clients: list[Client] = field(default_factory=list)
+
+    def control(self, **req: Any) -> dict[str, Any]:
+        assert self.control_port is not None
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(3.0)
+            s.sendto(json.dumps(req).encode(), ("127.0.0.1", self.control_port))
+            return json.loads(s.recv(1 << 20))
+
+    def state(self) -> dict[str, Any]:
+        return self.control(cmd="state")
+
+    def stats(self) -> dict[str, Any]:
+        return self.control(cmd="stats")
+
+    def connect(self, timeout: float = 10.0) -> None:
+        """Wait for both autopilots' HEARTBEAT on the two clients (so the clients know where to send)."""
+        for c in self.clients:
+            c.wait_connected(timeout)
+
+    def stderr(self) -> str:
+        try:
+            return self.stderr_path.read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 5.0) -> tuple[int, float]:
+        """Signal the process and wait; returns (exit code, seconds it took)."""
+        t0 = time.monotonic()
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout)
+        for c in (*self.clients, *self.extra_clients):
+            c.close()
+        return int(self.proc.returncode), time.monotonic() - t0
+
+
+def emulator_config(api_remote: tuple[int, int], *, gcs: bool = False, gcs_remote: int | None = None,
+                    extra: str = "") -> str:  # fmt: skip
+    """TOML for an emulator bound to any free ports, sending vehicle i's API link to ``api_remote[i]``."""
+    net = (
+        "[network]\n"
+        "api_bind_port = 0\n"
+        f"api_remote_port = [{api_remote[0]}, {api_remote[1]}]\n"
+        f"gcs_enabled = {'true' if gcs else 'false'}\n"
+        "gcs_bind_port = 0\n"
+        f"gcs_remote_port = {gcs_remote if gcs_remote is not None else 14550}\n"
+        "control_port = 0\n"
+    )
+    return net + extra
+
+
+def start_emulator(tmp_path: Path, *, clock: str | float = "lockstep", extra: str = "",
+                   gcs_client: Client | None = None, api_remote: tuple[int, int] | None = None,
+                   scenario: Path = SCENARIO, timeout: float = 60.0) -> Emulator:  # fmt: skip
+    """Start the emulator as a subprocess and wait for its ready line.
+
+    ``clock``: "lockstep", "realtime" or a speed factor. ``extra``: more TOML tables. ``api_remote``: send the
+    API links to these ports instead of two fresh ``Client`` sockets (for MAVSDK, which binds its own).
+    """
+    clients = (Client(), Client())
+    remote = api_remote if api_remote is not None else (clients[0].port, clients[1].port)
+    cfg = tmp_path / f"emulator_{time.monotonic_ns()}.toml"
+    cfg.write_text(emulator_config(remote, gcs=gcs_client is not None,
+                                   gcs_remote=gcs_client.port if gcs_client else None, extra=extra))  # fmt: skip
+    args = [sys.executable, "-m", "sim_plant", "--scenario", str(scenario), "--config", str(cfg)]
+    if clock == "lockstep":
+        args.append("--lockstep")
+    elif clock != "realtime":
+        args += ["--speed", str(clock)]
+    err = tmp_path / f"emulator_{time.monotonic_ns()}.err"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    with open(err, "w") as err_fh:
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=err_fh, text=True, cwd=REPO, env=env)
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout
+    assert proc.stdout is not None
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"emulator exited ({proc.wait()}): {err.read_text()}")
+        lines.append(line.strip())
+        if line.startswith("ready"):
+            break
+    else:
+        proc.kill()
+        raise RuntimeError("emulator did not get ready")
+    control = None
+    api_ports = [0, 0]
+    for ln in lines:
+        m = re.match(r"vehicle (\d): .* api udp [\d.]+:(\d+) ", ln)
+        if m:
+            api_ports[int(m.group(1))] = int(m.group(2))
+        m = re.match(r"control: udp [\d.]+:(\d+)", ln)
+        if m:
+            control = int(m.group(1))
+    extra_clients = [gcs_client] if gcs_client else []
+    return Emulator(proc, clients, lines, control, (api_ports[0], api_ports[1]), err, extra_clients)
+
+
+def rate_hz(msgs: list[Any]) -> float:
+    """Rate of a message stream measured in emulator time (from its own timestamps) [Hz]."""
+    stamps = sorted({_stamp_ms(m) for m in msgs if _stamp_ms(m) is not None})  # type: ignore[type-var]
+    if len(stamps) < 2:
+        return 0.0
+    return (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e3)

@@ -1,0 +1,151 @@
+"""Injected faults, from the config and at run time through the sim-control socket: packet loss per
+direction, latency per direction, a vehicle's telemetry frozen (stale or silent), the swing sensor stopped."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from emulator_fixtures import Emulator, start_emulator
+
+from mavlift import px4
+from mavlift.px4 import Cmd, Result
+
+pytestmark = pytest.mark.integration
+
+SPEED = 4.0
+
+
+@pytest.fixture
+def emu(tmp_path: Path) -> Iterator[Emulator]:
+    e = start_emulator(tmp_path, clock=SPEED)
+    e.connect()
+    yield e
+    e.stop()
+
+
+def _stamps(msgs: list, kind: str, compid: int = 1) -> list[int]:
+    return [m.time_boot_ms for m in msgs if m.get_type() == kind and m.get_srcComponent() == compid]
+
+
+def test_downlink_loss_and_latency_from_the_config(tmp_path: Path) -> None:
+    extra = "[faults]\nloss_down = [0.3, 0.0]\nlatency_down_s = [0.0, 0.2]\nseed = 3\n"
+    emu = start_emulator(tmp_path, clock=SPEED, extra=extra)
+    try:
+        emu.connect()
+        c0, c1 = emu.clients
+        lags = []
+        got0: list = []
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:  # read both links side by side
+            c0.pump(0.005)
+            c1.pump(0.0)
+            got0 += c0.take()
+            c1.take()
+            if c0.newest_ms > 500:
+                lags.append(c0.newest_ms - c1.newest_ms)
+        s0 = _stamps(got0, "ATTITUDE")
+        s0 = [s for s in s0 if s > 500]
+        expected = (s0[-1] - s0[0]) / 10 + 1  # 100 Hz: one every 10 ms of emulator time
+        assert 0.6 < len(s0) / expected < 0.8  # 30 % of the packets lost
+        # Vehicle 1's telemetry is complete but 200 ms late: its newest sample trails vehicle 0's.
+        lag = sorted(lags)[len(lags) // 2]
+        assert 170 <= lag <= 230, lag
+        stats = emu.stats()
+        assert stats["faults"]["dropped_down"][0] > 0 and stats["faults"]["dropped_down"][1] == 0
+    finally:
+        emu.stop()
+
+
+def test_uplink_loss_and_latency_at_run_time(emu: Emulator) -> None:
+    c = emu.clients[0]
+    assert emu.control(cmd="fault", vehicle=0, loss_up=1.0)["ok"]
+    c.take()
+    c.command(1, Cmd.REQUEST_MESSAGE, 148)
+    assert not [m for m in c.drain(0.4) if m.get_type() == "COMMAND_ACK"]  # the command never arrived
+    emu.control(cmd="fault", vehicle=0, loss_up=0.0, latency_up_s=0.3)
+    c.drain(0.05)
+    sent_at = c.newest_ms
+    ack = c.command_ack(1, Cmd.REQUEST_MESSAGE, 148)
+    assert ack is not None and ack.result == Result.ACCEPTED
+    assert c.newest_ms - sent_at >= 290  # answered 0.3 s (emulator time) after it was sent
+    emu.control(cmd="fault", clear=True)
+    sent_at = c.newest_ms
+    assert c.command_ack(1, Cmd.REQUEST_MESSAGE, 148) is not None and c.newest_ms - sent_at < 100
+
+
+@pytest.mark.parametrize("mode", ["stale", "silent"])
+def test_frozen_telemetry_of_one_vehicle(emu: Emulator, mode: str) -> None:
+    c0, c1 = emu.clients
+    r = emu.control(cmd="fault", vehicle=1, freeze=True, freeze_mode=mode)
+    assert r["ok"] and r["faults"]["freeze"] == [False, True]
+    c1.drain(0.1)
+    got1 = c1.drain(0.5)
+    got0 = c0.drain(0.1)
+    lpn1 = _stamps(got1, "LOCAL_POSITION_NED")
+    if mode == "stale":
+        assert len(lpn1) > 10 and len(set(lpn1)) == 1  # still streaming, one frozen sample
+    else:
+        assert lpn1 == []
+    assert [m for m in got1 if m.get_type() == "HEARTBEAT"]  # the link itself is alive
+    assert len(set(_stamps(got0, "ATTITUDE"))) > 5  # the other vehicle is not affected
+    emu.control(cmd="fault", vehicle=1, freeze=False)
+    c1.drain(0.05)
+    assert len(set(_stamps(c1.drain(0.3), "LOCAL_POSITION_NED"))) > 5
+
+
+def test_swing_sensor_stop_and_restart(emu: Emulator) -> None:
+    c0 = emu.clients[0]
+    assert px4.decode_swing(c0.wait("DEBUG_FLOAT_ARRAY")) is not None
+    emu.control(cmd="fault", swing_sensor_stopped=True)
+    c0.drain(0.05)
+    got = c0.drain(0.6)  # 2.4 s of emulator time
+    assert not [m for m in got if m.get_srcComponent() == px4.SWING_COMPONENT_ID]  # no data, no heartbeat
+    emu.control(cmd="fault", swing_sensor_stopped=False)
+    est = px4.decode_swing(c0.wait("DEBUG_FLOAT_ARRAY", timeout=1.0))
+    assert est is not None
+
+
+def test_swing_sensor_noise_bias_and_delay_from_the_config(tmp_path: Path) -> None:
+    extra = "[swing_sensor]\nnoise_deg = 0.5\nbias_deg = [1.0, -2.0, 0.0]\ndelay_s = 0.05\nrate_hz = 50.0\n"
+    emu = start_emulator(tmp_path, clock=SPEED, extra=extra)
+    try:
+        emu.connect()
+        c0 = emu.clients[0]
+        got = c0.drain(0.6)
+        ests = [(m, px4.decode_swing(m)) for m in got if m.get_type() == "DEBUG_FLOAT_ARRAY"]
+        assert len(ests) > 10
+        import math
+
+        th1 = [e.theta[0] for _, e in ests]
+        th2 = [e.theta[1] for _, e in ests]
+        mean1 = sum(th1) / len(th1)
+        std1 = math.sqrt(sum((v - mean1) ** 2 for v in th1) / (len(th1) - 1))
+        assert math.degrees(mean1) == pytest.approx(1.0, abs=0.35)  # true angle 0 at rest, plus the bias
+        assert math.degrees(sum(th2) / len(th2)) == pytest.approx(-2.0, abs=0.35)
+        assert 0.3 < math.degrees(std1) < 0.8
+        seqs = [e.seq for _, e in ests]
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # no sample lost or reordered
+        # Each sample is stamped when taken and sent 50 ms later: it travels with telemetry 50 ms newer.
+        newest = -1
+        lags = []
+        for m in got:
+            if m.get_srcComponent() == 1 and hasattr(m, "time_boot_ms"):
+                newest = max(newest, m.time_boot_ms)
+            if m.get_type() == "DEBUG_FLOAT_ARRAY":
+                lags.append(newest - m.time_usec // 1000)
+        assert max(lags[2:]) <= 50 and min(lags[2:]) >= 40
+    finally:
+        emu.stop()
+
+
+def test_control_socket_refuses_bad_requests(emu: Emulator) -> None:
+    assert emu.control(cmd="fault", vehicle=3, loss_up=0.1)["ok"] is False
+    assert emu.control(cmd="fault", loss_down=2.0)["ok"] is False
+    assert emu.control(cmd="fault", loss_down="lots")["ok"] is False
+    assert emu.control(cmd="fault", frobnicate=1)["ok"] is False
+    assert emu.control(cmd="nope")["ok"] is False
+    r = emu.control(cmd="stats")
+    assert r["ok"] and r["faults"]["links"][0]["loss_down"] == 0.0  # nothing half-applied
