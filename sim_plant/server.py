@@ -87,7 +87,7 @@ from sim_plant.autopilot import (
 from sim_plant.clock import ClockMode, ClockSettings, Pacer
 from sim_plant.config import EmulatorConfig
 from sim_plant.faults import DelayLine, FaultState
-from sim_plant.plant import QUATERNION_NORM_TOL, Plant, PlantError
+from sim_plant.plant import QUATERNION_NORM_TOL, Plant, PlantError, default_mappings
 
 log = logging.getLogger("sim_plant")
 mav = wire.DIALECT
@@ -665,12 +665,9 @@ class Server:
         self._now = now
         setup = cfg.plant
         start = scenario.start.q
-        mappings = tuple(
-            frames.PlaneMapping(y_axis=setup.y_axis, origin_y_m=float(start[2 * i]), origin_z_m=float(start[2 * i + 1]),
-                                yaw_rad=math.radians(setup.yaw_deg))
-            for i in range(2)
-        )  # fmt: skip
-        self.plant = Plant(scenario, replace(setup.plant, mappings=mappings))  # type: ignore[arg-type]
+        # Each vehicle's local NED origin at its start position, as PX4 puts it where the vehicle booted.
+        mappings = default_mappings(scenario.start, setup.y_axis, math.radians(setup.yaw_deg))
+        self.plant = Plant(scenario, replace(setup.plant, mappings=mappings))
         self.dt = self.plant.dt_s
         self.attitude_maps = [AttitudeMap(i, self.plant.mappings[i]) for i in range(2)]
         self.unix_epoch_us = int(time.time() * 1e6)
@@ -1012,6 +1009,9 @@ class Server:
         lat = self.faults.latency_up(i)
         for msg, payload in msgs:
             if self.faults.drop_up(i):
+                # The controller did answer: a lost setpoint still closes its lockstep gate (the physics
+                # just never sees it), so uplink loss does not stall a lockstep run.
+                self._setpoint_for(i, msg, payload, credit_gate=True)
                 continue
             if lat > 0:
                 # The lockstep gate counts what the client sent; the physics sees it ``lat`` later.

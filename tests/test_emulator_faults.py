@@ -149,3 +149,50 @@ def test_control_socket_refuses_bad_requests(emu: Emulator) -> None:
     assert emu.control(cmd="nope")["ok"] is False
     r = emu.control(cmd="stats")
     assert r["ok"] and r["faults"]["links"][0]["loss_down"] == 0.0  # nothing half-applied
+
+
+def test_uplink_loss_does_not_stall_lockstep(tmp_path: Path) -> None:
+    """In lockstep a lost setpoint still counts as the controller's answer (the physics never sees it), so
+    30 % uplink loss slows nothing and times out no gate."""
+    emu = start_emulator(tmp_path, clock="lockstep", extra="[faults]\nloss_up = 0.3\nseed = 5\n"
+                         "[autopilot.params]\nCOM_DISARM_PRFLT = 30.0\n")  # fmt: skip
+    try:
+        emu.connect()
+        answered = [-1, -1]
+
+        def answer() -> None:
+            for i, c in enumerate(emu.clients):
+                c.pump(0.001)
+                c.take()
+                if c.newest_ms > answered[i]:
+                    c.attitude_setpoint(i + 1, [1.0, 0.0, 0.0, 0.0], 0.4)
+                    answered[i] = c.newest_ms
+
+        for i, c in enumerate(emu.clients):  # commands may be lost too: repeat until acknowledged
+            for cmd, params in ((Cmd.DO_SET_MODE, (1, 6, 0)), (Cmd.COMPONENT_ARM_DISARM, (1.0,))):
+                for _ in range(50):
+                    c.command(i + 1, cmd, *params)
+                    end = time.monotonic() + 0.05
+                    ack = None
+                    while ack is None and time.monotonic() < end:
+                        for k, cc in enumerate(emu.clients):
+                            cc.pump(0.001)
+                            if cc.newest_ms > answered[k]:
+                                cc.attitude_setpoint(k + 1, [1.0, 0.0, 0.0, 0.0], 0.4)
+                                answered[k] = cc.newest_ms
+                        ack = next((m for m in c.take("COMMAND_ACK") if m.command == cmd), None)
+                    if ack is not None:
+                        assert ack.result == Result.ACCEPTED
+                        break
+        assert all(v["armed"] and v["mode"] == "OFFBOARD" for v in emu.state()["vehicles"])
+        t0 = emu.clients[0].newest_ms
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            answer()
+        st = emu.stats()
+        assert st["lockstep"]["timeouts"] == 0
+        assert min(st["faults"]["dropped_up"]) > 50
+        assert emu.clients[0].newest_ms - t0 > 1500  # faster than real time, gated all along
+        assert all(v["mode"] == "OFFBOARD" for v in emu.state()["vehicles"])  # 70 % of setpoints kept it alive
+    finally:
+        emu.stop()
