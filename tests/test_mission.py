@@ -180,8 +180,8 @@ def test_swing_sensor_loss_aborts(flight: Callable[..., Flight]) -> None:
 
 
 def test_offboard_refused_aborts_cleanly(flight: Callable[..., Flight]) -> None:
-    # COM_OF_LOSS_T of 1 ms: the 250 Hz stream (4 ms apart) never counts as live, so PX4 refuses OFFBOARD.
-    f = flight(CONFIGS / "paper_group1.toml", extra_toml="\n[autopilot.params]\nCOM_OF_LOSS_T = 0.001\n")
+    # COM_OF_LOSS_T = 0 (PX4 allows 0..60 s): no setpoint is ever young enough, so OFFBOARD is always refused.
+    f = flight(CONFIGS / "paper_group1.toml", extra_toml="\n[autopilot.params]\nCOM_OF_LOSS_T = 0.0\n")
     result = f.fly()
     assert result.status is MissionStatus.OFFBOARD_REJECTED, result.reason
     assert "OFFBOARD" in result.reason

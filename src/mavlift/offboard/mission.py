@@ -383,6 +383,8 @@ class Mission:
         except WaitTimeoutError:
             missing = [v.name for v in self.vehicles if v.cache.local_position is None]
             raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, f"no LOCAL_POSITION_NED from {missing}") from None
+        for v in self.vehicles:  # one moment for both: see Vehicle.sync_time_base
+            v.sync_time_base()
         if any(v.origin_from_home for v in self.cfg.vehicles):
             self.resolve_origins()
         if m.swing == "required":
@@ -514,8 +516,11 @@ class Mission:
         self.killed = True
         self.out.write("mavlift: second interrupt: KILL, forced disarm of every vehicle\n")
         for v in self.vehicles:
-            for _ in range(3):
-                v.send_command(px4.Cmd.COMPONENT_ARM_DISARM, (0.0, float(px4.FORCE_ARM_DISARM_MAGIC)))
+            try:  # short: a kill that waits is no kill; but its ACK says whether the motors stopped
+                self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (0.0, float(px4.FORCE_ARM_DISARM_MAGIC)),
+                                   label="kill", timeout_s=0.2, retries=5)  # fmt: skip
+            except CommandError as exc:
+                self.out.write(f"mavlift: warning: {exc}\n")
 
     # --- the whole run -------------------------------------------------------------------------------------
 
@@ -586,8 +591,10 @@ class Mission:
     def _disarm_on_ground(self) -> list[str]:
         """Nothing took off: leave OFFBOARD if any got there, then disarm each armed vehicle (land it if the
         autopilot refuses, e.g. because it already left the ground)."""
+        self.phase = "disarm"
         problems = self._leave_offboard(px4.Px4Mode.AUTO_LOITER) if self._any_offboard() else []
         self._streaming = False
+        landing = []
         for v in self.vehicles:
             hb = v.cache.heartbeat
             if hb is None or not hb.value.armed:
@@ -595,11 +602,23 @@ class Mission:
             try:
                 self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (0.0,), label="disarm")
             except CommandError:
+                # Refused: it already left the ground (switches go one vehicle at a time). Land it, and wait.
                 try:
                     self.fleet.command(v, px4.Cmd.NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan),
                                        label="land")  # fmt: skip
+                    landing.append(v)
                 except CommandError as exc:
                     problems.append(str(exc))
+        if landing:
+            limit = self.cfg.mission.land_timeout_s
+
+            def down() -> bool:
+                return all(v.cache.heartbeat is not None and not v.cache.heartbeat.value.armed for v in landing)
+
+            try:
+                self.fleet.wait_until(down, limit, "landing")
+            except WaitTimeoutError:
+                problems.append(f"not landed and disarmed within {limit:g} s")
         return problems
 
     def _any_offboard(self) -> bool:

@@ -75,16 +75,20 @@ class TelemetryCache:
     home_ned_m: Stamped[FloatArray] | None = None
     global_origin: Stamped[tuple[float, float, float]] | None = None  # local NED origin: lat, lon [deg], alt [m]
     vehicle_time_s: float | None = None  # the newest vehicle timestamp seen in any message
+    vehicle_time_rx_s: float | None = None  # bridge-clock time that newest timestamp arrived
     statustext: deque[tuple[float, int, str]] = field(default_factory=lambda: deque(maxlen=50))
     rejected: int = 0  # messages with non-finite or impossible fields, dropped
+    _now: float = 0.0
 
     def _vt(self, t: float | None) -> float | None:
         if t is not None and (self.vehicle_time_s is None or t > self.vehicle_time_s):
             self.vehicle_time_s = t
+            self.vehicle_time_rx_s = self._now
         return t
 
     def update(self, msg: Any, now_s: float) -> None:
         """Fold one message (already known to come from this vehicle) into the cache."""
+        self._now = now_s
         t = msg.get_type()
         if t == "HEARTBEAT":
             self.heartbeat = Stamped(

@@ -66,6 +66,17 @@ class Vehicle:
         if self.time_base_s is None and self.cache.vehicle_time_s is not None:
             self.time_base_s = self.cache.vehicle_time_s - now_s
 
+    def sync_time_base(self) -> None:
+        """Re-derive the vehicle-to-bridge clock offset from the newest timestamp and when it arrived.
+
+        Call it for all vehicles at one moment once each has sent timestamps. Offsets taken at each
+        vehicle's first contact disagree when the vehicles' clock runs at another rate than the bridge's
+        (a sped-up emulator: a vehicle first heard 0.2 s later would look 0.6 s stale at 4x).
+        """
+        c = self.cache
+        if c.vehicle_time_s is not None and c.vehicle_time_rx_s is not None:
+            self.time_base_s = c.vehicle_time_s - c.vehicle_time_rx_s
+
     def to_bridge_time(self, vehicle_s: float) -> float:
         """A vehicle timestamp mapped onto the bridge clock through the offset seen at first contact."""
         return vehicle_s - (self.time_base_s or 0.0)
