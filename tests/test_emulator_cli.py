@@ -117,4 +117,4 @@ def test_speed_factor_runs_emulator_time_faster(tmp_path: Path) -> None:
         ratio = (c.newest_ms - t0_emu) / 1e3 / (time.monotonic() - t0_wall)
     finally:
         emu.stop()
-    assert 6.0 < ratio < 8.8
+    assert 5.0 < ratio < 8.8

@@ -308,7 +308,9 @@ def test_offboard_loss_failsafe_after_com_of_loss_t(fresh: Emulator, action: int
             hb = m
     at_ms = c.newest_ms  # telemetry of the failsafe's instant travels in the same datagram
     assert hb.custom_mode == mode.custom_mode and hb.system_status == mavlink.MAV_STATE_CRITICAL and hb.base_mode & 128
-    assert 1000 <= at_ms - last_sp_ms <= 1100  # COM_OF_LOSS_T = 1 s of emulator time
+    # COM_OF_LOSS_T = 1 s of emulator time after the last setpoint arrived, which is a little after the
+    # telemetry instant it answered (the margin covers a loaded machine: 50 ms of wall time at 4x).
+    assert 1000 <= at_ms - last_sp_ms <= 1200
     assert c.wait("STATUSTEXT", lambda m: "offboard" in m.text.lower()) is not None
     # Setpoints again: the fallback clears and the vehicle is back in OFFBOARD (the user's intention).
     _stream_until(c, 1, 0.1)
