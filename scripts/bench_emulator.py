@@ -232,8 +232,10 @@ def main() -> int:
     print(f"  bare plant (no protocol):   {base:8.1f} x real time")
     for key in ("lockstep", "free_running"):
         r = results[key]  # type: ignore[assignment]
-        print(f"  {key:<26s}: {r['speedup']:8.1f} x real time  ({r['speedup'] / base:.3f} of bare plant; "  # type: ignore[index]
-              f"{r['answers_per_emulated_s']:.0f} setpoints per emulated s)")  # type: ignore[index]
+        print(
+            f"  {key:<26s}: {r['speedup']:8.1f} x real time  ({r['speedup'] / base:.3f} of bare plant; "  # type: ignore[index]
+            f"{r['answers_per_emulated_s']:.0f} setpoints per emulated s)"
+        )  # type: ignore[index]
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     return 0

@@ -77,7 +77,8 @@ def main() -> int:
         "second half of the run, when the vehicles should be still: the thrust's peak-to-peak and the rms of the",
         "UAVs' vertical velocity difference, the signature of the coordination term's limit cycle.",
         "",
-        "| tau [s] | rate [Hz] | settling 5 cm [s] | peak \\|th3\\| [deg] | final error [m] | late thrust p-p [N] | late dvz rms [m/s] |",
+        "| tau [s] | rate [Hz] | settling 5 cm [s] | peak \\|th3\\| [deg] | final error [m] "
+        "| late thrust p-p [N] | late dvz rms [m/s] |",
         "|---:|---:|---:|---:|---:|---:|---:|",
         *rows,
         "",

@@ -401,7 +401,7 @@ class Autopilot:
         return True, ""
 
     def arming_check(self, now: float) -> str:
-        """"" if arming is allowed in the current mode, else the reason."""
+        """ "" if arming is allowed in the current mode, else the reason."""
         mode = self.user_mode
         if self._terminated:
             return "Flight termination active"

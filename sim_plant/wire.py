@@ -135,7 +135,6 @@ class AttitudeTargetMessage:
         return self._src[1]
 
 
-
 @dataclass
 class RxStats:
     """What arrived and what was dropped, by reason (counters only grow)."""

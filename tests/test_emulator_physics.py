@@ -225,5 +225,3 @@ def test_takeoff_hold_and_land_with_the_payload_quiet(tmp_path: Path) -> None:
         assert np.allclose(st["q"][:4], SC.start.q[:4], atol=1e-6)  # back on the supports it took off from
     finally:
         emu.stop()
-
-

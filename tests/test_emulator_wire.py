@@ -101,13 +101,13 @@ def test_decoder_reads_mavlink1_and_signed_frames() -> None:
 def test_fast_set_attitude_target_decoding_matches_pymavlink_and_reads_thrust_body() -> None:
     mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
     d = wire.Decoder()
-    (fast, _), = d.datagram(_sat(mav, thrust=0.61, mask=7))
+    ((fast, _),) = d.datagram(_sat(mav, thrust=0.61, mask=7))
     ref = mavlink.MAVLink(None).parse_char(_sat(mav, thrust=0.61, mask=7))
     for f in ("time_boot_ms", "target_system", "target_component", "type_mask", "thrust", "body_yaw_rate"):
         assert getattr(fast, f) == getattr(ref, f)
     assert list(fast.q) == list(ref.q)
     assert (fast.get_srcSystem(), fast.get_srcComponent()) == (245, 190)
-    (ext, _), = d.datagram(_sat(mav, thrust_body=(0.0, 0.0, -0.7), mask=7 | 32))
+    ((ext, _),) = d.datagram(_sat(mav, thrust_body=(0.0, 0.0, -0.7), mask=7 | 32))
     assert ext.thrust_body == pytest.approx((0.0, 0.0, -0.7))
     assert fast.thrust_body == (0.0, 0.0, 0.0)  # absent extension reads as zeros (MAVLink 2 truncation)
 

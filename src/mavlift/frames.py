@@ -100,21 +100,27 @@ def quaternion_to_dcm(q: Quaternion) -> FloatArray:
 def dcm_to_quaternion(R: FloatArray) -> Quaternion:
     """q = [w, x, y, z] with w >= 0 from a rotation matrix (Shepperd's method, stable for all rotations)."""
     R = np.asarray(R, dtype=np.float64)
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    return np.array(_quat_from_dcm(*(float(v) for v in R.reshape(-1))))
+
+
+def _quat_from_dcm(r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float,
+                   r21: float, r22: float) -> tuple[float, float, float, float]:  # fmt: skip
+    tr = r00 + r11 + r22
     if tr > 0:
         s = 2.0 * math.sqrt(tr + 1.0)
-        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
+        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
     else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
-    q /= np.linalg.norm(q)
-    return -q if q[0] < 0 else q
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    sign = -1.0 if q[0] < 0 else 1.0
+    return (sign * q[0] / n, sign * q[1] / n, sign * q[2] / n, sign * q[3] / n)
 
 
 def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Quaternion:
@@ -159,24 +165,28 @@ def thrust_direction_ned(
     return t / np.linalg.norm(t)
 
 
-def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
-    """a x b for 3-vectors; np.cross costs ~30 us a call, which the emulator's telemetry pays per message."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
 def plane_angle_to_quaternion(phi_rad: float, vehicle_index: int, m: PlaneMapping,
                               lateral_tilt_rad: float = 0.0) -> Quaternion:  # fmt: skip
     """Attitude quaternion whose thrust axis (-body z) points at paper angle phi, heading ``m.yaw_rad``.
 
     Built as PX4 builds an attitude from a thrust vector and a yaw (``bodyzToAttitude``): body z is minus
-    the thrust direction, body y is perpendicular to it and to the heading's x axis.
+    the thrust direction, body y is perpendicular to it and to the heading's x axis. Scalar arithmetic on
+    purpose: it runs twice per control step, and small numpy arrays cost ~10x more than the math here.
     """
-    z_b = -thrust_direction_ned(phi_rad, vehicle_index, m, lateral_tilt_rad)
-    y_c = np.array([-math.sin(m.yaw_rad), math.cos(m.yaw_rad), 0.0])
-    x_b = _cross3(y_c, z_b)
-    x_b /= np.linalg.norm(x_b)
-    y_b = _cross3(z_b, x_b)
-    return dcm_to_quaternion(np.column_stack([x_b, y_b, z_b]))
+    h = _paper_sign(vehicle_index) * math.sin(phi_rad)
+    up = math.cos(phi_rad)
+    lat = up * math.tan(lateral_tilt_rad)
+    (yn, ye, _), (ln, le, _) = m.y_unit_ned, m.lateral_unit_ned
+    tn, te, td = h * yn + lat * ln, h * ye + lat * le, -up
+    norm = math.sqrt(tn * tn + te * te + td * td)
+    zx, zy, zz = -tn / norm, -te / norm, -td / norm  # body z = -thrust direction
+    cy, sy = math.cos(m.yaw_rad), math.sin(m.yaw_rad)
+    # x_b = y_c x z_b with y_c = (-sin yaw, cos yaw, 0), normalised; y_b = z_b x x_b
+    xx, xy, xz = cy * zz, sy * zz, -sy * zy - cy * zx
+    n = math.sqrt(xx * xx + xy * xy + xz * xz)
+    xx, xy, xz = xx / n, xy / n, xz / n
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+    return np.array(_quat_from_dcm(xx, yx, zx, xy, yy, zy, xz, yz, zz))
 
 
 def quaternion_to_plane_angle(q: Quaternion, vehicle_index: int, m: PlaneMapping) -> tuple[float, float]:

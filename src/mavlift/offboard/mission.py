@@ -133,6 +133,7 @@ class Mission:
         self.failsafe_at: float | None = None
         self.metrics: Metrics | None = None
         self.killed = False
+        self.latencies_s: list[float] = []
 
     @property
     def vehicles(self) -> list[Vehicle]:
@@ -203,11 +204,11 @@ class Mission:
         if m.swing == "required":
             if a_sw > m.stale_s:
                 raise MissionAbortError(MissionStatus.SWING_LOST, f"swing estimate {a_sw:.2f} s old")
-            th = np.degrees(np.abs(self._swing().theta))
-            if np.any(th > m.swing_limit_deg):
-                raise MissionAbortError(
-                    MissionStatus.SWING_LIMIT, f"swing {np.round(th, 1).tolist()} deg beyond {m.swing_limit_deg:g} deg"
-                )
+            th = [abs(math.degrees(a)) for a in self._swing().theta]
+            if max(th) > m.swing_limit_deg:
+                shown = ", ".join(f"{a:.1f}" for a in th)
+                why = f"swing ({shown}) deg beyond {m.swing_limit_deg:g} deg"
+                raise MissionAbortError(MissionStatus.SWING_LIMIT, why)
         if self._last_step is not None:
             q = self._last_step.state.q
             (ylo, yhi), (zlo, zhi) = m.geofence_y_m, m.geofence_z_m
@@ -235,7 +236,11 @@ class Mission:
         now = self.fleet.clock.now()
         if fresh:
             self._last_lp_t = [e.vehicle_s for e in lp]  # type: ignore[union-attr]
+            t_rx = max(e.rx_s for e in lp)  # type: ignore[union-attr]
             self.step()
+            if self._streaming:
+                # Telemetry taken off the socket -> both setpoints sent (logging comes after the send).
+                self.latencies_s.append(self._last_send - t_rx)
         elif self._streaming and self._last_step is not None and now - self._last_send > 2.0 / self.cfg.mission.rate_hz:
             # No new telemetry this period: repeat the last setpoint so the OFFBOARD stream stays alive
             # through a short gap; the staleness check decides when a gap is too long.
@@ -668,6 +673,7 @@ class Mission:
             "steps": self.steps,
             "resent_setpoints": self.resends,
             "clipped_steps": self.clip_steps,
+            "loop_latency_ms": _percentiles(self.latencies_s),
             "wall_time_s": wall_s,
             "failsafe_at_s": None if self.failsafe_at is None or self._t0_vehicle is None
             else self.failsafe_at - self._t0_vehicle,
@@ -695,6 +701,14 @@ class Mission:
             out["final_error_m"] = None
             out["peak_theta_deg"] = None
         return out
+
+
+def _percentiles(xs_s: list[float]) -> dict[str, float] | None:
+    if not xs_s:
+        return None
+    a = np.array(xs_s) * 1e3
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max()),
+            "n": float(a.size)}  # fmt: skip
 
 
 def _resolved(cfg: MissionConfig) -> dict[str, Any]:

@@ -1,0 +1,179 @@
+"""Offboard bridge speed, against the bundled emulator, with MAVSDK's offboard path as the baseline.
+
+1. **Latency at 100 Hz, real time**: group 1 flown by ``Mission`` with LOCAL_POSITION_NED at 100 Hz from
+   both vehicles. Measured per step: the moment the newer of the two positions was taken off the socket ->
+   both SET_ATTITUDE_TARGET sent (p50, p99, max).
+2. **The same loop through MAVSDK** (the mavsdk 4.x native library), in the same run on a fresh emulator:
+   ``Telemetry.subscribe_position_velocity_ned`` at 100 Hz on both vehicles -> the same control step ->
+   ``Offboard.set_attitude``. Measured per callback: callback entry -> set_attitude returned.
+3. **Lockstep throughput**: group 1 in lockstep at the default 250 Hz, held for 100 s of flight: control
+   steps per wall second and the mission's wall time (target: a 100 s mission in <= 5 s).
+
+The paper's gains need a loop above 100.6 Hz (docs/model.md); parts 1 and 2 fly 100 Hz with
+``allow_low_rate`` because the issue's latency target is stated at 100 Hz: it measures the plumbing, not
+the control quality.
+
+Usage: python scripts/bench_bridge.py [--seconds 15]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from mavlift.config import load_mission  # noqa: E402
+from mavlift.emulator_process import open_link_pair, start_emulator  # noqa: E402
+from mavlift.frames import quaternion_to_euler  # noqa: E402
+from mavlift.link.clock import MonotonicClock  # noqa: E402
+from mavlift.offboard.fleet import Fleet  # noqa: E402
+from mavlift.offboard.mission import Mission  # noqa: E402
+from mavlift.offboard.step import ZERO_SWING, VehicleSnapshot, control_step  # noqa: E402
+from mavlift.offboard.vehicle import Vehicle  # noqa: E402
+from mavlift.runlog.run import RunFolder  # noqa: E402
+
+
+def pct(xs_ms: list[float]) -> str:
+    a = np.array(xs_ms)
+    return f"p50 {np.percentile(a, 50):6.3f}  p99 {np.percentile(a, 99):6.3f}  max {a.max():7.3f} ms  (n = {a.size})"
+
+
+def config(tmp: Path, extra: str) -> Path:
+    p = tmp / "bench.toml"
+    p.write_text((ROOT / "configs/paper_group1.toml").read_text() + "\n" + extra)
+    return p
+
+
+def fly_mavlift(tmp: Path, cfg_path: Path, *, lockstep: bool, speed: float | None = None) -> dict:  # type: ignore[type-arg]
+    cfg = load_mission(cfg_path)
+    run = RunFolder(tmp / f"run-{time.monotonic_ns()}", config_file=cfg_path)
+    l1, l2 = open_link_pair(tlog=run.tlog)
+    emu = start_emulator(cfg_path, l1.endpoint.port, lockstep=lockstep, speed=speed, log_dir=run.path)
+    try:
+        fleet = Fleet([Vehicle(0, 1, l1), Vehicle(1, 2, l2)], MonotonicClock())
+        res = Mission(cfg, fleet, run, out=open("/dev/null", "w")).run()  # noqa: SIM115
+        return {"status": res.status.name, **res.summary}
+    finally:
+        l1.close()
+        l2.close()
+        emu.stop()
+
+
+def fly_mavsdk(tmp: Path, cfg_path: Path, seconds: float) -> list[float]:
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.offboard import Attitude, Offboard
+    from mavsdk.plugins.telemetry import Telemetry
+
+    cfg = load_mission(cfg_path)
+    s = cfg.scenario
+    law = s.law(cfg.mission.law)
+    l1, l2 = open_link_pair()
+    port = l1.endpoint.port
+    l1.close()
+    l2.close()
+    emu = start_emulator(cfg_path, port, lockstep=False, speed=1.0, log_dir=tmp)
+    sdks, systems = [], []
+    latencies: list[float] = []
+    lock = threading.Lock()
+    latest: list[VehicleSnapshot | None] = [None, None]
+    offs: list[Offboard] = []
+    try:
+        for p in (port, port + 1):
+            sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+            if sdk.add_any_connection(f"udpin://127.0.0.1:{p}") != 0:
+                raise RuntimeError(f"MAVSDK could not listen on {p}")
+            system = sdk.first_autopilot(10.0)
+            if system is None:
+                raise RuntimeError(f"MAVSDK found no autopilot on {p}")
+            sdks.append(sdk)
+            systems.append(system)
+        tels = [Telemetry(x) for x in systems]
+        offs = [Offboard(x) for x in systems]
+        acts = [Action(x) for x in systems]
+        maps = (cfg.vehicles[0].mapping, cfg.vehicles[1].mapping)
+        tmaps = (cfg.vehicles[0].thrust_map, cfg.vehicles[1].thrust_map)
+
+        def on_position(i: int):  # type: ignore[no-untyped-def]
+            def cb(pv, _ud) -> None:  # type: ignore[no-untyped-def]
+                t0 = time.perf_counter()
+                snap = VehicleSnapshot(
+                    np.array([pv.position.north_m, pv.position.east_m, pv.position.down_m]),
+                    np.array([pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s]),
+                )
+                with lock:
+                    latest[i] = snap
+                    pair = (latest[0], latest[1])
+                if pair[0] is None or pair[1] is None:
+                    return
+                out = control_step((pair[0], pair[1]), ZERO_SWING, maps, law, s.target, s.controller_params,
+                                   s.limits, tmaps)  # fmt: skip
+                sp = out.setpoints[i]
+                roll, pitch, yaw = quaternion_to_euler(sp.q)
+                offs[i].set_attitude(Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw),
+                                              sp.thrust_norm))  # fmt: skip
+                latencies.append(time.perf_counter() - t0)
+
+            return cb
+
+        for i, tel in enumerate(tels):
+            tel.set_rate_position_velocity_ned(100.0)
+            tel.subscribe_position_velocity_ned(on_position(i))
+        time.sleep(1.0)
+        for act, off in zip(acts, offs, strict=True):
+            act.arm()
+            off.start()
+        latencies.clear()  # measure the flight only
+        time.sleep(seconds)
+        for off, act in zip(offs, acts, strict=True):
+            off.stop()
+            act.land()
+    finally:
+        for sdk in sdks:
+            sdk.destroy()
+        emu.stop()
+    return latencies
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=15.0, help="real-time flight for the latency parts")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="mavlift-bench-"))
+    rt = config(tmp, f"[mission]\nrate_hz = 100.0\nallow_low_rate = true\nsettle_hold_s = {args.seconds}\n")
+    print("# bench_bridge: group 1, two vehicles, emulator on loopback")
+    a = fly_mavlift(tmp, rt, lockstep=False, speed=1.0)
+    lat = a["loop_latency_ms"]
+    print("\n## latency, telemetry received -> setpoints sent, 100 Hz, real time")
+    print(f"{'mavlift (both setpoints per step)':<40} p50 {lat['p50']:6.3f}  p99 {lat['p99']:6.3f}  "
+          f"max {lat['max']:7.3f} ms  (n = {int(lat['n'])}; {a['status']})")  # fmt: skip
+    try:
+        m = fly_mavsdk(tmp, rt, args.seconds)
+        print(f"{'MAVSDK subscribe -> set_attitude (each)':<40} {pct([x * 1e3 for x in m])}")
+        m_p99 = float(np.percentile(np.array(m) * 1e3, 99))
+        print(f"mavlift p99 / MAVSDK p99 = {lat['p99'] / m_p99:.2f} (below 1: mavlift is faster)")
+    except Exception as exc:
+        print(f"MAVSDK baseline failed: {exc}")
+    ls = config(tmp, "[mission]\nsettle_hold_s = 100.0\ntimeout_s = 300.0\n")
+    b = fly_mavlift(tmp, ls, lockstep=True)
+    steps, wall = b["steps"], b["wall_time_s"]
+    flight = steps / 250.0  # control steps at 250 Hz: seconds of flight
+    verdict = "met" if wall <= 5 * flight / 100 else "NOT met"
+    print("\n## lockstep throughput, 250 Hz, >= 100 s of flight")
+    print(f"control steps {steps} in {wall:.1f} s wall: {steps / wall:.0f} steps/s, {flight / wall:.1f}x real time; "
+          f"target 100 s in <= 5 s (20x): {verdict}")  # fmt: skip
+    print(f"lockstep loop latency: p50 {b['loop_latency_ms']['p50']:.3f}  p99 {b['loop_latency_ms']['p99']:.3f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
