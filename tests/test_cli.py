@@ -96,3 +96,10 @@ def test_help_everywhere_has_examples() -> None:
     for sub in ("simulate", "gains", "plot"):
         r = run(sub, "--help")
         assert r.returncode == 0 and "examples:" in r.stdout, sub
+
+
+def test_emulate_passes_its_arguments_to_the_emulator() -> None:
+    r = run("emulate", "--help")
+    assert r.returncode == 0 and r.stdout.startswith("usage: sim_plant")
+    r = run("emulate", "--speed", "-3")
+    assert r.returncode == 2 and "--speed" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -207,8 +207,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if args_in[:1] == ["emulate"]:
+        # Everything after `emulate` is the emulator's own command line (argparse would eat its options).
+        return cmd_emulate(argparse.Namespace(rest=args_in[1:]))
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(args_in)
     try:
         return int(args.fn(args))
     except (ConfigError, UsageError, FlyUsageError, LinkUrlError) as exc:
