@@ -10,12 +10,11 @@ the physics helper's (``sim_plant.plant.PlantConfig``). Validation errors are on
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from mavlift.config import ConfigError, _Table
+from mavlift.config import ConfigError, Table, read_toml
 from mavlift.px4 import SWING_COMPONENT_ID
 from sim_plant.plant import GustConfig, PlantConfig, VehicleModel
 
@@ -263,7 +262,7 @@ class EmulatorConfig:
 # --- loading ---------------------------------------------------------------------------------------------------
 
 
-def _build(t: _Table, fn: Any, **kw: Any) -> Any:
+def _build(t: Table, fn: Any, **kw: Any) -> Any:
     """Construct a validated dataclass; its ValueError becomes ``FILE: TABLE.KEY: problem``."""
     try:
         return fn(**kw)
@@ -275,7 +274,7 @@ def _build(t: _Table, fn: Any, **kw: Any) -> Any:
         raise ConfigError(f"{t.src}: {t.path}: {msg}") from None
 
 
-def _pair(t: _Table, key: str, default: float, *, positive: bool = False) -> tuple[float, float]:
+def _pair(t: Table, key: str, default: float, *, positive: bool = False) -> tuple[float, float]:
     """A number for both vehicles, or a list of two (vehicle 0, vehicle 1)."""
     if t.has(key) and isinstance(t.data[key], list):
         a, b = t.numbers(key, 2)
@@ -288,14 +287,14 @@ def _pair(t: _Table, key: str, default: float, *, positive: bool = False) -> tup
     return vals
 
 
-def _int(t: _Table, key: str, default: int) -> int:
+def _int(t: Table, key: str, default: int) -> int:
     v = t.raw(key, default)
     if isinstance(v, bool) or not isinstance(v, int):
         raise t.err(key, f"must be an integer, got {v!r}")
     return v
 
 
-def _ports(t: _Table, key: str, default: Any) -> int | tuple[int, int]:
+def _ports(t: Table, key: str, default: Any) -> int | tuple[int, int]:
     v = t.raw(key, default)
     if isinstance(v, list):
         if len(v) != 2 or not all(isinstance(p, int) and not isinstance(p, bool) for p in v):
@@ -306,14 +305,14 @@ def _ports(t: _Table, key: str, default: Any) -> int | tuple[int, int]:
     return v
 
 
-def _str(t: _Table, key: str, default: str) -> str:
+def _str(t: Table, key: str, default: str) -> str:
     v = t.raw(key, default)
     if not isinstance(v, str) or not v:
         raise t.err(key, f"must be a non-empty string, got {v!r}")
     return v
 
 
-def _rates(t: _Table | None) -> dict[str, float]:
+def _rates(t: Table | None) -> dict[str, float]:
     if t is None:
         return {}
     out = {}
@@ -328,9 +327,9 @@ def _rates(t: _Table | None) -> dict[str, float]:
 
 def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
     """Validate a parsed emulator TOML (``src`` names it in errors)."""
-    root = _Table(data, "", src)
+    root = Table(data, "", src)
 
-    nt = root.sub("network", optional=True) or _Table({}, "network", src)
+    nt = root.sub("network", optional=True) or Table({}, "network", src)
     d = NetworkConfig()
     network = _build(
         nt, NetworkConfig,
@@ -345,20 +344,20 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
     )  # fmt: skip
     nt.done()
 
-    ht = root.sub("home", optional=True) or _Table({}, "home", src)
+    ht = root.sub("home", optional=True) or Table({}, "home", src)
     dh = HomeConfig()
     home = _build(ht, HomeConfig, lat_deg=ht.number("lat_deg", dh.lat_deg), lon_deg=ht.number("lon_deg", dh.lon_deg),
                   alt_m=ht.number("alt_m", dh.alt_m))  # fmt: skip
     ht.done()
 
-    ct = root.sub("clock", optional=True) or _Table({}, "clock", src)
+    ct = root.sub("clock", optional=True) or Table({}, "clock", src)
     dc = ClockConfig()
     clock = _build(ct, ClockConfig, free_speed=ct.number("free_speed", dc.free_speed),
                    lockstep_timeout_s=ct.number("lockstep_timeout_s", dc.lockstep_timeout_s),
                    max_lag_s=ct.number("max_lag_s", dc.max_lag_s))  # fmt: skip
     ct.done()
 
-    at = root.sub("autopilot", optional=True) or _Table({}, "autopilot", src)
+    at = root.sub("autopilot", optional=True) or Table({}, "autopilot", src)
     pt = at.sub("params", optional=True)
     params: dict[str, tuple[float, float]] = {}
     if pt is not None:
@@ -368,11 +367,11 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
     autopilot = _build(at, AutopilotConfig, control_rate_hz=at.number("control_rate_hz", 100.0), params=params)
     at.done()
 
-    tt = root.sub("telemetry", optional=True) or _Table({}, "telemetry", src)
+    tt = root.sub("telemetry", optional=True) or Table({}, "telemetry", src)
     telemetry = TelemetryConfig(api=_rates(tt.sub("api", optional=True)), gcs=_rates(tt.sub("gcs", optional=True)))
     tt.done()
 
-    st = root.sub("swing_sensor", optional=True) or _Table({}, "swing_sensor", src)
+    st = root.sub("swing_sensor", optional=True) or Table({}, "swing_sensor", src)
     ds = SwingSensorConfig()
     links = st.raw("links", list(ds.links))
     if not isinstance(links, list) or not all(isinstance(x, str) for x in links):
@@ -388,7 +387,7 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
     )  # fmt: skip
     st.done()
 
-    ft = root.sub("faults", optional=True) or _Table({}, "faults", src)
+    ft = root.sub("faults", optional=True) or Table({}, "faults", src)
     loss_down = _pair(ft, "loss_down", 0.0)
     loss_up = _pair(ft, "loss_up", 0.0)
     lat_down = _pair(ft, "latency_down_s", 0.0)
@@ -409,7 +408,7 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
     )  # fmt: skip
     ft.done()
 
-    plt = root.sub("plant", optional=True) or _Table({}, "plant", src)
+    plt = root.sub("plant", optional=True) or Table({}, "plant", src)
     dv = VehicleModel()
     tau = _pair(plt, "tau_s", dv.tau_s)
     tilt = _pair(plt, "tilt_max_deg", math.degrees(dv.tilt_max_rad), positive=True)
@@ -445,14 +444,4 @@ def load_emulator_config(path: str | Path | None) -> EmulatorConfig:
     """Read and validate an emulator TOML; None gives the defaults. Raises ConfigError (one line)."""
     if path is None:
         return EmulatorConfig()
-    p = Path(path)
-    src = str(p)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{src}: file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{src}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{src}: not valid TOML: {exc}") from None
-    return emulator_config_from_dict(data, src)
+    return emulator_config_from_dict(read_toml(path), str(path))

@@ -189,37 +189,6 @@ def test_offboard_refused_aborts_cleanly(flight: Callable[..., Flight]) -> None:
     assert all(not v["armed"] and v["on_support"] for v in state["vehicles"]), state["vehicles"]
 
 
-def test_sigint_during_flight_lands_both_and_keeps_the_log(tmp_path: Path) -> None:
-    out = tmp_path / "run"
-    p = subprocess.Popen(
-        [sys.executable, "-m", "mavlift", "mission", "run", str(CONFIGS / "paper_group1.toml"), "--emulator",
-         "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            csv_path = out / "control.csv"
-            if csv_path.exists() and sum(1 for ln in csv_path.open() if ln.endswith(",fly\n")) > 300:
-                break
-            time.sleep(0.2)
-        else:
-            pytest.fail("the mission never reached the flight phase")
-        p.send_signal(signal.SIGINT)
-        _stdout, stderr = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 1, stderr
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["exit_status"] == "USER_ABORT"
-    hb = final_heartbeats(out / "flight.tlog")
-    assert set(hb) == {1, 2} and all(not m.base_mode & 128 for m in hb.values()), "landed and disarmed"
-    lines = (out / "control.csv").read_text().splitlines()
-    assert len(lines) - 1 == summary["steps"], "the log holds every step"
-    assert "landing both vehicles" in stderr
-
-
 def _start_and_wait_for_flight(out: Path) -> subprocess.Popen[str]:
     p = subprocess.Popen(
         [sys.executable, "-m", "mavlift", "mission", "run", str(CONFIGS / "paper_group1.toml"), "--emulator",
@@ -234,6 +203,25 @@ def _start_and_wait_for_flight(out: Path) -> subprocess.Popen[str]:
         time.sleep(0.2)
     p.kill()
     pytest.fail("the mission never reached the flight phase")
+
+
+def test_sigint_during_flight_lands_both_and_keeps_the_log(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    p = _start_and_wait_for_flight(out)
+    try:
+        p.send_signal(signal.SIGINT)
+        _stdout, stderr = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 1, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["exit_status"] == "USER_ABORT"
+    hb = final_heartbeats(out / "flight.tlog")
+    assert set(hb) == {1, 2} and all(not m.base_mode & 128 for m in hb.values()), "landed and disarmed"
+    lines = (out / "control.csv").read_text().splitlines()
+    assert len(lines) - 1 == summary["steps"], "the log holds every step"
+    assert "landing both vehicles" in stderr
 
 
 def test_second_sigint_kills_the_motors(tmp_path: Path) -> None:

@@ -1,6 +1,6 @@
 """Scenario files (TOML): loading and validation with one-line errors naming the file and the field.
 
-Every table is read through ``_Table``, which knows the keys it consumed, so an unknown key (a typo) is an
+Every table is read through ``Table``, which knows the keys it consumed, so an unknown key (a typo) is an
 error and not silently ignored. Validation itself lives in the dataclasses (``PlantParams``,
 ``EnergyGains``...); this module only says where in which file a bad value came from.
 """
@@ -31,7 +31,9 @@ class ConfigError(ValueError):
     """A bad scenario file; ``str()`` is one line: ``FILE: FIELD: problem``."""
 
 
-class _Table:
+class Table:
+    """One TOML table read field by field; remembers what it consumed so ``done()`` can refuse typos."""
+
     def __init__(self, data: Any, path: str, src: str) -> None:
         if not isinstance(data, dict):
             raise ConfigError(f"{src}: {path}: must be a table")
@@ -91,13 +93,13 @@ class _Table:
             raise self.err(key, f"must be one of {', '.join(repr(c) for c in choices)}, got {v!r}")
         return str(v)
 
-    def sub(self, key: str, *, optional: bool = False) -> _Table | None:
+    def sub(self, key: str, *, optional: bool = False) -> Table | None:
         self.used.add(key)
         if key not in self.data:
             if optional:
                 return None
             raise self.err(key, "missing table")
-        return _Table(self.data[key], self._name(key), self.src)
+        return Table(self.data[key], self._name(key), self.src)
 
     def done(self) -> None:
         extra = sorted(set(self.data) - self.used)
@@ -105,7 +107,7 @@ class _Table:
             raise self.err(extra[0], "unknown key (typo?)")
 
 
-def _build(t: _Table, what: str, fn: Any, **kw: Any) -> Any:
+def _build(t: Table, what: str, fn: Any, **kw: Any) -> Any:
     """Construct a validated dataclass, re-raising its message with the file and table prefixed."""
     try:
         return fn(**kw)
@@ -116,22 +118,25 @@ def _build(t: _Table, what: str, fn: Any, **kw: Any) -> Any:
         raise t.err(field, problem) from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML; raises ConfigError (one line) on any problem."""
-    path = Path(path)
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """A TOML file as a dict; ConfigError (one line, naming the file) if it is missing, unreadable or not TOML."""
     src = str(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{src}: file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{src}: cannot read: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{src}: not valid TOML: {exc}") from None
-    return scenario_from_dict(data, src, default_name=path.stem)
 
 
-def _params(t: _Table) -> PlantParams:
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML; raises ConfigError (one line) on any problem."""
+    return scenario_from_dict(read_toml(path), str(path), default_name=Path(path).stem)
+
+
+def _params(t: Table) -> PlantParams:
     kw = {k: t.number(k, positive=True) for k in ("m1", "m2", "m3", "l0", "l1", "l2", "l3")}
     kw["g"] = t.number("g", 9.8, positive=True)
     kw["eps"] = t.number("eps", 1e-2, positive=True)
@@ -140,7 +145,7 @@ def _params(t: _Table) -> PlantParams:
 
 
 def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "scenario") -> Scenario:
-    root = _Table(data, "", src)
+    root = Table(data, "", src)
     name = root.raw("name", default_name)
     if not isinstance(name, str) or not name:
         raise root.err("name", f"must be a non-empty string, got {name!r}")
@@ -220,7 +225,7 @@ def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "s
     if not isinstance(raw_d, list):
         raise root.err("disturbance", "must be an array of tables ([[disturbance]])")
     for i, item in enumerate(raw_d):
-        dt_ = _Table(item, f"disturbance[{i}]", src)
+        dt_ = Table(item, f"disturbance[{i}]", src)
         kind = dt_.string("kind", ("angle_kick", "angle_torque", "force"))
         key = "force_n" if kind == "force" else "amplitude_deg"
         vals = dt_.numbers(key, 4 if kind == "force" else 3)
@@ -263,16 +268,16 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
     """
     path = Path(path)
     src = str(path)
-    scenario = load_scenario(path)
-    data = tomllib.loads(path.read_text(encoding="utf-8"))
-    root = _Table(data, "", src)
+    data = read_toml(path)
+    scenario = scenario_from_dict(data, src, default_name=path.stem)
+    root = Table(data, "", src)
     raw_v = root.raw("vehicle", [])
     if not isinstance(raw_v, list) or len(raw_v) > 2:
         raise root.err("vehicle", "must be at most two [[vehicle]] tables")
     links = []
     hover = scenario.params.hover_thrust_n
     for i in range(2):
-        t = _Table(raw_v[i] if i < len(raw_v) else {}, f"vehicle[{i}]", src)
+        t = Table(raw_v[i] if i < len(raw_v) else {}, f"vehicle[{i}]", src)
         from_cli = i < len(urls) and bool(urls[i])
         url_text = urls[i] if from_cli else t.raw("url", None)
         if from_cli:
@@ -313,7 +318,7 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
     if links[0].url == links[1].url and links[0].sysid == links[1].sysid:
         raise ConfigError(f"{src}: vehicle[1]: same URL and sysid as vehicle[0]")
 
-    mt = root.sub("mission", optional=True) or _Table({}, "mission", src)
+    mt = root.sub("mission", optional=True) or Table({}, "mission", src)
     kw: dict[str, Any] = {}
     for name in ("rate_hz", "connect_timeout_s", "stream_before_offboard_s", "settle_band_m", "settle_hold_s",
                  "timeout_s", "stale_s", "link_timeout_wall_s", "swing_limit_deg", "land_timeout_s"):  # fmt: skip
