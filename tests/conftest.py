@@ -1,7 +1,7 @@
 """Shared fixtures for the verification tests: the paper's scenarios, a hand-built law, helpers.
 
 Nothing here is computed by the code under test except loading the configs; every expected number used by
-the tests is derived in the tests themselves from the paper (``/work/shared/seed/paper.txt``).
+the tests is derived in the tests themselves from the paper (the project's shared ``seed/paper.txt``).
 """
 
 from __future__ import annotations

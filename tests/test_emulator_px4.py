@@ -1,5 +1,5 @@
 """mavlift.px4: the PX4 facts both ends of the wire share. Expected numbers are typed in from
-/work/shared/docs/px4-facts.md (its tables cite px4_custom_mode.h, Commander.cpp, HEARTBEAT.hpp), not
+the project's shared docs/px4-facts.md (its tables cite px4_custom_mode.h, Commander.cpp, HEARTBEAT.hpp), not
 recomputed with the code under test."""
 
 from __future__ import annotations

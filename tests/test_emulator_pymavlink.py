@@ -1,7 +1,7 @@
 """The emulator seen by a pymavlink client over real UDP: what PX4 SITL sends, how it answers commands,
 parameters, missions and rate changes, how it refuses and how it fails safe. The emulator runs as a
 subprocess on ports chosen at run time (tests/emulator_fixtures.py); expected values come from
-/work/shared/docs/px4-facts.md, not from the emulator's code."""
+the project's shared docs/px4-facts.md, not from the emulator's code."""
 
 from __future__ import annotations
 
