@@ -403,3 +403,23 @@ def test_origin_from_home_positions(flight: Callable[..., Flight]) -> None:
     state = control(f.emu, {"cmd": "state"})
     assert max(result.summary["final_error_m"]) < 0.05
     assert abs(state["q"][2] - 4.0) < 0.1, "vehicle 2 ended at its target's Y before landing"
+
+
+def test_emulator_killed_mid_flight_ends_link_lost_without_hanging(flight: Callable[..., Flight]) -> None:
+    # Both links go silent at once, so vehicle time stops too: only the wall-clock silence limit can tell.
+    f = flight(CONFIGS / "paper_group1.toml")
+    killed: dict[str, float] = {}
+
+    def kill(m: Mission) -> None:
+        if "t" not in killed and m.phase == "fly" and m.steps > 400:
+            f.emu.proc.kill()
+            killed["t"] = time.monotonic()
+
+    f.hook(kill)
+    result = f.fly()
+    assert result.status is MissionStatus.LINK_LOST and "silent" in result.reason, result.reason
+    assert time.monotonic() - killed["t"] < f.cfg.mission.link_timeout_wall_s + 10.0, "nothing hangs"
+    summary = json.loads((f.run.path / "summary.json").read_text())
+    assert summary["exit_status"] == "LINK_LOST"
+    rows = (f.run.path / "control.csv").read_text().splitlines()
+    assert len(rows) - 1 == summary["steps"]

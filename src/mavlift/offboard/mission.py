@@ -560,12 +560,18 @@ class Mission:
                 problems = self.land_all()
                 if problems:
                     status, reason = MissionStatus.TIMEOUT, "; ".join(problems)
-        except MissionAbortError as abort:
+        except (MissionAbortError, WaitTimeoutError) as exc:
+            # A WaitTimeoutError is a wall-clock backstop running out (the vehicle-time checks should have
+            # fired first): it ends the mission like a timeout, never as a traceback with vehicles armed.
+            abort = exc if isinstance(exc, MissionAbortError) else MissionAbortError(MissionStatus.TIMEOUT, str(exc))
             status, reason = abort.status, abort.reason
             self.failsafe_at = self.vehicle_now()
             self.out.write(f"mavlift: {status.name}: {reason}\n")
             if status not in (MissionStatus.CONNECT_FAILED, MissionStatus.PREFLIGHT_FAILED):
-                self.abort_actions(status)
+                try:
+                    self.abort_actions(status)
+                except (MissionAbortError, WaitTimeoutError) as again:  # e.g. the link died while landing
+                    self.out.write(f"mavlift: warning: abort incomplete: {again}\n")
         finally:
             self.fleet.on_tick = None
             for s, h in old.items():
