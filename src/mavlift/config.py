@@ -22,7 +22,7 @@ from mavlift.control.remarks import ActuatorLimits, min_loop_rate_hz, remark2
 from mavlift.frames import PlaneMapping, ThrustMap
 from mavlift.link.urls import LinkUrlError, parse_url
 from mavlift.model.params import PlantParams, State
-from mavlift.offboard.settings import MissionConfig, MissionSettings, VehicleLink, default_url
+from mavlift.offboard.settings import POSITIVE_SETTINGS, MissionConfig, MissionSettings, VehicleLink, default_url
 from mavlift.sim.disturbance import Disturbance
 from mavlift.sim.scenario import GainSet, Scenario
 
@@ -320,8 +320,7 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
 
     mt = root.sub("mission", optional=True) or Table({}, "mission", src)
     kw: dict[str, Any] = {}
-    for name in ("rate_hz", "connect_timeout_s", "stream_before_offboard_s", "settle_band_m", "settle_hold_s",
-                 "timeout_s", "stale_s", "link_timeout_wall_s", "swing_limit_deg", "land_timeout_s"):  # fmt: skip
+    for name in POSITIVE_SETTINGS:
         if mt.has(name):
             kw[name] = mt.number(name, positive=True)
     if mt.has("law"):

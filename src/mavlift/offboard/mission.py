@@ -34,7 +34,7 @@ from mavlift.frames import PlaneMapping
 from mavlift.model.dynamics import storage_function
 from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
 from mavlift.offboard.settings import MissionConfig
-from mavlift.offboard.step import ZERO_SWING, StepOutput, SwingSnapshot, VehicleSnapshot, control_step
+from mavlift.offboard.step import ZERO_SWING, LateralHold, StepOutput, SwingSnapshot, VehicleSnapshot, control_step
 from mavlift.offboard.vehicle import Vehicle
 from mavlift.runlog.run import RunFolder
 from mavlift.sim.metrics import Metrics, compute_metrics
@@ -113,6 +113,8 @@ class Mission:
         self.status_period_s = status_period_s
         self.law: Law = cfg.scenario.law(cfg.mission.law)
         self.mappings: tuple[PlaneMapping, PlaneMapping] = (cfg.vehicles[0].mapping, cfg.vehicles[1].mapping)
+        m = cfg.mission
+        self.lateral_hold = LateralHold(m.lateral_kp_1_s2, m.lateral_kd_1_s, math.radians(m.lateral_tilt_max_deg))
         self.phase = "connect"
         self._last_lp_t: list[float | None] = [None, None]
         self._last_step: StepOutput | None = None
@@ -258,6 +260,7 @@ class Mission:
         out = control_step(
             snaps, self._swing(), self.mappings, self.law, s.target,
             s.controller_params, s.limits, (self.cfg.vehicles[0].thrust_map, self.cfg.vehicles[1].thrust_map),
+            self.lateral_hold,
         )  # fmt: skip
         self._last_step = out
         self._last_step_tb_ms = int(self.vehicle_now() * 1e3)

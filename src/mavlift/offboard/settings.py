@@ -36,6 +36,14 @@ class VehicleLink:
             raise ValueError(f"vehicle.sysid: must be 1..255, got {self.sysid}")
 
 
+#: The MissionSettings fields that must be positive numbers (validated here, read by mavlift.config).
+POSITIVE_SETTINGS: tuple[str, ...] = (
+    "rate_hz", "connect_timeout_s", "stream_before_offboard_s", "settle_band_m", "settle_hold_s", "timeout_s",
+    "stale_s", "link_timeout_wall_s", "swing_limit_deg", "land_timeout_s", "lateral_kp_1_s2", "lateral_kd_1_s",
+    "lateral_tilt_max_deg",
+)  # fmt: skip
+
+
 @dataclass(frozen=True)
 class MissionSettings:
     """The loop and the safety net (times in seconds on the bridge clock unless said otherwise)."""
@@ -50,6 +58,9 @@ class MissionSettings:
     timeout_s: float = 150.0  # flight phase, from the switch to OFFBOARD
     stale_s: float = 0.3  # vehicle time: telemetry older than this triggers the failsafe
     link_timeout_wall_s: float = 2.0  # real seconds with no message at all from a vehicle: link lost
+    lateral_kp_1_s2: float = 1.0  # out-of-plane hold (offboard.step.LateralHold)
+    lateral_kd_1_s: float = 1.8
+    lateral_tilt_max_deg: float = 10.0
     quiet_streams: bool = True  # turn off API-link streams the bridge does not read (mission.UNUSED_STREAMS)
     swing: Literal["required", "disabled"] = "required"
     swing_limit_deg: float = 30.0
@@ -59,8 +70,7 @@ class MissionSettings:
     geofence_z_m: tuple[float, float] = (0.0, 60.0)  # paper Z range
 
     def __post_init__(self) -> None:
-        for name in ("rate_hz", "connect_timeout_s", "stream_before_offboard_s", "settle_band_m", "settle_hold_s",
-                     "timeout_s", "stale_s", "link_timeout_wall_s", "swing_limit_deg", "land_timeout_s"):  # fmt: skip
+        for name in POSITIVE_SETTINGS:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"mission.{name}: must be a positive number, got {v!r}")

@@ -1,0 +1,72 @@
+"""The bridge's control step offline: paper state from NED snapshots, setpoints, the out-of-plane hold."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mavlift.config import load_mission
+from mavlift.control.remarks import remark1
+from mavlift.frames import quaternion_to_dcm, quaternion_to_plane_angle
+from mavlift.offboard.step import LateralHold, SwingSnapshot, VehicleSnapshot, control_step
+
+ROOT = Path(__file__).resolve().parents[1]
+CFG = load_mission(ROOT / "configs" / "paper_group1.toml")
+S = CFG.scenario
+MAPS = (CFG.vehicles[0].mapping, CFG.vehicles[1].mapping)
+TMAPS = (CFG.vehicles[0].thrust_map, CFG.vehicles[1].thrust_map)
+SWING = SwingSnapshot((0.01, -0.01, 0.01), (0.0, 0.0, 0.0))
+HOLD = LateralHold()
+
+
+def snaps(east1: float = 0.0, ve1: float = 0.0) -> tuple[VehicleSnapshot, VehicleSnapshot]:
+    # y_axis = north: the lateral axis is East. Both vehicles at their start (local origin), at rest.
+    return (VehicleSnapshot(np.array([0.0, east1, 0.0]), np.array([0.0, ve1, 0.0])),
+            VehicleSnapshot(np.zeros(3), np.zeros(3)))  # fmt: skip
+
+
+def step(east1: float = 0.0, ve1: float = 0.0, hold: LateralHold | None = HOLD):  # type: ignore[no-untyped-def]
+    return control_step(snaps(east1, ve1), SWING, MAPS, S.law("energy"), S.target, S.controller_params, S.limits,
+                        TMAPS, hold)  # fmt: skip
+
+
+def force_ned(sp) -> np.ndarray:  # type: ignore[no-untyped-def]
+    return quaternion_to_dcm(sp.q) @ np.array([0.0, 0.0, -sp.thrust_n])
+
+
+def test_state_comes_from_each_vehicles_own_ned_frame() -> None:
+    out = step()
+    # Each vehicle's local origin is its start position: a zero NED position is the scenario's start.
+    assert np.allclose(out.state.q[:4], S.start.q[:4])
+    assert np.allclose(out.state.theta, SWING.theta)
+
+
+def test_on_the_plane_the_hold_changes_nothing() -> None:
+    a, b = step(), step(hold=None)
+    assert a.lateral_tilt_rad == (0.0, 0.0)
+    for sa, sb in zip(a.setpoints, b.setpoints, strict=True):
+        assert np.allclose(sa.q, sb.q) and sa.thrust_norm == pytest.approx(sb.thrust_norm)
+
+
+def test_a_vehicle_off_the_plane_is_pushed_back_and_keeps_its_in_plane_force() -> None:
+    out = step(east1=0.5)
+    tilt = out.lateral_tilt_rad[0]
+    assert tilt == pytest.approx(math.atan2(-HOLD.k_p_1_s2 * 0.5, S.params.g))
+    assert out.lateral_tilt_rad[1] == 0.0
+    _, lat_from_q = quaternion_to_plane_angle(out.setpoints[0].q, 0, MAPS[0])
+    assert lat_from_q == pytest.approx(tilt)
+    f = force_ned(out.setpoints[0])
+    assert f[1] < 0, "the thrust's East component points back toward the plane"
+    ta = remark1(out.command, S.controller_params, S.limits)
+    # In-plane force (North = paper Y, Up = -Down) is still Remark 1's: -f1 sin phi1 and f1 cos phi1.
+    assert f[0] == pytest.approx(-ta.f1_n * math.sin(ta.phi1_rad), abs=1e-9)
+    assert -f[2] == pytest.approx(ta.f1_n * math.cos(ta.phi1_rad), abs=1e-9)
+
+
+def test_lateral_velocity_is_damped_and_the_tilt_is_limited() -> None:
+    assert step(ve1=0.4).lateral_tilt_rad[0] < 0
+    assert step(ve1=-0.4).lateral_tilt_rad[0] > 0
+    assert step(east1=50.0).lateral_tilt_rad[0] == pytest.approx(-HOLD.tilt_max_rad)
