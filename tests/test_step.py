@@ -70,3 +70,24 @@ def test_lateral_velocity_is_damped_and_the_tilt_is_limited() -> None:
     assert step(ve1=0.4).lateral_tilt_rad[0] < 0
     assert step(ve1=-0.4).lateral_tilt_rad[0] > 0
     assert step(east1=50.0).lateral_tilt_rad[0] == pytest.approx(-HOLD.tilt_max_rad)
+
+
+@pytest.mark.parametrize("name", ["energy", "energy-basic", "pd", "lqr"])
+def test_law_terms_sum_to_the_law(name: str) -> None:
+    from mavlift.control.laws import law_terms
+    from mavlift.model.params import State
+
+    rng = np.random.default_rng(3)
+    law = S.law(name)
+    for _ in range(20):
+        st = State(q=rng.uniform(-1, 1, 7) + np.r_[S.start.q[:4], 0, 0, 0], q_dot=rng.normal(size=7))
+        terms = law_terms(law, st, S.target)
+        total = sum(terms.values())
+        assert np.allclose(total, law.update(st, S.target).as_tuple(), atol=1e-12)
+    if name == "energy":
+        # (13)'s position term is -K_p atan(e), on its own.
+        e = st.q[:4] - S.target.as_array()
+        assert np.allclose(terms["position"], -np.array(S.gains.energy.k_p) * np.arctan(e))
+        assert np.any(terms["coordination"] != 0)
+    if name in ("energy-basic", "pd"):
+        assert not np.any(terms["swing"]) and not np.any(terms["coordination"])

@@ -51,6 +51,36 @@ class Law(Protocol):
     def kernel_spec(self) -> KernelSpec: ...
 
 
+#: The additive terms of every law, as slices of its packed gain vector: (energy kernel, linear kernel).
+#: The energy law (13)-(14) is a sum of independent terms and the linear laws are linear, so each term is
+#: the same kernel run with every other gain set to zero: no second copy of any formula.
+TERM_NAMES: tuple[str, ...] = ("position", "velocity", "swing", "coordination")
+_ENERGY_TERMS = {"position": slice(0, 4), "velocity": slice(4, 8), "swing": slice(8, 12), "coordination": slice(12, 18)}
+_LINEAR_COLS = {"position": range(0, 4), "velocity": range(4, 8), "swing": range(8, 14), "coordination": range(0)}
+
+
+def law_terms(law: Law, state: State, target: Target) -> dict[str, FloatArray]:
+    """u_t split into its terms (each (4,) [N], summing to ``law.update``): for (13) -K_p atan(e) (position),
+    -K_d atan(e_dot) (velocity), -K atan(|th_dot|^2 e_dot) (swing) and -u_c (coordination); for PD and LQR
+    the parts acting on e, e_dot and the angles."""
+    spec = law.kernel_spec()
+    x, tgt = state.x, target.as_array()
+    out: dict[str, FloatArray] = {}
+    for name in TERM_NAMES:
+        g = np.zeros_like(spec.gains)
+        if spec.law_id == LAW_ENERGY:
+            sl = _ENERGY_TERMS[name]
+            g[sl] = spec.gains[sl]
+        else:
+            K, Km = spec.gains.reshape(4, 14), g.reshape(4, 14)
+            for c in _LINEAR_COLS[name]:
+                Km[:, c] = K[:, c]
+        u = np.empty(4)
+        law_kernel(spec.law_id, g, x, tgt, u)
+        out[name] = u
+    return out
+
+
 def _run(spec: KernelSpec, state: State, target: Target) -> ForceCommand:
     out = np.empty(4)
     law_kernel(spec.law_id, spec.gains, state.x, target.as_array(), out)
