@@ -14,7 +14,7 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -32,6 +32,9 @@ EPILOG_SIMULATE = """examples:
   mavlift simulate configs/paper_group1.toml
   mavlift simulate configs/paper_group3.toml --law energy --out runs/g3
   mavlift simulate configs/paper_group2.toml --law all --no-plots"""
+EPILOG_MONTECARLO = """examples:
+  mavlift montecarlo configs/paper_group1.toml --n 1000
+  mavlift montecarlo configs/paper_group1.toml --law all --spread m3=0.5,l1=0.3 --n 200"""
 EPILOG_GAINS = """examples:
   mavlift gains configs/paper_group1.toml"""
 EPILOG_PLOT = """examples:
@@ -111,6 +114,79 @@ def _columns(r: Result) -> dict[str, np.ndarray]:
     return {name: table[:, j] for j, name in enumerate(CSV_COLUMNS)}
 
 
+def cmd_montecarlo(args: argparse.Namespace) -> int:
+    import csv
+
+    from mavlift.plots import plots_available
+    from mavlift.sim.montecarlo import parse_spread, run_montecarlo, summarise
+
+    if args.n < 1:
+        raise UsageError(f"--n must be at least 1, got {args.n}")
+    spread = parse_spread(args.spread)
+    scenario = _load(args.config)
+    laws = list(LAW_NAMES) if args.law == "all" else [args.law]
+    out = Path(args.out) if args.out else _default_out(scenario.name, "montecarlo")
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    by_law = {}
+    for law in laws:
+        sys.stderr.write(f"{law}: {args.n} runs, spread {spread}, controller {args.controller}\n")
+        by_law[law] = run_montecarlo(scenario, law, args.n, spread, seed=args.seed, progress=True,
+                                     known_params=args.controller == "known")  # fmt: skip
+    wall = time.perf_counter() - t0
+    with (out / "samples.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["law", *spread, "status", "success", "settling_5cm_s", "final_error_m", "peak_theta3_deg"])
+        for law, samples in by_law.items():
+            for x in samples:
+                st = "" if x.settling_5cm_s is None else f"{x.settling_5cm_s:.3f}"
+                w.writerow([law, *(f"{x.params[k]:.6g}" for k in spread), x.status, int(x.success), st,
+                            f"{x.final_error_m:.3e}", f"{x.peak_theta3_deg:.4f}"])  # fmt: skip
+    stats = {law: summarise(samples) for law, samples in by_law.items()}
+    meta = {"scenario": scenario.name, "n": args.n, "spread": spread, "controller": args.controller,
+            "seed": args.seed, "wall_time_s": wall, "laws": stats}  # fmt: skip
+    (out / "summary.json").write_text(json.dumps(meta, indent=2) + "\n")
+    head = f"{'law':<14}{'success':>9}{'settle p50':>12}{'settle p90':>12}"
+    head += f"{'|th3| p50':>11}{'|th3| p90':>11}{'|th3| max':>11}"
+    print(head)
+
+    def f(v: object, fmt: str) -> str:
+        return "-" if v is None else format(v, fmt)
+
+    for law, row in stats.items():
+        print(f"{law:<14}{f(row['success_rate'], '.1%'):>9}{f(row['settling_5cm_s_median'], '.2f'):>12}"
+              f"{f(row['settling_5cm_s_p90'], '.2f'):>12}{f(row['peak_theta3_deg_median'], '.3f'):>11}"
+              f"{f(row['peak_theta3_deg_p90'], '.3f'):>11}{f(row['peak_theta3_deg_max'], '.3f'):>11}")  # fmt: skip
+    print(f"{args.n * len(laws)} runs of {scenario.duration_s:g} s in {wall:.1f} s")
+    if not args.no_plots and plots_available():
+        _montecarlo_plots(by_law, out, scenario.name)
+    print(f"results in {out}")
+    return 0
+
+
+def _montecarlo_plots(by_law: dict[str, list[Any]], out: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for law, samples in by_law.items():
+        settle = [x.settling_5cm_s for x in samples if x.settling_5cm_s is not None]
+        axes[0].hist(settle, bins=30, alpha=0.5, label=law)
+        axes[1].hist([x.peak_theta3_deg for x in samples], bins=30, alpha=0.5, label=law)
+    axes[0].set_xlabel("settling time, 5 cm band [s]")
+    axes[1].set_xlabel("peak |θ3| [deg]")
+    for ax in axes:
+        ax.set_ylabel("runs")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{title}: Monte Carlo over plant parameters (gains unchanged)")
+    fig.tight_layout()
+    fig.savefig(out / "distributions.png", dpi=110)
+    plt.close(fig)
+
+
 def cmd_gains(args: argparse.Namespace) -> int:
     from mavlift.control.lqr import design_lqr
 
@@ -182,6 +258,28 @@ def build_parser() -> argparse.ArgumentParser:
                    help="integrator: compiled fixed-step rk4 (default) or a scipy reference")  # fmt: skip
     s.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     s.set_defaults(fn=cmd_simulate)
+
+    mc = sub.add_parser("montecarlo", help="batched offline runs over plant-parameter uncertainty, gains unchanged",
+                        epilog=EPILOG_MONTECARLO, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    mc.add_argument("config")
+    mc.add_argument("--n", type=int, default=1000, help="runs per law (default 1000)")
+    mc.add_argument(
+        "--spread",
+        default="m3=0.3,l1=0.2,l2=0.2,l3=0.2",
+        help="uniform +-fractions of the plant's parameters (default: m3=0.3,l1=0.2,l2=0.2,l3=0.2)",
+    )
+    mc.add_argument(
+        "--controller",
+        default="known",
+        choices=["known", "nominal"],
+        help="known: the model-based terms (Remark 1) use the drawn plant, the gains stay the paper's "
+        "(the paper's group-2 claim); nominal: the controller keeps the scenario's parameters",
+    )
+    mc.add_argument("--law", default="energy", choices=[*LAW_NAMES, "all"])
+    mc.add_argument("--seed", type=int, default=0, help="the same seed draws the same plants for every law")
+    mc.add_argument("--out", help="results folder (default: runs/<time>-<name>-montecarlo)")
+    mc.add_argument("--no-plots", action="store_true")
+    mc.set_defaults(fn=cmd_montecarlo)
 
     g = sub.add_parser("gains", help="designed LQR gains vs the paper's, and the Remark-2 margins",
                        epilog=EPILOG_GAINS, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
