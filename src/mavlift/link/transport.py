@@ -6,6 +6,12 @@ module-level state, and hides wall-clock timeouts in its ``recv_match``. Here th
 the caller, on the caller's clock (``mavlift.link.clock``).
 
 Like PX4 (and MAVSDK), a ``udpin`` link answers to the address its peer's packets come from.
+
+Speed: pymavlink's pure-Python parser costs ~30 us a message and its encoder ~15 us, most of the bridge's
+control step. On datagram links the messages the loop reads (``FAST_MESSAGES``) are framed, CRC-checked
+and decoded by ``mavlift.link.wire`` instead (same fields, same values; anything else still goes through
+pymavlink), and ``send_payload`` frames a payload packed by ``wire.MessageSpec`` (same bytes as pymavlink).
+Stream links (TCP, serial) keep pymavlink's parser, which joins frames split across reads.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlift.link import wire
 from mavlift.link.urls import Endpoint, LinkUrlError, parse_url
 from mavlift.runlog.tlog import TlogWriter
 
@@ -25,6 +32,14 @@ DEFAULT_SOURCE_SYSTEM = 245
 DEFAULT_SOURCE_COMPONENT = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
 
 MavMessage = Any  # pymavlink's MAVLink_message subclasses are generated and untyped
+
+#: What ``Vehicle.handle`` / ``TelemetryCache.update`` read and PX4 streams: decoded by ``wire``, not pymavlink.
+FAST_MESSAGES = (
+    "LOCAL_POSITION_NED", "DEBUG_FLOAT_ARRAY", "HEARTBEAT", "COMMAND_ACK", "ATTITUDE_QUATERNION",
+    "EXTENDED_SYS_STATE", "GPS_GLOBAL_ORIGIN", "STATUSTEXT", "SYS_STATUS", "BATTERY_STATUS", "HOME_POSITION",
+    "ATTITUDE", "ALTITUDE",
+)  # fmt: skip
+_FAST_DECODERS = wire.fast_decoders(FAST_MESSAGES)
 
 
 class LinkError(ConnectionError):
@@ -182,6 +197,7 @@ class MavlinkLink:
         self.tlog = tlog
         self.stats = LinkStats()
         self._datagrams = ep.kind in ("udpin", "udpout")
+        self._decoder = wire.Decoder(fast=_FAST_DECODERS, mav=self.mav)
 
     def _reset_parser(self) -> None:
         # pymavlink keeps a partial frame across parse_buffer calls; these are its own reset values.
@@ -199,10 +215,10 @@ class MavlinkLink:
 
     def poll(self) -> list[MavMessage]:
         """Every complete message received since the last call (bad bytes are counted and skipped)."""
+        if self._datagrams:
+            return self._poll_datagrams()
         out: list[MavMessage] = []
         for chunk in self._io.recv():
-            if self._datagrams:
-                self._reset_parser()  # a UDP datagram holds whole frames: never join one to the next
             try:
                 msgs = self.mav.parse_buffer(chunk) or []
             except Exception:  # pymavlink raises bare Exceptions on some malformed frames
@@ -214,16 +230,51 @@ class MavlinkLink:
                 if t == "BAD_DATA" or t.startswith("UNKNOWN_"):
                     self.stats.rx_bad += 1
                     continue
-                self.stats.rx_packets += 1
-                self.stats.by_type[t] = self.stats.by_type.get(t, 0) + 1
-                if self.tlog is not None:
-                    self.tlog.write(m.get_msgbuf())
+                self._took(m, t)
                 out.append(m)
         return out
 
+    def _poll_datagrams(self) -> list[MavMessage]:
+        # A UDP datagram holds whole frames: each is framed on its own, never joined to the next.
+        out: list[MavMessage] = []
+        rx = self._decoder.stats
+        for chunk in self._io.recv():
+            before = rx.dropped_frames + rx.garbage_bytes
+            for m, _payload in self._decoder.datagram(chunk):
+                self._took(m, m.get_type())
+                out.append(m)
+            self.stats.rx_bad += rx.dropped_frames + rx.garbage_bytes - before
+        return out
+
+    def _took(self, m: MavMessage, t: str) -> None:
+        self.stats.rx_packets += 1
+        self.stats.by_type[t] = self.stats.by_type.get(t, 0) + 1
+        if self.tlog is not None:
+            self.tlog.write(m.get_msgbuf())
+
     def send(self, msg: MavMessage) -> bool:
         """Encode and send one message; False if it could not go out (no udpin peer yet, socket error)."""
-        buf = msg.pack(self.mav)
+        return self._send_frame(msg.pack(self.mav))
+
+    def send_payload(self, s: wire.MessageSpec, payload: bytes) -> bool:
+        """Send a payload packed by ``s.pack``: the same frame pymavlink's ``send`` would make, without it.
+
+        Sequence number and identity are read from ``self.mav`` exactly as ``msg.pack(self.mav)`` in ``send``
+        reads them, so a fast send and a pymavlink send of one message are the same bytes. A link that signs
+        goes through pymavlink, which holds the key.
+        """
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            return self.send(mavlink2.mavlink_map[s.msg_id](*self._decl_values(s, payload)))
+        return self._send_frame(wire.frame(s, payload, mav.seq, mav.srcSystem, mav.srcComponent))
+
+    @staticmethod
+    def _decl_values(s: wire.MessageSpec, payload: bytes) -> list[Any]:
+        fields = s.unpack(payload)
+        cls = mavlink2.mavlink_map[s.msg_id]
+        return [fields[n].encode() if isinstance(fields[n], str) else fields[n] for n in cls.fieldnames]
+
+    def _send_frame(self, buf: bytes) -> bool:
         ok = self._io.send(buf)
         if ok:
             self.stats.tx_packets += 1

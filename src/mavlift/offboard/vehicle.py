@@ -13,9 +13,13 @@ from typing import Any
 import numpy as np
 
 from mavlift import px4
+from mavlift.link import wire
 from mavlift.link.transport import MavlinkLink
 from mavlift.model.params import FloatArray
 from mavlift.offboard.telemetry import TelemetryCache
+
+#: Packed straight from pymavlink's struct (``wire``): the setpoint goes out at every control step.
+_SET_ATTITUDE_TARGET = wire.spec("SET_ATTITUDE_TARGET")
 
 
 @dataclass(frozen=True)
@@ -94,13 +98,15 @@ class Vehicle:
         Thrust is always set: an attitude-only message keeps no PX4 in the air (px4-facts §8.3).
         """
         q = np.asarray(q, dtype=np.float64)
-        if q.shape != (4,) or not np.all(np.isfinite(q)) or not math.isfinite(thrust_norm):
+        qf: list[float] = q.tolist() if q.shape == (4,) else []
+        if not qf or not all(map(math.isfinite, qf)) or not math.isfinite(thrust_norm):
             raise ValueError(f"{self.name}: refusing a non-finite setpoint q={q} thrust={thrust_norm}")
-        msg = self.link.mav.set_attitude_target_encode(
+        s = _SET_ATTITUDE_TARGET
+        payload = s.pack(
             int(time_boot_ms) & 0xFFFFFFFF, self.sysid, self.compid, px4.ATT_MASK_ATTITUDE_THRUST,
-            [float(v) for v in q], 0.0, 0.0, 0.0, float(min(max(thrust_norm, 0.0), 1.0)),
+            qf, 0.0, 0.0, 0.0, float(min(max(thrust_norm, 0.0), 1.0)),
         )  # fmt: skip
-        return self.link.send(msg)
+        return self.link.send_payload(s, payload)
 
     def send_heartbeat(self) -> bool:
         """The companion's own heartbeat (MAV_TYPE_ONBOARD_CONTROLLER), so the vehicle sees a live peer."""
