@@ -115,6 +115,9 @@ class Mission:
         self.mappings: tuple[PlaneMapping, PlaneMapping] = (cfg.vehicles[0].mapping, cfg.vehicles[1].mapping)
         m = cfg.mission
         self.lateral_hold = LateralHold(m.lateral_kp_1_s2, m.lateral_kd_1_s, math.radians(m.lateral_tilt_max_deg))
+        # The energy law's position gains as the array storage_function wants, built once (the gains are frozen)
+        # rather than at every logged step.
+        self._k_p = np.array(cfg.scenario.gains.energy.k_p)
         self.phase = "connect"
         self._last_lp_t: list[float | None] = [None, None]
         self._last_step: StepOutput | None = None
@@ -285,8 +288,9 @@ class Mission:
             self._t0_vehicle = t
         s = self.cfg.scenario
         ta = out.thrust_attitude
-        e = out.state.q[:4] - s.target_state()
-        V = float(storage_function(out.state.q, out.state.q_dot, e, np.array(s.gains.energy.k_p), s.params))
+        target = s.target_state()
+        e = out.state.q[:4] - target
+        V = float(storage_function(out.state.q, out.state.q_dot, e, self._k_p, s.params))
         flags = (ta.clipped_f1 * 1) | (ta.clipped_f2 * 2) | (ta.clipped_tilt1 * 4) | (ta.clipped_tilt2 * 8)
         if flags:
             self.clip_steps += 1
@@ -301,7 +305,7 @@ class Mission:
         if self.run_folder is not None:
             sp1, sp2 = out.setpoints
             self.run_folder.row([
-                *row, *s.target_state(), sp1.thrust_norm, sp2.thrust_norm, *sp1.q, *sp2.q, *out.lateral_m,
+                *row, *target, sp1.thrust_norm, sp2.thrust_norm, *sp1.q, *sp2.q, *out.lateral_m,
                 a1, a2, a_sw, self.phase,
             ])  # fmt: skip
 
