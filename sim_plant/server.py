@@ -110,12 +110,16 @@ DEFAULT_RATES: dict[str, dict[str, float]] = {
     },
 }  # fmt: skip
 
-#: Streams whose content is the vehicle's state: frozen by the telemetry-freeze fault, and the ones that
-#: open a lockstep gate (each carries the emulator time of its sample).
+#: Streams whose content is the vehicle's state: frozen by the telemetry-freeze fault.
 STATE_STREAMS = frozenset({
     "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY", "GLOBAL_POSITION_INT", "HIGHRES_IMU",
     "ALTITUDE", "VFR_HUD", "GPS_RAW_INT",
 })  # fmt: skip
+#: The state a lockstep gate waits on an answer to: the position estimate, which a position controller (the
+#: bridge, any offboard loop) steps on. Gating on every state stream made the emulator wait for answers to
+#: ATTITUDE_QUATERNION datagrams that no position loop gives, until the loop's repeat timer fired (~9 ms
+#: stalls on 17 % of steps, 3x the wall time of a lockstep mission).
+GATE_STREAMS = frozenset({"LOCAL_POSITION_NED"})
 
 # SYS_STATUS sensor bits: what a healthy PX4 multicopter reports present/enabled/healthy (RC absent).
 _SENSORS = (
@@ -904,10 +908,10 @@ class Server:
             s = self._frozen[i]
             assert s is not None
             payload = _BUILDERS[name](self, i, s)
-            self.emit(link, name, payload, content_ms=s.ms)
+            self.emit(link, name, payload, content_ms=s.ms if name in GATE_STREAMS else -1)
             return
         s = self.sample(i)
-        self.emit(link, name, self._payload(i, name, s), content_ms=s.ms if state else -1)
+        self.emit(link, name, self._payload(i, name, s), content_ms=s.ms if name in GATE_STREAMS else -1)
 
     def _sensor_tick(self, t: float) -> None:
         sn = self.sensor
@@ -1139,7 +1143,7 @@ class Server:
         if name is None:
             return Result.DENIED  # PX4: DENIED when no stream can send it
         s = self.sample(i)
-        content = s.ms if name in STATE_STREAMS else -1
+        content = s.ms if name in GATE_STREAMS else -1
         self.emit(link, name, _BUILDERS[name](self, i, s), content_ms=content)
         return Result.ACCEPTED
 
