@@ -185,3 +185,21 @@ def test_summary_is_atomic_and_nan_is_null(tmp_path: Path) -> None:
     data = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert data == {"exit_status": "COMPLETE", "x": None, "v": [1.0, 2.0]}
     assert not list((tmp_path / "r").glob("*.tmp"))
+
+
+def test_every_sent_frame_takes_the_next_sequence_number() -> None:
+    port = free_udp_port()
+    with MavlinkLink(f"udpin://127.0.0.1:{port}") as server, \
+            MavlinkLink(f"udpout://127.0.0.1:{port}", source_system=7) as client:  # fmt: skip
+        got = []
+        for k in range(300):
+            client.send(client.mav.heartbeat_encode(2, 12, 0, 0, 3))
+            if k % 20 == 19:  # drain as we go: a 300-datagram burst can overflow the socket's buffer
+                server.wait_readable(0.05)
+                got += server.poll()
+        end = time.monotonic() + 2.0
+        while len(got) < 300 and time.monotonic() < end:
+            server.wait_readable(0.05)
+            got += server.poll()
+        seqs = [m.get_seq() for m in got]
+        assert len(seqs) == 300 and seqs == [k % 256 for k in range(300)]

@@ -146,9 +146,13 @@ def test_vehicle_sends_the_setpoint_pymavlink_would() -> None:
             q = np.array([0.9, 0.1, -0.2, 0.3])
             assert v.send_attitude_target(q, 1.7, time_boot_ms=2**32 + 5)
             got = rx.recv(512)
-            ref = link.mav.set_attitude_target_encode(5, 2, v.compid, px4.ATT_MASK_ATTITUDE_THRUST, list(q), 0.0, 0.0,
-                                                      0.0, 1.0).pack(link.mav)  # fmt: skip
+            # The reference at the sequence number the frame used; the link then moves on to the next one.
+            ref_mav = mavlink.MAVLink(None, srcSystem=link.mav.srcSystem, srcComponent=link.mav.srcComponent)
+            ref_mav.seq = seq
+            ref = ref_mav.set_attitude_target_encode(5, 2, v.compid, px4.ATT_MASK_ATTITUDE_THRUST, list(q), 0.0, 0.0,
+                                                     0.0, 1.0).pack(ref_mav)  # fmt: skip
             assert got == ref
+            assert link.mav.seq == (seq + 1) % 256
         with pytest.raises(ValueError, match="non-finite"):
             v.send_attitude_target(np.array([1.0, 0.0, np.nan, 0.0]), 0.5)
         with pytest.raises(ValueError, match="non-finite"):

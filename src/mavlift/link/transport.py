@@ -275,6 +275,9 @@ class MavlinkLink:
         return [fields[n].encode() if isinstance(fields[n], str) else fields[n] for n in cls.fieldnames]
 
     def _send_frame(self, buf: bytes) -> bool:
+        # Every frame takes the next sequence number, as pymavlink's MAVLink.send does (msg.pack does not):
+        # receivers count gaps in it as lost packets. Regression: the bridge once sent seq 0 only.
+        self.mav.seq = (self.mav.seq + 1) % 256
         ok = self._io.send(buf)
         if ok:
             self.stats.tx_packets += 1
