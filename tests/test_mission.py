@@ -142,6 +142,12 @@ def test_group1_mission_completes_like_the_offline_run(flight: Callable[..., Fli
         rows = [ln.split(",") for ln in fh]
     assert head[:8] == ["t", "y1", "z1", "y2", "z2", "theta1", "theta2", "theta3"]
     assert len(rows) == summary["steps"] and all(len(r) == len(head) for r in rows)
+    # The law's terms are logged and add up to the logged command, u1..u4.
+    col = {n: k for k, n in enumerate(head)}
+    for r in rows[:: max(1, len(rows) // 50)]:
+        for i in range(1, 5):
+            parts = sum(float(r[col[f"u{i}_{t}"]]) for t in ("position", "velocity", "swing", "coordination"))
+            assert abs(parts - float(r[col[f"u{i}"]])) < 1e-6 * max(1.0, abs(parts))
 
 
 def test_frozen_telemetry_sends_both_to_hold_link_lost(flight: Callable[..., Flight]) -> None:

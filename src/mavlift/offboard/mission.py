@@ -29,7 +29,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlift import px4
-from mavlift.control.laws import Law
+from mavlift.control.laws import TERM_NAMES, Law, law_terms
 from mavlift.frames import PlaneMapping
 from mavlift.model.dynamics import storage_function
 from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
@@ -88,7 +88,10 @@ UNUSED_STREAMS: tuple[int, ...] = tuple(
 EXTRA_COLUMNS: tuple[str, ...] = (
     "y1d", "z1d", "y2d", "z2d", "thrust_norm1", "thrust_norm2",
     "q1_w", "q1_x", "q1_y", "q1_z", "q2_w", "q2_x", "q2_y", "q2_z",
-    "lateral1", "lateral2", "age1_s", "age2_s", "swing_age_s", "phase",
+    "lateral1", "lateral2", "age1_s", "age2_s", "swing_age_s",
+    # The law's terms (control.laws.law_terms), u_t = sum of them: position, velocity, swing, coordination.
+    *(f"u{i}_{term}" for term in TERM_NAMES for i in range(1, 5)),
+    "phase",
 )  # fmt: skip
 
 
@@ -304,9 +307,10 @@ class Mission:
         self.row_phase.append(self.phase)
         if self.run_folder is not None:
             sp1, sp2 = out.setpoints
+            terms = law_terms(self.law, out.state, s.target)
             self.run_folder.row([
                 *row, *target, sp1.thrust_norm, sp2.thrust_norm, *sp1.q, *sp2.q, *out.lateral_m,
-                a1, a2, a_sw, self.phase,
+                a1, a2, a_sw, *(float(v) for name in TERM_NAMES for v in terms[name]), self.phase,
             ])  # fmt: skip
 
     def check_settled(self, out: StepOutput) -> None:
