@@ -73,6 +73,16 @@ def law_kernel(law_id: int, gains: FloatArray, x: FloatArray, target: FloatArray
 
 
 @njit
+def _clip(v: float, lo: float, hi: float) -> tuple[float, bool]:
+    """v limited to [lo, hi], and whether it had to be."""
+    if v > hi:
+        return hi, True
+    if v < lo:
+        return lo, True
+    return v, False
+
+
+@njit
 def remark1_kernel(
     u1: float,
     u2: float,
@@ -100,31 +110,11 @@ def remark1_kernel(
     f2 = math.sqrt(u3 * u3 + a2 * a2)
     phi1 = math.atan2(-u1, a1)
     phi2 = math.atan2(u3, a2)
-    flags = 0
-    if f1 > f_max1:
-        f1 = f_max1
-        flags |= CLIP_F1
-    elif f1 < f_min:
-        f1 = f_min
-        flags |= CLIP_F1
-    if f2 > f_max2:
-        f2 = f_max2
-        flags |= CLIP_F2
-    elif f2 < f_min:
-        f2 = f_min
-        flags |= CLIP_F2
-    if phi1 > tilt_max:
-        phi1 = tilt_max
-        flags |= CLIP_TILT1
-    elif phi1 < -tilt_max:
-        phi1 = -tilt_max
-        flags |= CLIP_TILT1
-    if phi2 > tilt_max:
-        phi2 = tilt_max
-        flags |= CLIP_TILT2
-    elif phi2 < -tilt_max:
-        phi2 = -tilt_max
-        flags |= CLIP_TILT2
+    f1, c1 = _clip(f1, f_min, f_max1)
+    f2, c2 = _clip(f2, f_min, f_max2)
+    phi1, c3 = _clip(phi1, -tilt_max, tilt_max)
+    phi2, c4 = _clip(phi2, -tilt_max, tilt_max)
+    flags = (CLIP_F1 if c1 else 0) | (CLIP_F2 if c2 else 0) | (CLIP_TILT1 if c3 else 0) | (CLIP_TILT2 if c4 else 0)
     return f1, f2, phi1, phi2, flags, a1, a2
 
 

@@ -55,7 +55,19 @@ class LinkStats:
     by_type: dict[str, int] = field(default_factory=dict)
 
 
-class _Udp:
+class _Socket:
+    """What the socket transports share; each keeps its own recv/send semantics."""
+
+    sock: socket.socket
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _Udp(_Socket):
     def __init__(self, ep: Endpoint) -> None:
         self.sock = socket.socket(socket.AF_INET6 if ":" in ep.host else socket.AF_INET, socket.SOCK_DGRAM)
         self.peer: tuple[Any, ...] | None = None
@@ -71,9 +83,6 @@ class _Udp:
             raise LinkError(f"{ep.url}: cannot open: {exc.strerror or exc}") from None
         self.sock.setblocking(False)
         self.listen = ep.kind == "udpin"
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
 
     def recv(self) -> list[bytes]:
         out: list[bytes] = []
@@ -97,11 +106,8 @@ class _Udp:
             return False
         return True
 
-    def close(self) -> None:
-        self.sock.close()
 
-
-class _Tcp:
+class _Tcp(_Socket):
     def __init__(self, ep: Endpoint) -> None:
         try:
             self.sock = socket.create_connection((ep.host, ep.port), timeout=2.0)
@@ -109,9 +115,6 @@ class _Tcp:
             raise LinkError(f"{ep.url}: cannot connect: {exc.strerror or exc}") from None
         self.sock.setblocking(False)
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
 
     def recv(self) -> list[bytes]:
         out: list[bytes] = []
@@ -132,9 +135,6 @@ class _Tcp:
         except OSError:
             return False
         return True
-
-    def close(self) -> None:
-        self.sock.close()
 
 
 class _Serial:
