@@ -37,6 +37,7 @@ class ClockSettings:
     free_speed: float = 4.0
     lockstep_timeout_s: float = 0.5
     max_lag_s: float = 0.25
+    lockstep_pipeline: bool = True
 
     def __post_init__(self) -> None:
         for name in ("speed", "free_speed", "lockstep_timeout_s", "max_lag_s"):
@@ -53,6 +54,7 @@ class ClockSettings:
             "free_speed": cfg.free_speed,
             "lockstep_timeout_s": cfg.lockstep_timeout_s,
             "max_lag_s": cfg.max_lag_s,
+            "lockstep_pipeline": cfg.lockstep_pipeline,
         }
         if lockstep:
             if speed is not None:

@@ -117,11 +117,14 @@ class ClockConfig:
     """Pacing. ``free_speed``: speed-up while lockstep runs free (no vehicle armed in OFFBOARD) [x real
     time]; ``lockstep_timeout_s``: wall time a lockstep gate waits for a setpoint before it lets that vehicle
     run free until its next one [s]; ``max_lag_s``: how far behind its schedule a paced run may fall before
-    it stops trying to catch up [wall s]."""
+    it stops trying to catch up [wall s]; ``lockstep_pipeline``: a setpoint answering the state of instant t
+    takes effect one state-stream period after t, so the controller computes while the physics steps
+    (docs/emulator.md); false: at t itself, the emulator waiting idle for every answer."""
 
     free_speed: float = 4.0
     lockstep_timeout_s: float = 0.5
     max_lag_s: float = 0.25
+    lockstep_pipeline: bool = True
 
     def __post_init__(self) -> None:
         for name in ("free_speed", "lockstep_timeout_s", "max_lag_s"):
@@ -354,7 +357,8 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
     dc = ClockConfig()
     clock = _build(ct, ClockConfig, free_speed=ct.number("free_speed", dc.free_speed),
                    lockstep_timeout_s=ct.number("lockstep_timeout_s", dc.lockstep_timeout_s),
-                   max_lag_s=ct.number("max_lag_s", dc.max_lag_s))  # fmt: skip
+                   max_lag_s=ct.number("max_lag_s", dc.max_lag_s),
+                   lockstep_pipeline=ct.boolean("lockstep_pipeline", dc.lockstep_pipeline))  # fmt: skip
     ct.done()
 
     at = root.sub("autopilot", optional=True) or Table({}, "autopilot", src)

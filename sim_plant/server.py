@@ -716,11 +716,10 @@ class Server:
         self._next_ap = 0.0
         self._ap_period = 1.0 / cfg.autopilot.control_rate_hz
         self._uplink: DelayLine[tuple[int, Link, Any, bytes]] = DelayLine()
-        # Lockstep: the newest state time [ms] each vehicle's API link delivered, whether it is still waiting
-        # for an answer, since when [wall s], and whether it was released after a timeout.
-        self.gate_key = [-1, -1]
-        self.gate_open = [False, False]
-        self.gate_since = [0.0, 0.0]
+        # Lockstep: per vehicle, the gates still waiting for an answer (state time delivered [ms], emulator
+        # time the physics may not pass without the answer [s], wall time it began waiting [s]), and whether
+        # the vehicle was released after a timeout. Without the pipeline a gate holds the physics at once.
+        self.gates: list[list[list[float]]] = [[], []]
         self.released = [False, False]
         self.counters: Counter[str] = Counter()
         self.setpoint_drops: list[Counter[str]] = [Counter(), Counter()]
@@ -853,14 +852,37 @@ class Server:
     def _flush(self, i: int) -> None:
         """Send vehicle i's queued messages; a delivered state datagram on the API link opens a lockstep gate."""
         t = self.t
+        hold = self._holding(i)
         for link in self.links[i]:
             for item in link.delayed.pop_due(t):
                 link.out.append(item)
+            if hold and link.kind == "api":
+                continue
             newest = link.flush()
             if newest >= 0 and link.kind == "api":
-                self.gate_key[i] = newest
-                self.gate_open[i] = True
-                self.gate_since[i] = self._now()
+                self._open_gate(i, link, newest)
+
+    def _holding(self, i: int) -> bool:
+        """Pipelined lockstep: vehicle i's API link holds the state of now until the controller has answered
+        the previous state (due now), so it sees one new state per answer, never two at once, whatever the
+        relative speed of the two processes."""
+        gates = self.gates[i]
+        return bool(gates) and gates[0][1] <= self.t + _EPS_T and self.gated(i)
+
+    def _open_gate(self, i: int, link: Link, key_ms: int) -> None:
+        """A state datagram reached vehicle i's API link: its answer is due before the physics passes
+        ``t`` (no pipeline) or ``t`` plus one period of the position stream (pipeline: the answer is
+        applied then, whenever it arrives, so the run stays deterministic)."""
+        if self.clock.mode is not ClockMode.LOCKSTEP:
+            return
+        gates = self.gates[i]
+        if not self.gated(i):
+            gates.clear()  # nothing waits while the vehicle runs free: keep only the newest
+        delay = 0.0
+        if self.clock.lockstep_pipeline:
+            st = link.streams.get("LOCAL_POSITION_NED")
+            delay = st.interval if st is not None and 0.0 < st.interval < 1.0 else 0.0
+        gates.append([float(key_ms), self.t + delay, self._now()])
 
     def flush_all(self) -> None:
         for i in range(2):
@@ -1200,10 +1222,15 @@ class Server:
             self._credit_gate(i, stamp)
         return sp
 
-    def _credit_gate(self, i: int, stamp_ms: int) -> None:
+    def _credit_gate(self, i: int, stamp_ms: int) -> float:
+        """Close every gate of vehicle i that a setpoint stamped ``stamp_ms`` answers; returns the emulator
+        time the setpoint takes effect (the newest answered gate's due time; -inf if it answers none)."""
         self.released[i] = False
-        if self.gate_open[i] and stamp_ms >= self.gate_key[i]:
-            self.gate_open[i] = False
+        gates = self.gates[i]
+        due = -math.inf
+        while gates and stamp_ms >= gates[0][0]:
+            due = gates.pop(0)[1]
+        return due
 
     def _setpoint_target_ok(self, i: int, msg: Any) -> bool:
         # PX4 (mavlink_receiver.cpp): target system and component must match or be 0.
@@ -1277,10 +1304,16 @@ class Server:
         return self._drop_setpoint(i, "SET_POSITION_TARGET_LOCAL_NED invalid")
 
     def on_setpoint(self, i: int, link: Link, msg: Any, payload: bytes) -> None:
-        sp = self._setpoint_for(i, msg, payload, credit_gate=self.faults.latency_up(i) <= 0)
+        sp = self._setpoint_for(i, msg, payload, credit_gate=False)
         if sp is None or sp is False:
             return
         assert not isinstance(sp, bool)
+        if self.faults.latency_up(i) <= 0:  # with uplink latency the gate was credited on arrival
+            due = self._credit_gate(i, msg.time_boot_ms)
+            if due > self.t + _EPS_T:
+                # Pipelined lockstep: the answer to the state of instant t acts one stream period after t.
+                self._uplink.push(due, (i, link, msg, payload))
+                return
         ap = self.autopilots[i]
         if ap.accept_setpoint(sp, self.t):
             assert isinstance(sp, AttitudeSetpoint)
@@ -1453,7 +1486,8 @@ class Server:
                  "partner": list(lk.partner) if lk.partner else None}
                 for links in self.links for lk in links
             ],
-            "lockstep": {"released": list(self.released), "timeouts": self.counters.get("lockstep_timeouts", 0)},
+            "lockstep": {"released": list(self.released), "timeouts": self.counters.get("lockstep_timeouts", 0),
+                         "pipeline": self.clock.lockstep_pipeline},
             "swing_sent": self.sensor.sent if self.sensor else 0,
             "faults": self.faults.describe(),
         }  # fmt: skip
@@ -1491,6 +1525,9 @@ class Server:
                 self._wait_gates(should_stop)
                 self._gated_prev = True
                 self.poll(0.0)
+                # Answers that take effect now (pipelined gates) act before the physics steps on.
+                for item in self._uplink.pop_due(self.t):
+                    self._dispatch(*item)
             else:
                 self._was_gated = [False, False]
                 if self._gated_prev:
@@ -1516,21 +1553,26 @@ class Server:
         timeout = self.clock.lockstep_timeout_s
         while True:
             now = self._now()
+            t_limit = self.t + _EPS_T
+            waiting = []
             for i in range(2):
                 g = self.gated(i)
                 if g and not self._was_gated[i]:
-                    self.gate_since[i] = now  # a gate opened before gating began waits from now
+                    for gate in self.gates[i]:
+                        gate[2] = now  # a gate opened before gating began waits from now
                 self._was_gated[i] = g
-            waiting = [i for i in range(2) if self.gated(i) and self.gate_open[i]]
+                if g and self.gates[i] and self.gates[i][0][1] <= t_limit:
+                    waiting.append(i)
             if not waiting:
                 return
             for i in waiting:
-                if now - self.gate_since[i] > timeout:
+                oldest = self.gates[i][0]
+                if now - oldest[2] > timeout:
                     self.released[i] = True
-                    self.gate_open[i] = False
+                    self.gates[i].clear()
                     self.counters["lockstep_timeouts"] += 1
                     log.warning("vehicle %d: no setpoint answered telemetry t=%d ms within %.2f s wall; running free "
-                                "until its next setpoint", i, self.gate_key[i], timeout)  # fmt: skip
+                                "until its next setpoint", i, oldest[0], timeout)  # fmt: skip
             self.poll(0.02)
             if should_stop():
                 return

@@ -225,3 +225,40 @@ def test_takeoff_hold_and_land_with_the_payload_quiet(tmp_path: Path) -> None:
         assert np.allclose(st["q"][:4], SC.start.q[:4], atol=1e-6)  # back on the supports it took off from
     finally:
         emu.stop()
+
+
+@pytest.mark.parametrize("pipeline", [True, False])
+def test_lockstep_slow_controller_answers_every_state_once(tmp_path: Path, pipeline: bool) -> None:
+    """A controller busy for 3 ms of wall time after each answer still answers every 4 ms state, and gets
+    them one at a time, in both lockstep forms: pipelined (the physics steps on while it computes and holds
+    the next state until the answer is in) and plain (the physics waits for each answer)."""
+    extra = LOCKSTEP_TOML + f"[clock]\nlockstep_pipeline = {'true' if pipeline else 'false'}\n"
+    emu = start_emulator(tmp_path, clock="lockstep", extra=extra)
+    try:
+        emu.connect()
+        client = LawClient(emu)
+        client.take_off_in_offboard()
+        assert emu.stats()["lockstep"]["pipeline"] is pipeline
+        batches: list[list[int]] = [[], []]  # how many new states each read brought, per vehicle
+        answered: list[list[int]] = [[], []]  # the states answered (time_boot_ms), per vehicle
+        start = time.monotonic()
+        while time.monotonic() < start + 1.7:
+            for i, c in enumerate(emu.clients):
+                c.pump(0.001)
+                new = [m.time_boot_ms for m in c.take("LOCAL_POSITION_NED")]
+                if not new:
+                    continue
+                # Like the bridge: answer the newest state, then be busy for 3 ms before reading again.
+                c.attitude_setpoint(i + 1, frames.plane_angle_to_quaternion(0.0, i, client.maps[i]), 0.5,
+                                    stamp_ms=new[-1])  # fmt: skip
+                if time.monotonic() > start + 0.2:  # states queued while the run was still free count once
+                    batches[i].append(len(new))
+                    answered[i].append(new[-1])
+            time.sleep(0.003)
+        for b, a in zip(batches, answered, strict=True):
+            assert len(a) > 50
+            assert set(b) == {1}  # one new state per read: the next is held until the answer is in
+            assert set(np.diff(a).tolist()) == {4}  # every 4 ms state answered, none skipped
+        assert emu.stats()["lockstep"]["timeouts"] == 0
+    finally:
+        emu.stop()
