@@ -90,6 +90,7 @@ def test_axes_of_both_mappings() -> None:
 # --- plane angle <-> quaternion ------------------------------------------------------------------------------
 
 
+@settings(deadline=None)  # the first example loads the compiled kernel
 @given(phi=tilt, i=vehicle, m=mappings)
 def test_plane_angle_round_trip_at_any_heading(phi: float, i: int, m: PlaneMapping) -> None:
     q = plane_angle_to_quaternion(phi, i, m)
@@ -104,6 +105,7 @@ def test_plane_angle_round_trip_at_any_heading(phi: float, i: int, m: PlaneMappi
     np.testing.assert_allclose(quaternion_to_dcm(q) @ -D_UNIT, thrust_direction_ned(phi, i, m), atol=1e-12)
 
 
+@settings(deadline=None)
 @given(phi=st.floats(-1.2, 1.2), lat=st.floats(-1.2, 1.2), i=vehicle, m=mappings)
 def test_out_of_plane_tilt_is_reported_separately(phi: float, lat: float, i: int, m: PlaneMapping) -> None:
     q = plane_angle_to_quaternion(phi, i, m, lateral_tilt_rad=lat)
@@ -180,7 +182,7 @@ def axis_angle_quaternion(axis: tuple[float, float, float], a: float) -> np.ndar
     return np.concatenate([[math.cos(a / 2)], math.sin(a / 2) * n])
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 @given(axis=unit_axis, a=st.one_of(st.floats(0.0, math.pi), st.floats(math.pi - 1e-6, math.pi)))
 def test_dcm_round_trip_including_half_turns(axis: tuple[float, float, float], a: float) -> None:
     q = axis_angle_quaternion(axis, a)

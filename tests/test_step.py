@@ -91,3 +91,46 @@ def test_law_terms_sum_to_the_law(name: str) -> None:
         assert np.any(terms["coordination"] != 0)
     if name in ("energy-basic", "pd"):
         assert not np.any(terms["swing"]) and not np.any(terms["coordination"])
+
+
+@pytest.mark.parametrize("name", ["energy", "energy-basic", "pd", "lqr"])
+def test_compiled_step_equals_the_pieces_composed(name: str) -> None:
+    """The fused kernel is the chain the module documents, each piece called on its own: NED -> paper
+    (frames), the law, Remark 1 with the thrust-map-capped limits, the lateral hold, the quaternion and
+    the thrust map; at random states off the plane, at a heading, with clipping in some draws."""
+    from dataclasses import replace
+
+    from mavlift.control.remarks import ActuatorLimits
+    from mavlift.frames import ned_to_paper, ned_velocity_to_paper, plane_angle_to_quaternion
+    from mavlift.model.params import State
+
+    rng = np.random.default_rng(11)
+    law = S.law(name)
+    maps = (replace(MAPS[0], yaw_rad=0.3), replace(MAPS[1], y_axis="east", yaw_rad=-1.0))
+    lim = ActuatorLimits((min(S.limits.f_max_n[0], TMAPS[0].max_thrust_n), min(S.limits.f_max_n[1],
+                          TMAPS[1].max_thrust_n)), S.limits.tilt_max_rad, S.limits.f_min_n)  # fmt: skip
+    for _ in range(50):
+        vs = tuple(VehicleSnapshot(rng.normal(0, 3, 3), rng.normal(0, 2, 3)) for _ in range(2))
+        sw = SwingSnapshot(tuple(rng.normal(0, 0.2, 3)), tuple(rng.normal(0, 0.5, 3)))
+        out = control_step(vs, sw, maps, law, S.target, S.controller_params, S.limits, TMAPS, HOLD)  # type: ignore[arg-type]
+        pos = [ned_to_paper(v.position_ned_m, m) for v, m in zip(vs, maps, strict=True)]
+        vel = [ned_velocity_to_paper(v.velocity_ned_m_s, m) for v, m in zip(vs, maps, strict=True)]
+        st = State(q=[pos[0][0], pos[0][1], pos[1][0], pos[1][1], *sw.theta],
+                   q_dot=[vel[0][0], vel[0][1], vel[1][0], vel[1][1], *sw.theta_dot])  # fmt: skip
+        np.testing.assert_allclose(out.state.x, st.x, atol=1e-12)
+        u = law.update(st, S.target)
+        assert out.command.as_tuple() == pytest.approx(u.as_tuple(), abs=1e-9)
+        ta = remark1(u, S.controller_params, lim)
+        got = out.thrust_attitude
+        assert (got.f1_n, got.f2_n, got.phi1_rad, got.phi2_rad, got.a1_n, got.a2_n) == pytest.approx(
+            (ta.f1_n, ta.f2_n, ta.phi1_rad, ta.phi2_rad, ta.a1_n, ta.a2_n))  # fmt: skip
+        clips = (got.clipped_f1, got.clipped_f2, got.clipped_tilt1, got.clipped_tilt2)
+        assert clips == (ta.clipped_f1, ta.clipped_f2, ta.clipped_tilt1, ta.clipped_tilt2)
+        for i, (phi, f) in enumerate(((ta.phi1_rad, ta.f1_n), (ta.phi2_rad, ta.f2_n))):
+            tilt = HOLD.tilt_rad(pos[i][2], vel[i][2], S.controller_params.g)
+            assert out.lateral_tilt_rad[i] == pytest.approx(tilt, abs=1e-12)
+            q = plane_angle_to_quaternion(phi, i, maps[i], tilt)
+            np.testing.assert_allclose(out.setpoints[i].q, q, atol=1e-12)
+            f_sent = f * math.sqrt(1.0 + (math.cos(phi) * math.tan(tilt)) ** 2)
+            assert out.setpoints[i].thrust_n == pytest.approx(f_sent)
+            assert out.setpoints[i].thrust_norm == pytest.approx(TMAPS[i].to_normalised(f_sent))

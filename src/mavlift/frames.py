@@ -22,6 +22,7 @@ from typing import Literal
 
 import numpy as np
 
+from mavlift._jit import njit
 from mavlift.model.params import FloatArray
 
 Quaternion = FloatArray  # [w, x, y, z], body FRD relative to NED
@@ -43,6 +44,11 @@ class PlaneMapping:
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"frames.{name}: must be finite, got {getattr(self, name)!r}")
 
+    def kernel_row(self) -> tuple[float, float, float, float, float, float, float]:
+        """(y_n, y_e, lat_n, lat_e, origin_y_m, origin_z_m, yaw_rad): the mapping as compiled kernels take it."""
+        (yn, ye, _), (ln, le, _) = self.y_unit_ned, self.lateral_unit_ned
+        return (float(yn), float(ye), float(ln), float(le), self.origin_y_m, self.origin_z_m, self.yaw_rad)
+
     @property
     def y_unit_ned(self) -> FloatArray:
         """Unit vector of paper +Y in NED."""
@@ -61,18 +67,28 @@ def paper_to_ned(y_m: float, z_m: float, m: PlaneMapping, lateral_m: float = 0.0
     return ned
 
 
+@njit
+def ned_to_paper_kernel(n: float, e: float, d: float, yn: float, ye: float, ln: float, le: float, origin_y: float,
+                        origin_z: float) -> tuple[float, float, float]:  # fmt: skip
+    """(Y, Z, lateral) of NED (n, e, d), for +Y / lateral unit vectors (yn, ye), (ln, le) and an origin (a
+    velocity with origin 0): ``ned_to_paper`` as compiled kernels call it."""
+    return n * yn + e * ye + origin_y, -d + origin_z, n * ln + e * le
+
+
 def ned_to_paper(ned_m: FloatArray, m: PlaneMapping) -> tuple[float, float, float]:
     """Local NED (3,) [m] -> (Y, Z, lateral) [m] in the paper's plane."""
-    ned = np.asarray(ned_m, dtype=np.float64)
-    y = float(ned @ m.y_unit_ned) + m.origin_y_m
-    z = -float(ned[2]) + m.origin_z_m
-    return y, z, float(ned @ m.lateral_unit_ned)
+    n, e, d = (float(v) for v in np.asarray(ned_m, dtype=np.float64))
+    yn, ye, ln, le, oy, oz, _ = m.kernel_row()
+    y, z, lat = ned_to_paper_kernel(n, e, d, yn, ye, ln, le, oy, oz)
+    return float(y), float(z), float(lat)
 
 
 def ned_velocity_to_paper(v_ned: FloatArray, m: PlaneMapping) -> tuple[float, float, float]:
     """Local NED velocity (3,) [m/s] -> (Y_dot, Z_dot, lateral_dot) [m/s]."""
-    v = np.asarray(v_ned, dtype=np.float64)
-    return float(v @ m.y_unit_ned), -float(v[2]), float(v @ m.lateral_unit_ned)
+    vn, ve, vd = (float(v) for v in np.asarray(v_ned, dtype=np.float64))
+    yn, ye, ln, le, _, _, _ = m.kernel_row()
+    yd, zd, latd = ned_to_paper_kernel(vn, ve, vd, yn, ye, ln, le, 0.0, 0.0)
+    return float(yd), float(zd), float(latd)
 
 
 def paper_velocity_to_ned(y_dot: float, z_dot: float, m: PlaneMapping, lateral_dot: float = 0.0) -> FloatArray:
@@ -103,6 +119,7 @@ def dcm_to_quaternion(R: FloatArray) -> Quaternion:
     return np.array(_quat_from_dcm(*(float(v) for v in R.reshape(-1))))
 
 
+@njit
 def _quat_from_dcm(r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float,
                    r21: float, r22: float) -> tuple[float, float, float, float]:  # fmt: skip
     tr = r00 + r11 + r22
@@ -165,28 +182,44 @@ def thrust_direction_ned(
     return t / np.linalg.norm(t)
 
 
-def plane_angle_to_quaternion(phi_rad: float, vehicle_index: int, m: PlaneMapping,
-                              lateral_tilt_rad: float = 0.0) -> Quaternion:  # fmt: skip
-    """Attitude quaternion whose thrust axis (-body z) points at paper angle phi, heading ``m.yaw_rad``.
-
-    Built as PX4 builds an attitude from a thrust vector and a yaw (``bodyzToAttitude``): body z is minus
-    the thrust direction, body y is perpendicular to it and to the heading's x axis. Scalar arithmetic on
-    purpose: it runs twice per control step, and small numpy arrays cost ~10x more than the math here.
-    """
-    h = _paper_sign(vehicle_index) * math.sin(phi_rad)
+@njit
+def plane_thrust_ned(phi_rad: float, sign: float, lateral_tilt_rad: float, yn: float, ye: float, ln: float,
+                     le: float) -> tuple[float, float, float]:  # fmt: skip
+    """Thrust direction (not normalised) in NED for paper angle phi, the eq. (1) sign of the vehicle and a tilt
+    out of the plane; (yn, ye), (ln, le) are the plane's +Y and lateral unit vectors (``kernel_row``)."""
+    h = sign * math.sin(phi_rad)
     up = math.cos(phi_rad)
     lat = up * math.tan(lateral_tilt_rad)
-    (yn, ye, _), (ln, le, _) = m.y_unit_ned, m.lateral_unit_ned
-    tn, te, td = h * yn + lat * ln, h * ye + lat * le, -up
+    return h * yn + lat * ln, h * ye + lat * le, -up
+
+
+@njit
+def thrust_axis_quaternion(tn: float, te: float, td: float, yaw_rad: float) -> tuple[float, float, float, float]:
+    """q = [w, x, y, z] whose thrust axis (-body z) points along NED (tn, te, td), with heading ``yaw_rad``.
+
+    Built as PX4 builds an attitude from a thrust vector and a yaw (``bodyzToAttitude``): body z is minus the
+    thrust direction, body y is perpendicular to it and to the heading's x axis.
+    """
     norm = math.sqrt(tn * tn + te * te + td * td)
     zx, zy, zz = -tn / norm, -te / norm, -td / norm  # body z = -thrust direction
-    cy, sy = math.cos(m.yaw_rad), math.sin(m.yaw_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
     # x_b = y_c x z_b with y_c = (-sin yaw, cos yaw, 0), normalised; y_b = z_b x x_b
     xx, xy, xz = cy * zz, sy * zz, -sy * zy - cy * zx
     n = math.sqrt(xx * xx + xy * xy + xz * xz)
     xx, xy, xz = xx / n, xy / n, xz / n
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
-    return np.array(_quat_from_dcm(xx, yx, zx, xy, yy, zy, xz, yz, zz))
+    return _quat_from_dcm(xx, yx, zx, xy, yy, zy, xz, yz, zz)
+
+
+def plane_angle_to_quaternion(phi_rad: float, vehicle_index: int, m: PlaneMapping,
+                              lateral_tilt_rad: float = 0.0) -> Quaternion:  # fmt: skip
+    """Attitude quaternion whose thrust axis (-body z) points at paper angle phi, heading ``m.yaw_rad``
+    (``thrust_axis_quaternion``). Scalar compiled arithmetic on purpose: it runs twice per control step, and
+    small numpy arrays cost ~10x more than the math here; the bridge's step kernel calls the same functions.
+    """
+    yn, ye, ln, le, _, _, yaw = m.kernel_row()
+    tn, te, td = plane_thrust_ned(phi_rad, _paper_sign(vehicle_index), lateral_tilt_rad, yn, ye, ln, le)
+    return np.array(thrust_axis_quaternion(tn, te, td, yaw))
 
 
 def quaternion_to_plane_angle(q: Quaternion, vehicle_index: int, m: PlaneMapping) -> tuple[float, float]:
@@ -227,4 +260,10 @@ class ThrustMap:
 
     def to_normalised(self, thrust_n: float) -> float:
         """Normalised thrust for newtons, clipped to [0, 1]."""
-        return min(max(thrust_n / self.max_thrust_n, 0.0), 1.0)
+        return thrust_to_normalised(thrust_n, self.max_thrust_n)
+
+
+@njit
+def thrust_to_normalised(thrust_n: float, max_thrust_n: float) -> float:
+    """``ThrustMap.to_normalised`` as compiled kernels call it: thrust_n / max, clipped to [0, 1]."""
+    return min(max(thrust_n / max_thrust_n, 0.0), 1.0)

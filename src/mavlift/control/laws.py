@@ -59,12 +59,10 @@ _ENERGY_TERMS = {"position": slice(0, 4), "velocity": slice(4, 8), "swing": slic
 _LINEAR_COLS = {"position": range(0, 4), "velocity": range(4, 8), "swing": range(8, 14), "coordination": range(0)}
 
 
-def law_terms(law: Law, state: State, target: Target) -> dict[str, FloatArray]:
-    """u_t split into its terms (each (4,) [N], summing to ``law.update``): for (13) -K_p atan(e) (position),
-    -K_d atan(e_dot) (velocity), -K atan(|th_dot|^2 e_dot) (swing) and -u_c (coordination); for PD and LQR
-    the parts acting on e, e_dot and the angles."""
+def term_gains(law: Law) -> dict[str, FloatArray]:
+    """Per term of ``TERM_NAMES``, the law's packed gains with every other term's gains zeroed: the law's own
+    kernel run with them gives that term alone (``law_terms``). Fixed for a law, so a loop builds them once."""
     spec = law.kernel_spec()
-    x, tgt = state.x, target.as_array()
     out: dict[str, FloatArray] = {}
     for name in TERM_NAMES:
         g = np.zeros_like(spec.gains)
@@ -75,8 +73,20 @@ def law_terms(law: Law, state: State, target: Target) -> dict[str, FloatArray]:
             K, Km = spec.gains.reshape(4, 14), g.reshape(4, 14)
             for c in _LINEAR_COLS[name]:
                 Km[:, c] = K[:, c]
+        out[name] = g
+    return out
+
+
+def law_terms(law: Law, state: State, target: Target) -> dict[str, FloatArray]:
+    """u_t split into its terms (each (4,) [N], summing to ``law.update``): for (13) -K_p atan(e) (position),
+    -K_d atan(e_dot) (velocity), -K atan(|th_dot|^2 e_dot) (swing) and -u_c (coordination); for PD and LQR
+    the parts acting on e, e_dot and the angles."""
+    law_id = law.kernel_spec().law_id
+    x, tgt = state.x, target.as_array()
+    out: dict[str, FloatArray] = {}
+    for name, g in term_gains(law).items():
         u = np.empty(4)
-        law_kernel(spec.law_id, g, x, tgt, u)
+        law_kernel(law_id, g, x, tgt, u)
         out[name] = u
     return out
 

@@ -287,6 +287,11 @@ class MavlinkLink:
             self.stats.tx_unsent += 1
         return ok
 
+    def flush_log(self) -> None:
+        """Hand the tlog's queued records to the OS (whole records; ``TlogWriter``)."""
+        if self.tlog is not None:
+            self.tlog.flush()
+
     def wait_readable(self, timeout_s: float) -> bool:
         """Block until data is ready or ``timeout_s`` (real seconds) passes; only to avoid spinning."""
         try:
@@ -296,6 +301,7 @@ class MavlinkLink:
         return bool(r)
 
     def close(self) -> None:
+        self.flush_log()
         self._io.close()
 
     def __enter__(self) -> MavlinkLink:

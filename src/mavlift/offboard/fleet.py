@@ -59,6 +59,8 @@ class Fleet:
             for v in self.vehicles:
                 v.send_heartbeat()
             self._next_heartbeat = now + self.heartbeat_period_s
+        for v in self.vehicles:
+            v.link.flush_log()  # what was sent since the last pass and what just came in, in one write
         return n
 
     def idle(self) -> None:

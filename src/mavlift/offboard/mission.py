@@ -29,12 +29,21 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlift import px4
-from mavlift.control.laws import TERM_NAMES, Law, law_terms
+from mavlift.control.kernels import law_kernel
+from mavlift.control.laws import TERM_NAMES, Law, term_gains
 from mavlift.frames import PlaneMapping
 from mavlift.model.dynamics import storage_function
 from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
 from mavlift.offboard.settings import MissionConfig
-from mavlift.offboard.step import ZERO_SWING, LateralHold, StepOutput, SwingSnapshot, VehicleSnapshot, control_step
+from mavlift.offboard.step import (
+    ZERO_SWING,
+    LateralHold,
+    StepOutput,
+    StepPlan,
+    SwingSnapshot,
+    plan_step,
+    run_step,
+)
 from mavlift.offboard.vehicle import Vehicle
 from mavlift.runlog.run import RunFolder
 from mavlift.sim.metrics import Metrics, compute_metrics
@@ -115,12 +124,18 @@ class Mission:
         self.dry_run = dry_run
         self.status_period_s = status_period_s
         self.law: Law = cfg.scenario.law(cfg.mission.law)
-        self.mappings: tuple[PlaneMapping, PlaneMapping] = (cfg.vehicles[0].mapping, cfg.vehicles[1].mapping)
         m = cfg.mission
         self.lateral_hold = LateralHold(m.lateral_kp_1_s2, m.lateral_kd_1_s, math.radians(m.lateral_tilt_max_deg))
-        # The energy law's position gains as the array storage_function wants, built once (the gains are frozen)
-        # rather than at every logged step.
+        self.mappings = (cfg.vehicles[0].mapping, cfg.vehicles[1].mapping)  # also packs the step (setter)
+        # Built once (the gains are frozen) rather than at every logged step: the energy law's position gains
+        # as storage_function wants them, and each law term's masked gains for the law's kernel.
         self._k_p = np.array(cfg.scenario.gains.energy.k_p)
+        self._law_id = self.law.kernel_spec().law_id
+        self._term_gains = list(term_gains(self.law).values())
+        self._target_q = cfg.scenario.target_state()
+        self._target_arr = cfg.scenario.target.as_array()
+        self._pending_rows: list[list[Any]] = []  # control.csv rows whose V is not computed yet
+        self._next_log_flush = 0
         self.phase = "connect"
         self._last_lp_t: list[float | None] = [None, None]
         self._last_step: StepOutput | None = None
@@ -146,6 +161,20 @@ class Mission:
     @property
     def vehicles(self) -> list[Vehicle]:
         return self.fleet.vehicles
+
+    @property
+    def mappings(self) -> tuple[PlaneMapping, PlaneMapping]:
+        return self._mappings
+
+    @mappings.setter
+    def mappings(self, maps: tuple[PlaneMapping, PlaneMapping]) -> None:
+        """Each vehicle's plane mapping; the step's packed inputs are rebuilt with it (origins from home)."""
+        self._mappings = maps
+        s = self.cfg.scenario
+        self._plan: StepPlan = plan_step(
+            maps, self.law, s.target, s.controller_params, s.limits,
+            (self.cfg.vehicles[0].thrust_map, self.cfg.vehicles[1].thrust_map), self.lateral_hold,
+        )  # fmt: skip
 
     # --- time and state ----------------------------------------------------------------------------------
 
@@ -188,21 +217,23 @@ class Mission:
         est = sw[1].value
         return SwingSnapshot(est.theta, est.theta_dot)
 
-    def _snapshots(self) -> tuple[VehicleSnapshot, VehicleSnapshot] | None:
-        snaps = []
-        for v in self.vehicles:
-            lp = v.cache.local_position
-            if lp is None:
-                return None
-            snaps.append(VehicleSnapshot(lp.value.position_ned_m, lp.value.velocity_ned_m_s))
-        return snaps[0], snaps[1]
+    def _snapshot_vector(self) -> np.ndarray | None:
+        """Both positions and the swing estimate as ``step.pack_snapshot`` lays them out (None: no position)."""
+        a, b = (v.cache.local_position for v in self.vehicles)
+        if a is None or b is None:
+            return None
+        sw = self._swing()
+        return np.concatenate((a.value.position_ned_m, a.value.velocity_ned_m_s, b.value.position_ned_m,
+                               b.value.velocity_ned_m_s, sw.theta, sw.theta_dot))  # fmt: skip
 
     # --- safety ----------------------------------------------------------------------------------------------
 
-    def check_safety(self) -> None:
+    def check_safety(self) -> tuple[float, float, float]:
+        """Raise MissionAbortError on stale data, a lost or excessive swing, or a geofence breach; returns
+        ``ages()`` as it judged them."""
         m = self.cfg.mission
         wall = self.fleet.clock.now()
-        a1, a2, a_sw = self.ages()
+        a1, a2, a_sw = ages = self.ages()
         for v, age in zip(self.vehicles, (a1, a2), strict=True):
             lp = v.cache.local_position
             silent = wall - (lp.rx_s if lp is not None else -math.inf)
@@ -224,6 +255,7 @@ class Mission:
                 y, z = q[2 * i], q[2 * i + 1]
                 if not (ylo <= y <= yhi and zlo <= z <= zhi):
                     raise MissionAbortError(MissionStatus.GEOFENCE, f"UAV {i + 1} at ({y:.2f}, {z:.2f}) left the fence")
+        return ages
 
     # --- the loop ------------------------------------------------------------------------------------------
 
@@ -231,8 +263,9 @@ class Mission:
         """Called between pumps: interrupts, safety, and a control step on every new pair of positions."""
         if self._interrupts:
             raise MissionAbortError(MissionStatus.USER_ABORT, "interrupted (Ctrl-C / SIGTERM)")
+        ages = None
         if self.phase in ("stream", "fly"):
-            self.check_safety()
+            ages = self.check_safety()
         if self.phase == "fly" and (gone := self._not_flying()):
             # The autopilot left OFFBOARD or disarmed on its own (its failsafe, an operator, a kill).
             raise MissionAbortError(MissionStatus.OFFBOARD_LOST, "; ".join(gone))
@@ -245,7 +278,7 @@ class Mission:
         if fresh:
             self._last_lp_t = [e.vehicle_s for e in lp]  # type: ignore[union-attr]
             t_rx = max(e.rx_s for e in lp)  # type: ignore[union-attr]
-            self.step()
+            self.step(ages)
             if self._streaming:
                 # Telemetry taken off the socket -> both setpoints sent (logging comes after the send).
                 self.latencies_s.append(self._last_send - t_rx)
@@ -258,22 +291,19 @@ class Mission:
             self.print_status()
             self._next_status = now + self.status_period_s
 
-    def step(self) -> None:
-        snaps = self._snapshots()
-        if snaps is None:
+    def step(self, ages: tuple[float, float, float] | None = None) -> None:
+        """One control step on the newest snapshot: compute, send (while streaming), log, check settling.
+        ``ages``: the data ages the safety check just judged (computed here if not given)."""
+        snap = self._snapshot_vector()
+        if snap is None:
             return
-        s = self.cfg.scenario
-        out = control_step(
-            snaps, self._swing(), self.mappings, self.law, s.target,
-            s.controller_params, s.limits, (self.cfg.vehicles[0].thrust_map, self.cfg.vehicles[1].thrust_map),
-            self.lateral_hold,
-        )  # fmt: skip
+        out = run_step(self._plan, snap)
         self._last_step = out
         self._last_step_tb_ms = int(self.vehicle_now() * 1e3)
         self.steps += 1
         if self._streaming:
             self.send(out)
-        self.log(out)
+        self.log(out, ages)
         if self.phase == "fly":
             self.check_settled(out)
 
@@ -285,33 +315,54 @@ class Mission:
             v.send_attitude_target(sp.q, sp.thrust_norm, tb)
         self._last_send = self.fleet.clock.now()
 
-    def log(self, out: StepOutput) -> None:
+    def log(self, out: StepOutput, ages: tuple[float, float, float] | None = None) -> None:
+        """One row for ``self.rows`` and control.csv. V (eq. (10)) is filled in per batch (``flush_log``),
+        vectorised: a batch is handed over every 0.1 s of flight and at every status line."""
         t = self.vehicle_now()
         if self._t0_vehicle is None:
             self._t0_vehicle = t
-        s = self.cfg.scenario
         ta = out.thrust_attitude
-        target = s.target_state()
-        e = out.state.q[:4] - target
-        V = float(storage_function(out.state.q, out.state.q_dot, e, self._k_p, s.params))
         flags = (ta.clipped_f1 * 1) | (ta.clipped_f2 * 2) | (ta.clipped_tilt1 * 4) | (ta.clipped_tilt2 * 8)
         if flags:
             self.clip_steps += 1
         self.min_margin = [min(self.min_margin[0], ta.a1_n), min(self.min_margin[1], ta.a2_n)]
-        a1, a2, a_sw = self.ages()
+        a1, a2, a_sw = self.ages() if ages is None else ages
+        st = out.state
         row = [
-            t - self._t0_vehicle, *out.state.q, *out.state.q_dot, *out.command.as_tuple(),
-            ta.f1_n, ta.f2_n, ta.phi1_rad, ta.phi2_rad, float(flags), ta.a1_n, ta.a2_n, V,
+            t - self._t0_vehicle, *st.q.tolist(), *st.q_dot.tolist(), *out.command.as_tuple(),
+            ta.f1_n, ta.f2_n, ta.phi1_rad, ta.phi2_rad, float(flags), ta.a1_n, ta.a2_n, math.nan,  # V: flush_log
         ]  # fmt: skip
         self.rows.append(row)
         self.row_phase.append(self.phase)
         if self.run_folder is not None:
             sp1, sp2 = out.setpoints
-            terms = law_terms(self.law, out.state, s.target)
-            self.run_folder.row([
-                *row, *target, sp1.thrust_norm, sp2.thrust_norm, *sp1.q, *sp2.q, *out.lateral_m,
-                a1, a2, a_sw, *(float(v) for name in TERM_NAMES for v in terms[name]), self.phase,
+            x = np.concatenate((st.q, st.q_dot))
+            terms = []
+            u = np.empty(4)
+            for g in self._term_gains:  # control.laws.law_terms, with the masked gains built once
+                law_kernel(self._law_id, g, x, self._target_arr, u)
+                terms += u.tolist()
+            self._pending_rows.append([
+                *self._target_q.tolist(), sp1.thrust_norm, sp2.thrust_norm, *sp1.q.tolist(), *sp2.q.tolist(),
+                *out.lateral_m, a1, a2, a_sw, *terms, self.phase,
             ])  # fmt: skip
+        if len(self.rows) >= self._next_log_flush:
+            self.flush_log()
+
+    def flush_log(self) -> None:
+        """Compute V for the rows that lack it and hand the pending control.csv rows over in one write."""
+        n_new = next((k for k in range(len(self.rows)) if not math.isnan(self.rows[-1 - k][-1])), len(self.rows))
+        if n_new:
+            block = np.array(self.rows[-n_new:])
+            q, q_dot = block[:, 1:8], block[:, 8:15]
+            V = storage_function(q, q_dot, q[:, :4] - self._target_q, self._k_p, self.cfg.scenario.params)
+            for r, v in zip(self.rows[-n_new:], np.atleast_1d(V).tolist(), strict=True):
+                r[-1] = v
+        if self.run_folder is not None and self._pending_rows:
+            k = len(self._pending_rows)
+            self.run_folder.write_rows([a + b for a, b in zip(self.rows[-k:], self._pending_rows, strict=True)])
+            self._pending_rows.clear()
+        self._next_log_flush = len(self.rows) + max(1, round(0.1 * self.cfg.mission.rate_hz))
 
     def check_settled(self, out: StepOutput) -> None:
         m = self.cfg.mission
@@ -353,6 +404,7 @@ class Mission:
         if self._last_step is not None:
             th = np.degrees(self._last_step.state.theta)
             parts.append(f"th=({th[0]:+.1f},{th[1]:+.1f},{th[2]:+.1f})deg")
+            self.flush_log()
             if self.rows:
                 parts.append(f"V={self.rows[-1][-1]:.2f}")
         self.out.write(" | ".join(parts) + "\n")
@@ -589,6 +641,7 @@ class Mission:
                 signal.signal(s, h)
         if self.killed:
             status, reason = MissionStatus.KILLED, "motors killed after a second interrupt"
+        self.flush_log()
         summary = self.summary(status, reason, time.monotonic() - wall0)
         if self.run_folder is not None:
             self.run_folder.write_summary(summary)

@@ -1,8 +1,15 @@
 """One control step, as pure functions: a snapshot of both vehicles -> the paper's state -> the law ->
 Remark 1 with limits -> per-vehicle attitude quaternion and normalised thrust.
 
-Nothing here talks to the network or keeps time; the loop (``loop.py``) feeds it snapshots and sends what it
-returns, so the same step is tested offline and flown.
+Nothing here talks to the network or keeps time; the mission runner (``mission.py``) feeds it snapshots and
+sends what it returns, so the same step is tested offline and flown.
+
+Speed: the step runs at every telemetry snapshot (250 Hz, and as fast as the emulator in lockstep). It is
+one compiled kernel, ``step_kernel``, over what ``plan_step`` packs once per mission (mappings, gains,
+limits, thrust maps); the kernel calls the very kernels the rest of mavlift uses (``law_kernel``,
+``remark1_kernel``, ``frames.plane_thrust_ned``/``thrust_axis_quaternion``, ``lateral_tilt_kernel``,
+``frames.thrust_to_normalised``), so no formula has a second copy. ``control_step`` is plan + run in one
+call, for tests and one-off use.
 """
 
 from __future__ import annotations
@@ -12,15 +19,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavlift._jit import njit
+from mavlift.control.kernels import CLIP_F1, CLIP_F2, CLIP_TILT1, CLIP_TILT2, law_kernel, remark1_kernel
 from mavlift.control.laws import Law, Target
-from mavlift.control.remarks import ActuatorLimits, ForceCommand, ThrustAttitude, remark1
+from mavlift.control.remarks import ActuatorLimits, ForceCommand, ThrustAttitude
 from mavlift.frames import (
     PlaneMapping,
     Quaternion,
     ThrustMap,
-    ned_to_paper,
-    ned_velocity_to_paper,
-    plane_angle_to_quaternion,
+    ned_to_paper_kernel,
+    plane_thrust_ned,
+    thrust_axis_quaternion,
+    thrust_to_normalised,
 )
 from mavlift.model.params import FloatArray, PlantParams, State
 
@@ -68,8 +78,15 @@ class LateralHold:
     tilt_max_rad: float = math.radians(10.0)
 
     def tilt_rad(self, lateral_m: float, lateral_dot_m_s: float, g: float) -> float:
-        a = -(self.k_p_1_s2 * lateral_m + self.k_d_1_s * lateral_dot_m_s)
-        return max(-self.tilt_max_rad, min(self.tilt_max_rad, math.atan2(a, g)))
+        return float(lateral_tilt_kernel(self.k_p_1_s2, self.k_d_1_s, self.tilt_max_rad, lateral_m, lateral_dot_m_s, g))
+
+
+@njit
+def lateral_tilt_kernel(k_p: float, k_d: float, tilt_max_rad: float, lateral_m: float, lateral_dot_m_s: float,
+                        g: float) -> float:  # fmt: skip
+    """``LateralHold.tilt_rad``: atan(-(k_p y_lat + k_d y_lat_dot) / g), limited to +-tilt_max [rad]."""
+    a = -(k_p * lateral_m + k_d * lateral_dot_m_s)
+    return max(-tilt_max_rad, min(tilt_max_rad, math.atan2(a, g)))
 
 
 @dataclass(frozen=True)
@@ -82,24 +99,140 @@ class StepOutput:
     lateral_tilt_rad: tuple[float, float] = (0.0, 0.0)  # the out-of-plane hold's tilt, per vehicle
 
 
-def paper_state(
-    vehicles: tuple[VehicleSnapshot, VehicleSnapshot], swing: SwingSnapshot, mappings: tuple[PlaneMapping, PlaneMapping]
-) -> tuple[State, tuple[float, float], tuple[float, float]]:
-    """Both vehicles' local NED estimates and the swing estimate -> q, q_dot in the paper's plane, plus each
-    vehicle's lateral (out-of-plane) position [m] and velocity [m/s]."""
-    q = np.zeros(7)
-    qd = np.zeros(7)
-    lateral, lateral_dot = [], []
-    for i, (v, m) in enumerate(zip(vehicles, mappings, strict=True)):
-        y, z, lat = ned_to_paper(v.position_ned_m, m)
-        vy, vz, lat_dot = ned_velocity_to_paper(v.velocity_ned_m_s, m)
-        q[2 * i], q[2 * i + 1] = y, z
-        qd[2 * i], qd[2 * i + 1] = vy, vz
-        lateral.append(lat)
-        lateral_dot.append(lat_dot)
-    q[4:7] = swing.theta
-    qd[4:7] = swing.theta_dot
-    return State(q=q, q_dot=qd), (lateral[0], lateral[1]), (lateral_dot[0], lateral_dot[1])
+# Layout of the snapshot vector the kernel reads: per vehicle (NED position [m], NED velocity [m/s]), then
+# th1..th3 [rad] and their rates [rad/s].
+N_SNAPSHOT = 18
+# Layout of the kernel's output vector.
+_X, _U, _TA, _LAT, _LAT_DOT, _TILT, _Q1, _Q2, _THR, _F_SENT = 0, 14, 18, 25, 27, 29, 31, 35, 39, 41
+N_STEP_OUT = 43
+
+
+@dataclass(frozen=True)
+class StepPlan:
+    """What a control step needs besides the snapshot, packed once for ``step_kernel``.
+
+    ``maps`` (2, 7): ``PlaneMapping.kernel_row`` per vehicle; ``gains``, ``law_id``: the law's
+    ``kernel_spec``; ``target`` (4,) [m]; ``prm``: m1, m2, m3 [kg], g [m/s^2]; ``lim``: f_min, f_max1,
+    f_max2 [N] (each also capped by its thrust map), tilt_max [rad]; ``hold``: k_p [1/s^2], k_d [1/s],
+    tilt_max [rad], on (1) / off (0); ``max_thrust_n`` (2,): the thrust maps.
+    """
+
+    maps: FloatArray
+    law_id: int
+    gains: FloatArray
+    target: FloatArray
+    prm: FloatArray
+    lim: FloatArray
+    hold: FloatArray
+    max_thrust_n: FloatArray
+
+
+def plan_step(
+    mappings: tuple[PlaneMapping, PlaneMapping],
+    law: Law,
+    target: Target,
+    nominal: PlantParams,
+    limits: ActuatorLimits,
+    thrust_maps: tuple[ThrustMap, ThrustMap],
+    lateral_hold: LateralHold | None = None,
+) -> StepPlan:
+    """Pack a mission's fixed inputs. The thrust map's ceiling also bounds the Remark-1 thrust (a vehicle cannot
+    exceed it); ``lateral_hold`` adds the out-of-plane hold (None: the thrust stays in the plane)."""
+    spec = law.kernel_spec()
+    lim = ActuatorLimits(
+        f_max_n=(
+            min(limits.f_max_n[0], thrust_maps[0].max_thrust_n),
+            min(limits.f_max_n[1], thrust_maps[1].max_thrust_n),
+        ),
+        tilt_max_rad=limits.tilt_max_rad,
+        f_min_n=limits.f_min_n,
+    )  # validates the combination
+    hold = (0.0, 0.0, 0.0, 0.0) if lateral_hold is None else (
+        lateral_hold.k_p_1_s2, lateral_hold.k_d_1_s, lateral_hold.tilt_max_rad, 1.0)  # fmt: skip
+    return StepPlan(
+        maps=np.array([mappings[0].kernel_row(), mappings[1].kernel_row()], dtype=np.float64),
+        law_id=int(spec.law_id),
+        gains=np.ascontiguousarray(spec.gains, dtype=np.float64),
+        target=target.as_array(),
+        prm=np.array([nominal.m1, nominal.m2, nominal.m3, nominal.g]),
+        lim=np.array([lim.f_min_n, lim.f_max_n[0], lim.f_max_n[1], lim.tilt_max_rad]),
+        hold=np.array(hold, dtype=np.float64),
+        max_thrust_n=np.array([thrust_maps[0].max_thrust_n, thrust_maps[1].max_thrust_n]),
+    )
+
+
+@njit
+def step_kernel(snap: FloatArray, maps: FloatArray, law_id: int, gains: FloatArray, target: FloatArray,
+                prm: FloatArray, lim: FloatArray, hold: FloatArray, max_thrust_n: FloatArray,
+                out: FloatArray) -> None:  # fmt: skip
+    """The whole step into ``out`` (N_STEP_OUT,): x = [q, q_dot] in the paper's plane, u_t (law (12)-(14) or a
+    baseline), Remark 1 (f1, f2, phi1, phi2, clip flags, a1, a2), lateral position/velocity/tilt, both
+    quaternions [w, x, y, z] (NED -> FRD), normalised thrusts and the thrusts sent [N]."""
+    for i in range(2):
+        yn, ye, ln, le, oy, oz = maps[i, 0], maps[i, 1], maps[i, 2], maps[i, 3], maps[i, 4], maps[i, 5]
+        n, e, d = snap[6 * i], snap[6 * i + 1], snap[6 * i + 2]
+        vn, ve, vd = snap[6 * i + 3], snap[6 * i + 4], snap[6 * i + 5]
+        y, z, lat = ned_to_paper_kernel(n, e, d, yn, ye, ln, le, oy, oz)
+        yd, zd, lat_dot = ned_to_paper_kernel(vn, ve, vd, yn, ye, ln, le, 0.0, 0.0)
+        out[_X + 2 * i], out[_X + 2 * i + 1], out[_LAT + i] = y, z, lat
+        out[_X + 7 + 2 * i], out[_X + 8 + 2 * i], out[_LAT_DOT + i] = yd, zd, lat_dot
+    for k in range(3):
+        out[_X + 4 + k] = snap[12 + k]
+        out[_X + 11 + k] = snap[15 + k]
+    law_kernel(law_id, gains, out[_X : _X + 14], target, out[_U : _U + 4])
+    f1, f2, phi1, phi2, flags, a1, a2 = remark1_kernel(
+        out[_U], out[_U + 1], out[_U + 2], out[_U + 3], prm[0], prm[1], prm[2], prm[3], lim[0], lim[1], lim[2], lim[3]
+    )
+    out[_TA], out[_TA + 1], out[_TA + 2], out[_TA + 3] = f1, f2, phi1, phi2
+    out[_TA + 4], out[_TA + 5], out[_TA + 6] = flags, a1, a2
+    for i in range(2):
+        phi = phi1 if i == 0 else phi2
+        f = f1 if i == 0 else f2
+        tilt = 0.0
+        if hold[3] > 0.0:
+            tilt = lateral_tilt_kernel(hold[0], hold[1], hold[2], out[_LAT + i], out[_LAT_DOT + i], prm[3])
+        sign = -1.0 if i == 0 else 1.0  # eq. (1): UAV 1's horizontal thrust is -f1 sin phi1
+        tn, te, td = plane_thrust_ned(phi, sign, tilt, maps[i, 0], maps[i, 1], maps[i, 2], maps[i, 3])
+        w, x, y, z = thrust_axis_quaternion(tn, te, td, maps[i, 6])
+        base = _Q1 if i == 0 else _Q2
+        out[base], out[base + 1], out[base + 2], out[base + 3] = w, x, y, z
+        # The thrust axis now has an out-of-plane part up*tan(lat) besides its unit in-plane part (sin, cos
+        # phi): scale the thrust so the in-plane force is still Remark 1's.
+        c = math.cos(phi) * math.tan(tilt)
+        f_sent = f * math.sqrt(1.0 + c * c)
+        out[_TILT + i] = tilt
+        out[_F_SENT + i] = f_sent
+        out[_THR + i] = thrust_to_normalised(f_sent, max_thrust_n[i])
+
+
+def pack_snapshot(vehicles: tuple[VehicleSnapshot, VehicleSnapshot], swing: SwingSnapshot) -> FloatArray:
+    """The kernel's snapshot vector (N_SNAPSHOT,) from both vehicles' NED estimates and the swing estimate."""
+    a, b = vehicles
+    return np.array([*a.position_ned_m, *a.velocity_ned_m_s, *b.position_ned_m, *b.velocity_ned_m_s,
+                     *swing.theta, *swing.theta_dot], dtype=np.float64)  # fmt: skip
+
+
+def run_step(plan: StepPlan, snap: FloatArray) -> StepOutput:
+    """One step of ``plan`` on snapshot vector ``snap`` (``pack_snapshot``). Raises ValueError (through
+    ``State``) for a non-finite state."""
+    out = np.empty(N_STEP_OUT)
+    step_kernel(snap, plan.maps, plan.law_id, plan.gains, plan.target, plan.prm, plan.lim, plan.hold,
+                plan.max_thrust_n, out)  # fmt: skip
+    v = out.tolist()
+    state = State(q=out[_X : _X + 7], q_dot=out[_X + 7 : _X + 14])
+    flags = int(v[_TA + 4])
+    ta = ThrustAttitude(
+        f1_n=v[_TA], f2_n=v[_TA + 1], phi1_rad=v[_TA + 2], phi2_rad=v[_TA + 3],
+        clipped_f1=bool(flags & CLIP_F1), clipped_f2=bool(flags & CLIP_F2),
+        clipped_tilt1=bool(flags & CLIP_TILT1), clipped_tilt2=bool(flags & CLIP_TILT2),
+        a1_n=v[_TA + 5], a2_n=v[_TA + 6],
+    )  # fmt: skip
+    sps = (
+        Setpoint(q=out[_Q1 : _Q1 + 4], thrust_norm=v[_THR], phi_rad=v[_TA + 2], thrust_n=v[_F_SENT]),
+        Setpoint(q=out[_Q2 : _Q2 + 4], thrust_norm=v[_THR + 1], phi_rad=v[_TA + 3], thrust_n=v[_F_SENT + 1]),
+    )
+    u = ForceCommand(v[_U], v[_U + 1], v[_U + 2], v[_U + 3])
+    return StepOutput(state, u, ta, sps, (v[_LAT], v[_LAT + 1]), (v[_TILT], v[_TILT + 1]))
 
 
 def control_step(
@@ -113,27 +246,6 @@ def control_step(
     thrust_maps: tuple[ThrustMap, ThrustMap],
     lateral_hold: LateralHold | None = None,
 ) -> StepOutput:
-    """The whole step. The thrust map's ceiling also bounds the Remark-1 thrust (a vehicle cannot exceed it);
-    ``lateral_hold`` adds the out-of-plane hold (None: the thrust stays in the plane)."""
-    state, lateral, lateral_dot = paper_state(vehicles, swing, mappings)
-    u = law.update(state, target)
-    lim = ActuatorLimits(
-        f_max_n=(
-            min(limits.f_max_n[0], thrust_maps[0].max_thrust_n),
-            min(limits.f_max_n[1], thrust_maps[1].max_thrust_n),
-        ),
-        tilt_max_rad=limits.tilt_max_rad,
-        f_min_n=limits.f_min_n,
-    )
-    ta = remark1(u, nominal, lim)
-    sps = []
-    tilts = []
-    for i, (phi, f) in enumerate(((ta.phi1_rad, ta.f1_n), (ta.phi2_rad, ta.f2_n))):
-        lat_tilt = 0.0 if lateral_hold is None else lateral_hold.tilt_rad(lateral[i], lateral_dot[i], nominal.g)
-        q = plane_angle_to_quaternion(phi, i, mappings[i], lat_tilt)
-        # The thrust axis now has an out-of-plane part up*tan(lat) besides its unit in-plane part (sin, cos phi):
-        # scale the thrust so the in-plane force is still Remark 1's.
-        f_sent = f * math.sqrt(1.0 + (math.cos(phi) * math.tan(lat_tilt)) ** 2)
-        sps.append(Setpoint(q=q, thrust_norm=thrust_maps[i].to_normalised(f_sent), phi_rad=phi, thrust_n=f_sent))
-        tilts.append(lat_tilt)
-    return StepOutput(state, u, ta, (sps[0], sps[1]), lateral, (tilts[0], tilts[1]))
+    """The whole step (``plan_step`` then ``run_step``)."""
+    plan = plan_step(mappings, law, target, nominal, limits, thrust_maps, lateral_hold)
+    return run_step(plan, pack_snapshot(vehicles, swing))

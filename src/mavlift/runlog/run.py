@@ -1,9 +1,11 @@
 """A run folder: ``flight.tlog`` (all MAVLink traffic), ``control.csv`` (one row per control step),
 ``summary.json`` (resolved config, versions, outcome, metrics) and the scenario file as given.
 
-Everything is written as it happens: the CSV is line-buffered and flushed per row and the tlog is
-unbuffered, so a killed run leaves both valid up to their last complete record. ``summary.json`` is
-written to a temporary name and renamed, so it is either the previous complete version or the new one.
+Everything is written as it happens, in whole records: the CSV is written a batch of complete rows at a
+time and flushed after each batch (the mission runner hands over a batch every 0.1 s of flight and at
+every status line), and the tlog is flushed once per pass of the receive loop (``TlogWriter``), so a killed
+run leaves both valid up to their last complete record. ``summary.json`` is written to a temporary name
+and renamed, so it is either the previous complete version or the new one.
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ class RunFolder:
         self._csv_fh: TextIO | None = None
         self._csv: Any = None
         self._columns: Sequence[str] = ()
+        self._formats: dict[tuple[bool, ...], str] = {}
         self.rows = 0
         if config_file is not None and config_file.is_file():
             shutil.copyfile(config_file, path / ("scenario" + config_file.suffix))
@@ -76,13 +79,33 @@ class RunFolder:
 
     def row(self, values: Sequence[float | int | str]) -> None:
         """One control step; flushed at once so a killed run keeps every complete row."""
+        self.write_rows([values])
+
+    def write_rows(self, rows: Sequence[Sequence[float | int | str]]) -> None:
+        """Several control steps in one write, then flushed: whole lines only reach the file."""
         if self._csv is None or self._csv_fh is None:
             raise RuntimeError("start_csv() first")
-        if len(values) != len(self._columns):
-            raise ValueError(f"control.csv row has {len(values)} values for {len(self._columns)} columns")
-        self._csv.writerow([f"{v:.9g}" if isinstance(v, float) else v for v in values])
+        lines = []
+        for values in rows:
+            if len(values) != len(self._columns):
+                raise ValueError(f"control.csv row has {len(values)} values for {len(self._columns)} columns")
+            lines.append(self._line(values))
+        self._csv_fh.write("".join(lines))
         self._csv_fh.flush()
-        self.rows += 1
+        self.rows += len(lines)
+
+    def _line(self, values: Sequence[float | int | str]) -> str:
+        # One %-format per row (floats as %.9g) costs a fifth of formatting each value and csv.writer; a text
+        # value that would need CSV quoting goes through csv's own quoting instead.
+        if any(isinstance(v, str) and (not v or any(c in v for c in ',"\r\n')) for v in values):
+            buf = _LineBuffer()
+            csv.writer(buf).writerow([f"{v:.9g}" if isinstance(v, float) else v for v in values])
+            return buf.text
+        kinds = tuple(isinstance(v, float) for v in values)
+        fmt = self._formats.get(kinds)
+        if fmt is None:
+            fmt = self._formats[kinds] = ",".join("%.9g" if k else "%s" for k in kinds) + "\r\n"
+        return fmt % tuple(values)
 
     def write_summary(self, summary: Mapping[str, Any]) -> Path:
         """summary.json, atomically (temp file + rename); non-finite floats become null."""
@@ -102,3 +125,13 @@ class RunFolder:
             self._csv = None
         if self.tlog is not None:
             self.tlog.close()
+
+
+class _LineBuffer:
+    """Collects what csv.writer writes (it wants a file-like ``write``)."""
+
+    def __init__(self) -> None:
+        self.text = ""
+
+    def write(self, s: str) -> None:
+        self.text += s
