@@ -39,6 +39,11 @@ EPILOG_GAINS = """examples:
   mavlift gains configs/paper_group1.toml"""
 EPILOG_PLOT = """examples:
   mavlift plot runs/20261213-101500-paper_group1"""
+EPILOG_KEYGEN = """examples:
+  mavlift keygen keys/uav1.key
+  mavlift keygen keys/uav1.key --force
+the file holds 64 hex digits (32 bytes), mode 0600; name it in a [[vehicle]] table as signing_key_file
+and in the emulator's [signing] key_file (docs/signing.md)"""
 EPILOG_EMULATE = """examples:
   mavlift emulate --scenario configs/paper_group1.toml
   mavlift emulate --lockstep
@@ -232,6 +237,14 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_keygen(args: argparse.Namespace) -> int:
+    from mavlift.link.signing import new_key, write_key_file
+
+    write_key_file(args.path, new_key(), force=args.force)  # SigningKeyError is a ValueError: one line, exit 2
+    print(f"wrote a new MAVLink signing key to {args.path} (mode 0600)")
+    return 0
+
+
 def cmd_emulate(args: argparse.Namespace) -> int:
     # The emulator is a separate program (mavlift never imports sim_plant): replace this process by it,
     # so its signals, exit code and output are the emulator's own.
@@ -291,6 +304,12 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run_dir")
     pl.add_argument("--out", help="where to write the PNGs (default: the run folder)")
     pl.set_defaults(fn=cmd_plot)
+
+    k = sub.add_parser("keygen", help="write a new random MAVLink 2 signing key file (mode 0600)",
+                       epilog=EPILOG_KEYGEN, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    k.add_argument("path", help="key file to create")
+    k.add_argument("--force", action="store_true", help="replace the file if it exists")
+    k.set_defaults(fn=cmd_keygen)
 
     e = sub.add_parser("emulate", help="run the bundled two-vehicle PX4-like emulator (python -m sim_plant)",
                        epilog=EPILOG_EMULATE, formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -12,6 +12,10 @@ control step. On datagram links the messages the loop reads (``FAST_MESSAGES``) 
 and decoded by ``mavlift.link.wire`` instead (same fields, same values; anything else still goes through
 pymavlink), and ``send_payload`` frames a payload packed by ``wire.MessageSpec`` (same bytes as pymavlink).
 Stream links (TCP, serial) keep pymavlink's parser, which joins frames split across reads.
+
+Signing (``signing_key``, docs/signing.md): everything sent is signed and everything received is judged by
+``mavlift.link.signing`` (unsigned frames only for PX4's allowlist, e.g. HEARTBEAT); without a key the send
+path is unchanged but for one ``is None`` check.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlift.link import wire
+from mavlift.link.signing import Signing
 from mavlift.link.urls import Endpoint, LinkUrlError, parse_url
 from mavlift.runlog.tlog import TlogWriter
 
@@ -180,6 +185,8 @@ class MavlinkLink:
         source_system: int = DEFAULT_SOURCE_SYSTEM,
         source_component: int = DEFAULT_SOURCE_COMPONENT,
         tlog: TlogWriter | None = None,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
     ) -> None:
         self.endpoint = url if isinstance(url, Endpoint) else parse_url(url)
         ep = self.endpoint
@@ -198,6 +205,14 @@ class MavlinkLink:
         self.stats = LinkStats()
         self._datagrams = ep.kind in ("udpin", "udpout")
         self._decoder = wire.Decoder(fast=_FAST_DECODERS, mav=self.mav)
+        self.signing: Signing | None = None
+        if signing_key is not None:
+            self.enable_signing(signing_key, link_id)
+
+    def enable_signing(self, key: bytes, link_id: int = 0) -> None:
+        """Sign everything sent from now on and refuse what is not correctly signed (PX4's allowlist aside)."""
+        self.signing = Signing(key, link_id=link_id)
+        self._decoder.signing = self.signing
 
     def _reset_parser(self) -> None:
         # pymavlink keeps a partial frame across parse_buffer calls; these are its own reset values.
@@ -230,6 +245,9 @@ class MavlinkLink:
                 if t == "BAD_DATA" or t.startswith("UNKNOWN_"):
                     self.stats.rx_bad += 1
                     continue
+                if self.signing is not None and self.signing.check_frame(m.get_msgbuf()) is not None:
+                    self.stats.rx_bad += 1
+                    continue
                 self._took(m, t)
                 out.append(m)
         return out
@@ -254,25 +272,21 @@ class MavlinkLink:
 
     def send(self, msg: MavMessage) -> bool:
         """Encode and send one message; False if it could not go out (no udpin peer yet, socket error)."""
-        return self._send_frame(msg.pack(self.mav))
+        buf = msg.pack(self.mav)
+        if self.signing is not None:
+            buf = self.signing.sign(buf, msg.crc_extra)
+        return self._send_frame(buf)
 
     def send_payload(self, s: wire.MessageSpec, payload: bytes) -> bool:
         """Send a payload packed by ``s.pack``: the same frame pymavlink's ``send`` would make, without it.
 
         Sequence number and identity are read from ``self.mav`` exactly as ``msg.pack(self.mav)`` in ``send``
-        reads them, so a fast send and a pymavlink send of one message are the same bytes. A link that signs
-        goes through pymavlink, which holds the key.
+        reads them, so a fast send and a pymavlink send of one message are the same bytes.
         """
         mav = self.mav
-        if mav.signing.sign_outgoing:
-            return self.send(mavlink2.mavlink_map[s.msg_id](*self._decl_values(s, payload)))
+        if self.signing is not None:
+            return self._send_frame(self.signing.frame(s, payload, mav.seq, mav.srcSystem, mav.srcComponent))
         return self._send_frame(wire.frame(s, payload, mav.seq, mav.srcSystem, mav.srcComponent))
-
-    @staticmethod
-    def _decl_values(s: wire.MessageSpec, payload: bytes) -> list[Any]:
-        fields = s.unpack(payload)
-        cls = mavlink2.mavlink_map[s.msg_id]
-        return [fields[n].encode() if isinstance(fields[n], str) else fields[n] for n in cls.fieldnames]
 
     def _send_frame(self, buf: bytes) -> bool:
         # Every frame takes the next sequence number, as pymavlink's MAVLink.send does (msg.pack does not):

@@ -14,7 +14,8 @@ Incoming: every UDP datagram is framed on its own (a truncated frame cannot swal
 frames are checked (magic, length, incompatibility flags, known id, CRC) and decoded either by a fast
 decoder registered for that message id or by pymavlink's ``MAVLink.decode``; everything dropped is counted
 by reason in ``RxStats``. ``MessageSpec.decode`` gives a ``FastMessage`` with the fields pymavlink would
-give (same names, same values and types) at a fraction of pymavlink's cost.
+give (same names, same values and types) at a fraction of pymavlink's cost. With a signing key
+(``Decoder.signing``, ``mavlift.link.signing``) every frame is also judged by its signature before it is kept.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -35,6 +36,9 @@ SIGNATURE_LEN = 13
 IFLAG_SIGNED = 0x01
 #: Largest datagram the emulator sends: below MAVSDK's 2048-byte receive buffer and a 1500-byte MTU.
 MAX_DATAGRAM = 1400
+
+if TYPE_CHECKING:
+    from mavlift.link.signing import Signing
 
 _crc_fast = getattr(mavlink, "mcrf4xx", None)
 
@@ -213,16 +217,20 @@ class RxStats:
     bad_incompat: int = 0  # MAVLink 2 incompatibility flags other than "signed"
     invalid: int = 0  # pymavlink could not decode a frame that passed the checks above
     signed_unverified: int = 0  # signed frames accepted without a key (as PX4 without a signing key)
+    signature_rejected: int = 0  # refused by signing (unsigned, bad signature, replay; see Signing.stats)
     last_error: str = ""
 
     def add(self, other: RxStats) -> None:
         for name in ("datagrams", "bytes", "frames_ok", "garbage_bytes", "truncated", "bad_crc",
-                     "unknown_msgid", "bad_incompat", "invalid", "signed_unverified"):  # fmt: skip
+                     "unknown_msgid", "bad_incompat", "invalid", "signed_unverified",
+                     "signature_rejected"):  # fmt: skip
             setattr(self, name, getattr(self, name) + getattr(other, name))
 
     @property
     def dropped_frames(self) -> int:
-        return self.truncated + self.bad_crc + self.unknown_msgid + self.bad_incompat + self.invalid
+        return self.truncated + self.bad_crc + self.unknown_msgid + self.bad_incompat + self.invalid + (
+            self.signature_rejected
+        )
 
     def as_dict(self) -> dict[str, int | str]:
         return {
@@ -236,6 +244,7 @@ class RxStats:
             "bad_incompat": self.bad_incompat,
             "invalid": self.invalid,
             "signed_unverified": self.signed_unverified,
+            "signature_rejected": self.signature_rejected,
             "last_error": self.last_error,
         }
 
@@ -252,8 +261,9 @@ def fast_decoders(names: tuple[str, ...] | list[str]) -> dict[int, tuple[int, Fa
 class Decoder:
     """Frames and decodes datagrams into messages (one per link: pymavlink keeps per-link state).
 
-    ``fast`` maps a message id to (crc_extra, decoder): unsigned MAVLink 2 frames of those ids are CRC-checked
-    here and handed to the decoder; every other frame goes through pymavlink's ``MAVLink.decode``.
+    ``fast`` maps a message id to (crc_extra, decoder): MAVLink 2 frames of those ids are CRC-checked here and
+    handed to the decoder; every other frame goes through pymavlink's ``MAVLink.decode``. ``signing``, when
+    set (``mavlift.link.signing``), judges every CRC-checked frame before it is decoded or returned.
     """
 
     def __init__(self, fast: Mapping[int, tuple[int, FastDecoder]] | None = None,
@@ -264,6 +274,11 @@ class Decoder:
         self._mav = mav
         self._fast: Mapping[int, tuple[int, FastDecoder]] = fast or {}
         self.stats = RxStats()
+        self.signing: Signing | None = None
+
+    def _refused(self, why: str, msg_id: int) -> None:
+        self.stats.signature_rejected += 1
+        self.stats.last_error = f"signing: {why} (msg id {msg_id})"
 
     def datagram(self, data: bytes) -> list[tuple[Any, bytes]]:
         """Every valid message in ``data`` as (message, raw payload bytes as received)."""
@@ -274,6 +289,7 @@ class Decoder:
         n = len(data)
         p = 0
         fast = self._fast
+        sig = self.signing
         while p < n:
             magic = data[p]
             if magic == MAGIC_V2:
@@ -315,7 +331,7 @@ class Decoder:
                 p += total  # the CRC cannot be checked; skip what the header announced
                 continue
             entry = fast.get(msg_id)
-            if entry is not None and hlen == HEADER_LEN_V2 and not incompat & IFLAG_SIGNED:
+            if entry is not None and hlen == HEADER_LEN_V2:
                 end = p + hlen + plen
                 crc = crc16(bytes(data[p + 1 : end]) + bytes((entry[0],)))
                 if crc != data[end] | (data[end + 1] << 8):
@@ -323,6 +339,14 @@ class Decoder:
                     st.last_error = f"invalid MAVLink CRC in msgID {msg_id}"
                     p += 1
                     continue
+                if sig is not None:
+                    why = sig.check(data, p, end + 2, incompat, msg_id, data[p + 5], data[p + 6])
+                    if why is not None:
+                        self._refused(why, msg_id)
+                        p += total
+                        continue
+                elif incompat:
+                    st.signed_unverified += 1
                 st.frames_ok += 1
                 body = bytes(data[p + hlen : end])
                 out.append((entry[1](body, data[p + 5], data[p + 6], data[p + 4], bytes(data[p : p + total])), body))
@@ -345,7 +369,16 @@ class Decoder:
                 st.last_error = f"{type(exc).__name__}: {exc}"[:120]
                 p += 1
                 continue
-            if incompat & IFLAG_SIGNED:
+            if sig is not None:
+                if hlen == HEADER_LEN_V2:
+                    why = sig.check(data, p, p + hlen + plen + 2, incompat, msg_id, data[p + 5], data[p + 6])
+                else:
+                    why = sig.check(data, p, p + hlen + plen + 2, 0, msg_id, data[p + 3], data[p + 4])
+                if why is not None:
+                    self._refused(why, msg_id)
+                    p += total
+                    continue
+            elif incompat & IFLAG_SIGNED:
                 st.signed_unverified += 1
             st.frames_ok += 1
             out.append((msg, bytes(data[p + hlen : p + hlen + plen])))
