@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from mavlift.config import ConfigError, Table, read_toml
+from mavlift.link.signing import SigningKeyError, read_key_file
 from mavlift.px4 import SWING_COMPONENT_ID
 from sim_plant.plant import GustConfig, PlantConfig, VehicleModel
 
@@ -28,6 +29,7 @@ __all__ = [
     "LinkFault",
     "NetworkConfig",
     "PlantSetup",
+    "SigningConfig",
     "SwingSensorConfig",
     "TelemetryConfig",
     "load_emulator_config",
@@ -246,6 +248,15 @@ class PlantSetup:
 
 
 @dataclass(frozen=True)
+class SigningConfig:
+    """MAVLink 2 signing per vehicle (docs/signing.md): the key files given (None = no key at boot, as PX4
+    without ``mavlink-signing-key.bin``) and the keys read from them (never shown in a repr)."""
+
+    key_files: tuple[str | None, str | None] = (None, None)
+    keys: tuple[bytes | None, bytes | None] = field(default=(None, None), repr=False)
+
+
+@dataclass(frozen=True)
 class EmulatorConfig:
     """Everything ``python -m sim_plant`` needs besides the scenario."""
 
@@ -257,6 +268,7 @@ class EmulatorConfig:
     swing_sensor: SwingSensorConfig = field(default_factory=SwingSensorConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
     plant: PlantSetup = field(default_factory=PlantSetup)
+    signing: SigningConfig = field(default_factory=SigningConfig)
 
 
 # --- loading ---------------------------------------------------------------------------------------------------
@@ -323,6 +335,33 @@ def _rates(t: Table | None) -> dict[str, float]:
         out[key.upper()] = v
     t.done()
     return out
+
+
+def _signing(t: Table | None, base: Path) -> SigningConfig:
+    """``[signing] key_file``: a path (both vehicles), or [vehicle 0, vehicle 1] with "" for no key; relative
+    paths are taken from the config file's folder."""
+    if t is None:
+        return SigningConfig()
+    raw = t.raw("key_file", "")
+    t.done()
+    names = raw if isinstance(raw, list) else [raw, raw]
+    if len(names) != 2 or not all(isinstance(n, str) for n in names):
+        raise t.err("key_file", f'must be a path or a list of two paths ("" = no key), got {raw!r}')
+    files: list[str | None] = []
+    keys: list[bytes | None] = []
+    for n in names:
+        if not n:
+            files.append(None)
+            keys.append(None)
+            continue
+        path = Path(n).expanduser()
+        path = path if path.is_absolute() else base / path
+        try:
+            keys.append(read_key_file(path))
+        except SigningKeyError as exc:
+            raise t.err("key_file", str(exc)) from None
+        files.append(str(path))
+    return SigningConfig(key_files=(files[0], files[1]), keys=(keys[0], keys[1]))
 
 
 def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
@@ -435,9 +474,10 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
     plant = _build(plt, PlantSetup, plant=plant_cfg, y_axis=plt.string("y_axis", ("north", "east"), "north"),
                    yaw_deg=plt.number("yaw_deg", 0.0))  # fmt: skip
     plt.done()
+    signing = _signing(root.sub("signing", optional=True), Path(src).parent)
     root.done()
     return EmulatorConfig(network=network, home=home, clock=clock, autopilot=autopilot, telemetry=telemetry,
-                          swing_sensor=swing, faults=faults, plant=plant)  # fmt: skip
+                          swing_sensor=swing, faults=faults, plant=plant, signing=signing)  # fmt: skip
 
 
 def load_emulator_config(path: str | Path | None) -> EmulatorConfig:

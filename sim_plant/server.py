@@ -72,6 +72,7 @@ from mavlift.sim.scenario import Scenario
 from sim_plant import wire
 from sim_plant.autopilot import (
     SEV_CRITICAL,
+    SEV_INFO,
     SEV_WARNING,
     AttitudeCommand,
     AttitudeSetpoint,
@@ -88,6 +89,7 @@ from sim_plant.clock import ClockMode, ClockSettings, Pacer
 from sim_plant.config import EmulatorConfig
 from sim_plant.faults import DelayLine, FaultState
 from sim_plant.plant import QUATERNION_NORM_TOL, Plant, PlantError, default_mappings
+from sim_plant.signing import VehicleSigning
 
 log = logging.getLogger("sim_plant")
 mav = wire.DIALECT
@@ -346,6 +348,7 @@ class Link:
             if s.interval == 0.0:
                 s.next_due = math.inf
         self.decoder = wire.Decoder()
+        self.link_id = 0  # its MAVLink signing link_id (the index among its vehicle's links, as PX4's instance)
         self.batch = batch
         self._seq: dict[int, int] = {}
         self.out: list[tuple[bytes, int]] = []  # (frame, content time [ms] or -1 if not a state message)
@@ -703,6 +706,7 @@ class Server:
         if self.sysids[0] == self.sysids[1]:
             raise ConfigError("autopilot.params.MAV_SYS_ID: the two vehicles need different system ids")
         self.faults = FaultState(cfg.faults)
+        self.signing = [VehicleSigning(cfg.signing.keys[i], now) for i in range(2)]
         self.sensor = SwingSensor(self) if cfg.swing_sensor.enabled else None
         self.links: list[list[Link]] = [[], []]
         self.control_sock: socket.socket | None = None
@@ -749,6 +753,11 @@ class Server:
                                {**DEFAULT_RATES["gcs"], **self.cfg.telemetry.gcs}, net.batch)  # fmt: skip
                     self.links[i].append(gcs)
                     desc += f", gcs udp {net.bind}:{gcs.local_port} -> {net.remote_host}:{r}"
+                for k, lk in enumerate(self.links[i]):
+                    lk.link_id = k
+                    self.signing[i].attach(lk.decoder)
+                if self.signing[i].active is not None:
+                    desc += ", signing on"
                 lines.append(f"vehicle {i}: sysid {self.sysids[i]} compid 1, {desc}")
             if net.control_port >= 0:
                 self.control_sock = self._bind("127.0.0.1", net.control_port, "sim-control socket")
@@ -832,7 +841,11 @@ class Server:
         faults = self.faults
         if faults.down_active[i] and faults.drop_down(i):
             return
-        fr = wire.frame(wire.spec(name), payload, link.seq(compid), self.sysids[i], compid)
+        sg = self.signing[i].active
+        if sg is None:
+            fr = wire.frame(wire.spec(name), payload, link.seq(compid), self.sysids[i], compid)
+        else:
+            fr = sg.frame(wire.spec(name), payload, link.seq(compid), self.sysids[i], compid, link.link_id)
         lat = faults.latency_down(i) if faults.down_active[i] else 0.0
         if lat > 0:
             link.delayed.push(self.t + lat, (fr, content_ms))
@@ -1010,6 +1023,10 @@ class Server:
         if dropped:
             self._log_drops(link)
         i = link.vehicle
+        if link.decoder.stats.signature_rejected:
+            text = self.signing[i].report_due()
+            if text is not None:
+                self.statustext(i, SEV_WARNING, text)
         lat = self.faults.latency_up(i)
         for msg, payload in msgs:
             if self.faults.drop_up(i):
@@ -1383,6 +1400,14 @@ class Server:
             out = wire.spec("PING").pack(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
             self.emit(link, "PING", out)
 
+    def on_setup_signing(self, i: int, link: Link, msg: Any, payload: bytes) -> None:
+        # PX4 applies it only if broadcast or addressed to it (docs "Key Provisioning"); it sends no ACK.
+        if not self._for_me(i, msg.target_system, msg.target_component, allow_broadcast=True):
+            return
+        text = self.signing[i].setup_signing(msg, self.autopilots[i].armed)
+        self.counters["setup_signing"] += 1
+        self.statustext(i, SEV_WARNING if "rejected" in text else SEV_INFO, text)
+
     def on_set_mode(self, i: int, link: Link, msg: Any, payload: bytes) -> None:
         # SET_MODE (#11) becomes DO_SET_MODE(base_mode, main, sub) (mavlink_receiver.cpp); Commander acks it.
         if msg.target_system != self.sysids[i]:
@@ -1455,6 +1480,7 @@ class Server:
             ],
             "lockstep": {"released": list(self.released), "timeouts": self.counters.get("lockstep_timeouts", 0)},
             "swing_sent": self.sensor.sent if self.sensor else 0,
+            "signing": [sg.describe() for sg in self.signing],
             "faults": self.faults.describe(),
         }  # fmt: skip
 
@@ -1584,6 +1610,7 @@ _HANDLERS: dict[str, Callable[[Server, int, Link, Any, bytes], None]] = {
     "TIMESYNC": Server.on_timesync,
     "PING": Server.on_ping,
     "SET_MODE": Server.on_set_mode,
+    "SETUP_SIGNING": Server.on_setup_signing,
     "HEARTBEAT": lambda srv, i, link, msg, payload: None,
 }
 

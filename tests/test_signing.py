@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavlift.emulator_process import open_link_pair
 from mavlift.link import wire
 from mavlift.link.signing import (
     BAD_SIGNATURE,
@@ -26,7 +27,6 @@ from mavlift.link.signing import (
     wall_clock,
     write_key_file,
 )
-from mavlift.emulator_process import open_link_pair
 from mavlift.link.transport import MavlinkLink
 
 KEY = bytes(range(1, 33))
@@ -191,20 +191,19 @@ def test_signing_links_talk_to_each_other_and_refuse_others() -> None:
     spare.close()
     server.enable_signing(KEY)
     port = server.endpoint.port
-    with server:
-        with MavlinkLink(f"udpout://127.0.0.1:{port}", source_system=7, signing_key=KEY, link_id=1) as good, \
+    with server, MavlinkLink(f"udpout://127.0.0.1:{port}", source_system=7, signing_key=KEY, link_id=1) as good, \
                 MavlinkLink(f"udpout://127.0.0.1:{port}", source_system=8) as plain, \
                 MavlinkLink(f"udpout://127.0.0.1:{port}", source_system=9, signing_key=new_key()) as wrong:  # fmt: skip
-            for link in (good, plain, wrong):
-                link.send(mavlink.MAVLink_ping_message(1, 1, 0, 0))
-                s = wire.spec("COMMAND_LONG")
-                link.send_payload(s, s.pack(1, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))
-                link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
-            got: list[tuple[int, str]] = []
-            deadline = time.monotonic() + 2.0
-            while len(got) < 5 and time.monotonic() < deadline:
-                server.wait_readable(0.05)
-                got += [(m.get_srcSystem(), m.get_type()) for m in server.poll()]
+        for link in (good, plain, wrong):
+            link.send(mavlink.MAVLink_ping_message(1, 1, 0, 0))
+            s = wire.spec("COMMAND_LONG")
+            link.send_payload(s, s.pack(1, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))
+            link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+        got: list[tuple[int, str]] = []
+        deadline = time.monotonic() + 2.0
+        while len(got) < 5 and time.monotonic() < deadline:
+            server.wait_readable(0.05)
+            got += [(m.get_srcSystem(), m.get_type()) for m in server.poll()]
     assert sorted(got) == sorted([(7, "PING"), (7, "COMMAND_LONG"), (7, "HEARTBEAT"), (8, "HEARTBEAT"),
                                   (9, "HEARTBEAT")])  # fmt: skip
     assert server.signing is not None

@@ -64,7 +64,7 @@ def parse_key(text: str, where: str) -> bytes:
     try:
         key = bytes.fromhex(s)
     except ValueError:
-        raise SigningKeyError(f"{where}: a signing key file holds 64 hex digits (0-9, a-f), found other characters")
+        raise SigningKeyError(f"{where}: a signing key file holds 64 hex digits, found other characters") from None
     if not any(key):
         # PX4 treats an all-zero key (and zero timestamp) as "signing disabled".
         raise SigningKeyError(f"{where}: the all-zero key means 'no signing'; make a key with mavlift keygen")
@@ -204,7 +204,7 @@ class Signing:
         """Judge the CRC-checked frame starting at ``data[p]`` whose CRC ends at ``data[end]``: None to accept
         it, else why not (UNSIGNED, BAD_SIGNATURE, REPLAY). Counts the verdict in ``stats``."""
         st = self.stats
-        why = UNSIGNED
+        why: str | None = UNSIGNED
         if incompat & IFLAG_SIGNED:
             why = self._verify(data, p, end, sysid, compid)
             if why is None:

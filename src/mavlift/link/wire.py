@@ -228,9 +228,8 @@ class RxStats:
 
     @property
     def dropped_frames(self) -> int:
-        return self.truncated + self.bad_crc + self.unknown_msgid + self.bad_incompat + self.invalid + (
-            self.signature_rejected
-        )
+        bad = self.truncated + self.bad_crc + self.unknown_msgid + self.bad_incompat + self.invalid
+        return bad + self.signature_rejected
 
     def as_dict(self) -> dict[str, int | str]:
         return {
