@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavlift.config import ConfigError, load_mission
 from mavlift.emulator_process import open_link_pair
 from mavlift.link import wire
 from mavlift.link.signing import (
@@ -210,3 +211,18 @@ def test_signing_links_talk_to_each_other_and_refuse_others() -> None:
     st = server.signing.stats
     assert st.rejected_unsigned == 2 and st.rejected_bad_signature == 2 and st.accepted_signed == 3
     assert server.stats.rx_bad == 4
+
+
+def test_mission_config_reads_signing_key_files_relative_to_itself(tmp_path: Path) -> None:
+    root = Path(__file__).resolve().parents[1]
+    base = (root / "configs" / "paper_group1.toml").read_text()
+    write_key_file(tmp_path / "a.key", KEY)
+    cfg = tmp_path / "m.toml"
+    cfg.write_text(base + '\n[[vehicle]]\nsigning_key_file = "a.key"\n')
+    m = load_mission(cfg)
+    assert m.vehicles[0].signing_key == KEY and m.vehicles[1].signing_key is None
+    assert KEY.hex() not in repr(m) and repr(KEY) not in repr(m), "the key stays out of reprs"
+    cfg.write_text(base + '\n[[vehicle]]\nsigning_key_file = "missing.key"\n')
+    with pytest.raises(ConfigError, match=r"vehicle\[0\]\.signing_key_file: .*missing\.key: cannot read") as exc:
+        load_mission(cfg)
+    assert "\n" not in str(exc.value)

@@ -106,12 +106,19 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     try:
         if args.emulator:
             l1, l2 = open_link_pair(tlog=tlog)
+            keys = [v.signing_key for v in cfg.vehicles]
+            for k, (link, key) in enumerate(zip((l1, l2), keys, strict=True)):
+                if key is not None:
+                    link.enable_signing(key, link_id=k)
             emu = start_emulator(Path(args.config), l1.endpoint.port, lockstep=True,
-                                 log_dir=run.path if run is not None else None)  # fmt: skip
+                                 log_dir=run.path if run is not None else None,
+                                 signing_key_files=(cfg.vehicles[0].signing_key_file,
+                                                    cfg.vehicles[1].signing_key_file))  # fmt: skip
             links = [l1, l2]
             sysids = [1, 2]
         else:
-            links = [MavlinkLink(v.url, tlog=tlog) for v in cfg.vehicles]
+            links = [MavlinkLink(v.url, tlog=tlog, signing_key=v.signing_key, link_id=k)
+                     for k, v in enumerate(cfg.vehicles)]  # fmt: skip
             sysids = [v.sysid for v in cfg.vehicles]
         fleet = Fleet([Vehicle(i, sysids[i], links[i]) for i in (0, 1)], MonotonicClock())
         mission = Mission(cfg, fleet, run, out=sys.stderr, dry_run=args.dry_run)
@@ -151,6 +158,7 @@ def _targets(args: argparse.Namespace) -> list[tuple[int, str, int]]:
     if args.config:
         cfg = load_mission(args.config)
         pairs = [(v.url.url, v.sysid) for v in cfg.vehicles]
+        args.signing_keys = [v.signing_key for v in cfg.vehicles]
     else:
         urls = args.url or [default_url(0).url, default_url(1).url]
         sysids = args.sysid or list(range(1, len(urls) + 1))
@@ -173,7 +181,8 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise FlyUsageError(f"--timeout must be a positive number of seconds, got {args.timeout}")
     targets = _targets(args)
-    links = [MavlinkLink(u) for _, u, _ in targets]
+    keys = getattr(args, "signing_keys", None) or [None, None]
+    links = [MavlinkLink(u, signing_key=keys[i], link_id=i) for i, u, _ in targets]
     vehicles = [Vehicle(i, sid, link) for link, (i, _, sid) in zip(links, targets, strict=True)]
     fleet = Fleet(vehicles, MonotonicClock())
     try:

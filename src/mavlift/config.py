@@ -259,6 +259,23 @@ def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "s
     return scenario
 
 
+def _signing_key(t: Table, base: Path) -> tuple[str | None, bytes | None]:
+    """A vehicle's ``signing_key_file`` (relative to the config file's folder) and the key read from it."""
+    from mavlift.link.signing import SigningKeyError, read_key_file
+
+    name = t.raw("signing_key_file", None)
+    if name is None:
+        return None, None
+    if not isinstance(name, str) or not name:
+        raise t.err("signing_key_file", f"must be the path of a key file (mavlift keygen), got {name!r}")
+    p = Path(name).expanduser()
+    p = p if p.is_absolute() else base / p
+    try:
+        return str(p), read_key_file(p)
+    except SigningKeyError as exc:
+        raise t.err("signing_key_file", str(exc)) from None
+
+
 def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) -> MissionConfig:
     """A scenario plus its ``[[vehicle]]`` and ``[mission]`` tables; ``urls`` override the vehicles' URLs.
 
@@ -309,12 +326,13 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
             if not h < 1:
                 raise t.err("hover_thrust_norm", f"must be in (0, 1), got {h:g}")
             tmap = ThrustMap.from_hover(h, hover[i])
+        key_file, key = _signing_key(t, path.parent)
         t.done()
         mapping = _build(t, "y_axis", PlaneMapping, y_axis=y_axis, origin_y_m=origin[0], origin_z_m=origin[1],
                          yaw_rad=yaw)  # fmt: skip
-        links.append(
-            VehicleLink(url=url, sysid=int(sysid), mapping=mapping, thrust_map=tmap, origin_from_home=from_home)
-        )
+        vl = VehicleLink(url=url, sysid=int(sysid), mapping=mapping, thrust_map=tmap, origin_from_home=from_home,
+                         signing_key_file=key_file, signing_key=key)  # fmt: skip
+        links.append(vl)
     if links[0].url == links[1].url and links[0].sysid == links[1].sysid:
         raise ConfigError(f"{src}: vehicle[1]: same URL and sysid as vehicle[0]")
 

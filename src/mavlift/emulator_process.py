@@ -7,6 +7,7 @@ API port as base + i), so no port is ever assumed free and none can be taken bet
 
 from __future__ import annotations
 
+import json
 import random
 import subprocess
 import sys
@@ -84,12 +85,14 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
 
 
 def start_emulator(scenario: Path, api_remote_base: int, *, lockstep: bool = True, speed: float | None = None,
-                   extra_toml: str = "", log_dir: Path | None = None) -> EmulatorProcess:  # fmt: skip
+                   extra_toml: str = "", log_dir: Path | None = None,
+                   signing_key_files: tuple[str | None, str | None] = (None, None)) -> EmulatorProcess:  # fmt: skip
     """Run ``python -m sim_plant`` for ``scenario``, sending vehicle i's API traffic to api_remote_base + i.
 
     Its own ports are left to the OS (0), the GCS link off (another emulator or a QGC on this machine must
     not see test vehicles), and a sim-control port chosen free for fault injection. ``extra_toml`` is
-    appended to the generated emulator config (e.g. a ``[faults]`` table).
+    appended to the generated emulator config (e.g. a ``[faults]`` table). ``signing_key_files``: each
+    vehicle's signing key file (docs/signing.md), None for none.
     """
     tmp = tempfile.TemporaryDirectory(prefix="mavlift-emu-")
     control_port = free_udp_port()
@@ -104,6 +107,10 @@ def start_emulator(scenario: Path, api_remote_base: int, *, lockstep: bool = Tru
         "gcs_bind_port = 0\n"
         f"control_port = {control_port}\n" + extra_toml
     )
+    if any(signing_key_files):
+        names = [json.dumps(str(Path(f).resolve())) if f else '""' for f in signing_key_files]
+        with cfg.open("a") as fh:
+            fh.write(f"\n[signing]\nkey_file = [{names[0]}, {names[1]}]\n")
     args = [sys.executable, "-m", "sim_plant", "--scenario", str(scenario), "--config", str(cfg)]
     if lockstep:
         args.append("--lockstep")

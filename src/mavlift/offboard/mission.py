@@ -752,6 +752,7 @@ def _resolved(cfg: MissionConfig) -> dict[str, Any]:
                 "sysid": v.sysid,
                 "mapping": asdict(v.mapping),
                 "max_thrust_n": v.thrust_map.max_thrust_n,
+                "signing_key_file": v.signing_key_file,  # the path only: the key never enters a run folder
             }
             for v in cfg.vehicles
         ],

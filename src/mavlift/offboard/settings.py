@@ -7,7 +7,7 @@ Defaults in one place, with units. A scenario TOML carries them in ``[[vehicle]]
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 from mavlift.control.remarks import min_loop_rate_hz
@@ -23,6 +23,8 @@ class VehicleLink:
     ``max_thrust_n`` maps normalised thrust to newtons (thrust_n = thrust * max_thrust_n, PX4's linear
     thrust model with THR_MDL_FAC = 0); alternatively ``hover_thrust_norm`` gives the normalised thrust that
     holds the vehicle with its half of the payload, and the maximum follows from the scenario's masses.
+    ``signing_key_file``: MAVLink 2 signing with the key in that file (docs/signing.md); the key itself is
+    kept out of ``repr`` and out of every log and summary.
     """
 
     url: Endpoint
@@ -30,6 +32,8 @@ class VehicleLink:
     mapping: PlaneMapping
     thrust_map: ThrustMap
     origin_from_home: bool = False  # place this vehicle's origin from its GPS_GLOBAL_ORIGIN vs vehicle 1's
+    signing_key_file: str | None = None
+    signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 255:
