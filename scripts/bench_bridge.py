@@ -7,7 +7,9 @@
    ``Telemetry.subscribe_position_velocity_ned`` at 100 Hz on both vehicles -> the same control step ->
    ``Offboard.set_attitude``. Measured per callback: callback entry -> set_attitude returned.
 3. **Lockstep throughput**: group 1 in lockstep at the default 250 Hz, held for 100 s of flight: control
-   steps per wall second and the mission's wall time (target: a 100 s mission in <= 5 s).
+   steps per wall second and the mission's wall time (target: a 100 s mission in <= 5 s), with the
+   emulator's pipelined lockstep (the default) against plain lockstep (``clock.lockstep_pipeline = false``)
+   as the baseline of the same run, and each process's CPU time per control step while flying.
 
 The paper's gains need a loop above 100.6 Hz (docs/model.md); parts 1 and 2 fly 100 Hz with
 ``allow_low_rate`` because the issue's latency target is stated at 100 Hz: it measures the plumbing, not
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import tempfile
 import threading
@@ -53,15 +56,42 @@ def config(tmp: Path, extra: str) -> Path:
     return p
 
 
-def fly_mavlift(tmp: Path, cfg_path: Path, *, lockstep: bool, speed: float | None = None) -> dict:  # type: ignore[type-arg]
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time [s] of a process (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class _TimedMission(Mission):
+    """Records wall time, steps and both processes' CPU time over the flight phase only."""
+
+    emu_pid = 0
+    flight: dict[str, float]
+
+    def fly(self) -> None:
+        t0, c0, e0, s0 = time.perf_counter(), time.process_time(), _cpu_s(self.emu_pid), self.steps
+        try:
+            super().fly()
+        finally:
+            n = max(self.steps - s0, 1)
+            self.flight = {"steps": n, "wall_s": time.perf_counter() - t0,
+                           "bridge_cpu_us": (time.process_time() - c0) / n * 1e6,
+                           "emulator_cpu_us": (_cpu_s(self.emu_pid) - e0) / n * 1e6}  # fmt: skip
+
+
+def fly_mavlift(tmp: Path, cfg_path: Path, *, lockstep: bool, speed: float | None = None,
+                extra_toml: str = "") -> dict:  # type: ignore[type-arg]  # fmt: skip
     cfg = load_mission(cfg_path)
     run = RunFolder(tmp / f"run-{time.monotonic_ns()}", config_file=cfg_path)
     l1, l2 = open_link_pair(tlog=run.tlog)
-    emu = start_emulator(cfg_path, l1.endpoint.port, lockstep=lockstep, speed=speed, log_dir=run.path)
+    emu = start_emulator(cfg_path, l1.endpoint.port, lockstep=lockstep, speed=speed, log_dir=run.path,
+                         extra_toml=extra_toml)  # fmt: skip
     try:
         fleet = Fleet([Vehicle(0, 1, l1), Vehicle(1, 2, l2)], MonotonicClock())
-        res = Mission(cfg, fleet, run, out=open("/dev/null", "w")).run()  # noqa: SIM115
-        return {"status": res.status.name, **res.summary}
+        mission = _TimedMission(cfg, fleet, run, out=open(os.devnull, "w"))  # noqa: SIM115
+        mission.emu_pid = emu.proc.pid
+        res = mission.run()
+        return {"status": res.status.name, **res.summary, "flight": getattr(mission, "flight", None)}
     finally:
         l1.close()
         l2.close()
@@ -164,14 +194,23 @@ def main() -> int:
     except Exception as exc:
         print(f"MAVSDK baseline failed: {exc}")
     ls = config(tmp, "[mission]\nsettle_hold_s = 100.0\ntimeout_s = 300.0\n")
-    b = fly_mavlift(tmp, ls, lockstep=True)
-    steps, wall = b["steps"], b["wall_time_s"]
-    flight = steps / 250.0  # control steps at 250 Hz: seconds of flight
-    verdict = "met" if wall <= 5 * flight / 100 else "NOT met"
-    print("\n## lockstep throughput, 250 Hz, >= 100 s of flight")
-    print(f"control steps {steps} in {wall:.1f} s wall: {steps / wall:.0f} steps/s, {flight / wall:.1f}x real time; "
-          f"target 100 s in <= 5 s (20x): {verdict}")  # fmt: skip
-    print(f"lockstep loop latency: p50 {b['loop_latency_ms']['p50']:.3f}  p99 {b['loop_latency_ms']['p99']:.3f} ms")
+    print("\n## lockstep throughput, 250 Hz, >= 100 s of flight (flight phase: OFFBOARD to settled)")
+    walls = {}
+    for label, extra in (("plain lockstep (baseline)", "[clock]\nlockstep_pipeline = false\n"),
+                         ("pipelined lockstep (default)", "")):  # fmt: skip
+        b = fly_mavlift(tmp, ls, lockstep=True, extra_toml=extra)
+        f = b["flight"]
+        sim_s = f["steps"] / 250.0  # control steps at 250 Hz: seconds of flight
+        per100 = f["wall_s"] * 100.0 / sim_s
+        walls[label] = per100
+        print(f"{label:<30} {f['steps']} steps in {f['wall_s']:.1f} s wall: {f['steps'] / f['wall_s']:.0f} steps/s, "
+              f"{sim_s / f['wall_s']:.1f}x real time, 100 s of flight in {per100:.1f} s "
+              f"(target <= 5 s: {'met' if per100 <= 5.0 else 'NOT met'}); CPU per step: bridge "
+              f"{f['bridge_cpu_us']:.0f} us, emulator {f['emulator_cpu_us']:.0f} us; whole mission "
+              f"{b['wall_time_s']:.1f} s wall, {b['status']}; loop latency p50 {b['loop_latency_ms']['p50']:.3f} "
+              f"p99 {b['loop_latency_ms']['p99']:.3f} ms")  # fmt: skip
+    base, new = walls.values()
+    print(f"pipelined / plain wall time = {new / base:.2f} (below 1: the pipeline is faster)")
     return 0
 
 

@@ -181,9 +181,11 @@ def test_uplink_loss_does_not_stall_lockstep(tmp_path: Path) -> None:
                                 cc.attitude_setpoint(k + 1, [1.0, 0.0, 0.0, 0.0], 0.4)
                                 answered[k] = cc.newest_ms
                         ack = next((m for m in c.take("COMMAND_ACK") if m.command == cmd), None)
-                    if ack is not None:
-                        assert ack.result == Result.ACCEPTED
+                    # TEMPORARILY_REJECTED: the arming check saw the offboard stream lapse (this client, not
+                    # the emulator, starved on a busy machine while lockstep ran free at 4x): ask again.
+                    if ack is not None and ack.result == Result.ACCEPTED:
                         break
+                    assert ack is None or ack.result == Result.TEMPORARILY_REJECTED, ack
         assert all(v["armed"] and v["mode"] == "OFFBOARD" for v in emu.state()["vehicles"])
         t0 = emu.clients[0].newest_ms
         end = time.monotonic() + 1.5
