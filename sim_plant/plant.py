@@ -541,16 +541,21 @@ class Plant:
         or non-unit quaternion or a thrust outside [0, 1].
         """
         _check_vehicle(i)
-        q = np.asarray(q_ned_frd, dtype=np.float64)
-        if q.shape != (4,) or not np.all(np.isfinite(q)):
+        # Scalar checks: this runs for every setpoint (hundreds a second per vehicle, faster in lockstep).
+        try:
+            w, x, y, z = (float(v) for v in q_ned_frd)
+            ok = all(map(math.isfinite, (w, x, y, z)))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
             raise ValueError(f"vehicle {i}: attitude must be 4 finite numbers [w, x, y, z], got {q_ned_frd!r}")
-        norm = float(np.linalg.norm(q))
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
         if abs(norm - 1.0) > QUATERNION_NORM_TOL:
             raise ValueError(f"vehicle {i}: attitude quaternion must have unit norm, got norm {norm:g}")
         u = float(thrust_norm)
         if not math.isfinite(u) or not 0.0 <= u <= 1.0:
             raise ValueError(f"vehicle {i}: normalised thrust must be in [0, 1], got {thrust_norm!r}")
-        phi, _lateral = quaternion_to_plane_angle(q, i, self.mappings[i])
+        phi, _lateral = quaternion_to_plane_angle((w, x, y, z), i, self.mappings[i])
         self.command_plane(i, phi, self.thrust_maps[i].to_newtons(u))
 
     # -- stepping --

@@ -998,7 +998,7 @@ class Server:
     def apply(self, i: int, cmd: PlaneCommand | AttitudeCommand) -> None:
         try:
             if isinstance(cmd, AttitudeCommand):
-                self.plant.command_attitude(i, np.array(cmd.q), cmd.thrust_norm)
+                self.plant.command_attitude(i, cmd.q, cmd.thrust_norm)
                 self.last_command[i] = (cmd.q, cmd.thrust_norm)
             else:
                 self.plant.command_plane(i, cmd.phi_rad, cmd.thrust_n)

@@ -30,6 +30,11 @@ from mavlift.frames import (
     thrust_direction_ned,
 )
 
+# Load the compiled conversion kernels once, so no hypothesis example pays the first call (its deadline).
+ned_to_paper(np.zeros(3), PlaneMapping())
+quaternion_to_plane_angle(plane_angle_to_quaternion(0.1, 0, PlaneMapping()), 0, PlaneMapping())
+ThrustMap(10.0).to_normalised(1.0)
+
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 angle = st.floats(-math.pi, math.pi, allow_nan=False)
 tilt = st.floats(-1.45, 1.45, allow_nan=False)  # inside (-pi/2, pi/2) with margin

@@ -224,12 +224,24 @@ def plane_angle_to_quaternion(phi_rad: float, vehicle_index: int, m: PlaneMappin
 
 def quaternion_to_plane_angle(q: Quaternion, vehicle_index: int, m: PlaneMapping) -> tuple[float, float]:
     """(phi [rad] in the paper's convention for this vehicle, tilt out of the plane [rad]) of attitude q."""
-    t = quaternion_to_dcm(q) @ np.array([0.0, 0.0, -1.0])
-    up = -t[2]
-    h = float(t @ m.y_unit_ned)
-    lat = float(t @ m.lateral_unit_ned)
-    phi = math.atan2(_paper_sign(vehicle_index) * h, up)
-    return phi, math.atan2(lat, up)
+    w, x, y, z = (float(v) for v in q)
+    yn, ye, ln, le, _, _, _ = m.kernel_row()
+    phi, lat = quaternion_to_plane_angle_kernel(w, x, y, z, _paper_sign(vehicle_index), yn, ye, ln, le)
+    return float(phi), float(lat)
+
+
+@njit
+def quaternion_to_plane_angle_kernel(w: float, x: float, y: float, z: float, sign: float, yn: float, ye: float,
+                                     ln: float, le: float) -> tuple[float, float]:  # fmt: skip
+    """``quaternion_to_plane_angle`` on scalars: the thrust axis R(q) (0, 0, -1) (q normalised first), then
+    phi = atan2(sign * horizontal in-plane part, up) and the tilt atan2(lateral part, up)."""
+    n2 = w * w + x * x + y * y + z * z
+    # -third column of quaternion_to_dcm, scaled by |q|^2 (the angles below are ratios)
+    tn = -2.0 * (x * z + w * y)
+    te = -2.0 * (y * z - w * x)
+    up = n2 - 2.0 * (x * x + y * y)
+    phi = math.atan2(sign * (tn * yn + te * ye), up)
+    return phi, math.atan2(tn * ln + te * le, up)
 
 
 # --- thrust ------------------------------------------------------------------------------------------------
