@@ -16,6 +16,7 @@ Conventions
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -44,27 +45,36 @@ class PlaneMapping:
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"frames.{name}: must be finite, got {getattr(self, name)!r}")
 
+    @functools.cached_property
     def kernel_row(self) -> tuple[float, float, float, float, float, float, float]:
-        """(y_n, y_e, lat_n, lat_e, origin_y_m, origin_z_m, yaw_rad): the mapping as compiled kernels take it."""
+        """(y_n, y_e, lat_n, lat_e, origin_y_m, origin_z_m, yaw_rad): the mapping as compiled kernels take it
+        (computed once: conversions run for every message)."""
         (yn, ye, _), (ln, le, _) = self.y_unit_ned, self.lateral_unit_ned
         return (float(yn), float(ye), float(ln), float(le), self.origin_y_m, self.origin_z_m, self.yaw_rad)
 
-    @property
+    @functools.cached_property
     def y_unit_ned(self) -> FloatArray:
-        """Unit vector of paper +Y in NED."""
-        return np.array([1.0, 0.0, 0.0]) if self.y_axis == "north" else np.array([0.0, 1.0, 0.0])
+        """Unit vector of paper +Y in NED (read-only)."""
+        return _frozen([1.0, 0.0, 0.0] if self.y_axis == "north" else [0.0, 1.0, 0.0])
 
-    @property
+    @functools.cached_property
     def lateral_unit_ned(self) -> FloatArray:
-        """Unit vector of the out-of-plane horizontal axis in NED (paper +Y x Up, so the triad is right-handed)."""
-        return np.array([0.0, 1.0, 0.0]) if self.y_axis == "north" else np.array([-1.0, 0.0, 0.0])
+        """Unit vector of the out-of-plane horizontal axis in NED (paper +Y x Up, so the triad is right-handed;
+        read-only)."""
+        return _frozen([0.0, 1.0, 0.0] if self.y_axis == "north" else [-1.0, 0.0, 0.0])
+
+
+def _frozen(v: list[float]) -> FloatArray:
+    a = np.array(v)
+    a.flags.writeable = False
+    return a
 
 
 def paper_to_ned(y_m: float, z_m: float, m: PlaneMapping, lateral_m: float = 0.0) -> FloatArray:
     """Paper-plane position (Y, Z up) [m] -> local NED (3,) [m] of the vehicle whose mapping is ``m``."""
-    ned = (y_m - m.origin_y_m) * m.y_unit_ned + lateral_m * m.lateral_unit_ned
-    ned[2] = -(z_m - m.origin_z_m)
-    return ned
+    yn, ye, ln, le, oy, oz, _ = m.kernel_row
+    dy = y_m - oy
+    return np.array([dy * yn + lateral_m * ln, dy * ye + lateral_m * le, -(z_m - oz)])
 
 
 @njit
@@ -78,7 +88,7 @@ def ned_to_paper_kernel(n: float, e: float, d: float, yn: float, ye: float, ln: 
 def ned_to_paper(ned_m: FloatArray, m: PlaneMapping) -> tuple[float, float, float]:
     """Local NED (3,) [m] -> (Y, Z, lateral) [m] in the paper's plane."""
     n, e, d = (float(v) for v in np.asarray(ned_m, dtype=np.float64))
-    yn, ye, ln, le, oy, oz, _ = m.kernel_row()
+    yn, ye, ln, le, oy, oz, _ = m.kernel_row
     y, z, lat = ned_to_paper_kernel(n, e, d, yn, ye, ln, le, oy, oz)
     return float(y), float(z), float(lat)
 
@@ -86,16 +96,15 @@ def ned_to_paper(ned_m: FloatArray, m: PlaneMapping) -> tuple[float, float, floa
 def ned_velocity_to_paper(v_ned: FloatArray, m: PlaneMapping) -> tuple[float, float, float]:
     """Local NED velocity (3,) [m/s] -> (Y_dot, Z_dot, lateral_dot) [m/s]."""
     vn, ve, vd = (float(v) for v in np.asarray(v_ned, dtype=np.float64))
-    yn, ye, ln, le, _, _, _ = m.kernel_row()
+    yn, ye, ln, le, _, _, _ = m.kernel_row
     yd, zd, latd = ned_to_paper_kernel(vn, ve, vd, yn, ye, ln, le, 0.0, 0.0)
     return float(yd), float(zd), float(latd)
 
 
 def paper_velocity_to_ned(y_dot: float, z_dot: float, m: PlaneMapping, lateral_dot: float = 0.0) -> FloatArray:
     """Paper-plane velocity [m/s] -> NED (3,) [m/s]."""
-    v = y_dot * m.y_unit_ned + lateral_dot * m.lateral_unit_ned
-    v[2] = -z_dot
-    return v
+    yn, ye, ln, le, _, _, _ = m.kernel_row
+    return np.array([y_dot * yn + lateral_dot * ln, y_dot * ye + lateral_dot * le, -z_dot])
 
 
 # --- quaternions ------------------------------------------------------------------------------------------
@@ -217,7 +226,7 @@ def plane_angle_to_quaternion(phi_rad: float, vehicle_index: int, m: PlaneMappin
     (``thrust_axis_quaternion``). Scalar compiled arithmetic on purpose: it runs twice per control step, and
     small numpy arrays cost ~10x more than the math here; the bridge's step kernel calls the same functions.
     """
-    yn, ye, ln, le, _, _, yaw = m.kernel_row()
+    yn, ye, ln, le, _, _, yaw = m.kernel_row
     tn, te, td = plane_thrust_ned(phi_rad, _paper_sign(vehicle_index), lateral_tilt_rad, yn, ye, ln, le)
     return np.array(thrust_axis_quaternion(tn, te, td, yaw))
 
@@ -225,7 +234,7 @@ def plane_angle_to_quaternion(phi_rad: float, vehicle_index: int, m: PlaneMappin
 def quaternion_to_plane_angle(q: Quaternion, vehicle_index: int, m: PlaneMapping) -> tuple[float, float]:
     """(phi [rad] in the paper's convention for this vehicle, tilt out of the plane [rad]) of attitude q."""
     w, x, y, z = (float(v) for v in q)
-    yn, ye, ln, le, _, _, _ = m.kernel_row()
+    yn, ye, ln, le, _, _, _ = m.kernel_row
     phi, lat = quaternion_to_plane_angle_kernel(w, x, y, z, _paper_sign(vehicle_index), yn, ye, ln, le)
     return float(phi), float(lat)
 

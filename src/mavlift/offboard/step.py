@@ -150,7 +150,7 @@ def plan_step(
     hold = (0.0, 0.0, 0.0, 0.0) if lateral_hold is None else (
         lateral_hold.k_p_1_s2, lateral_hold.k_d_1_s, lateral_hold.tilt_max_rad, 1.0)  # fmt: skip
     return StepPlan(
-        maps=np.array([mappings[0].kernel_row(), mappings[1].kernel_row()], dtype=np.float64),
+        maps=np.array([mappings[0].kernel_row, mappings[1].kernel_row], dtype=np.float64),
         law_id=int(spec.law_id),
         gains=np.ascontiguousarray(spec.gains, dtype=np.float64),
         target=target.as_array(),
