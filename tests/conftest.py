@@ -7,11 +7,13 @@ the tests is derived in the tests themselves from the paper (the project's share
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from mavlift.config import load_scenario
 from mavlift.control.kernels import law_kernel
@@ -19,6 +21,14 @@ from mavlift.control.laws import KernelSpec, Target
 from mavlift.control.remarks import ForceCommand
 from mavlift.model.params import FloatArray, PlantParams, State
 from mavlift.sim.scenario import Scenario
+
+# Hypothesis profiles (HYPOTHESIS_PROFILE=...): "ci", the default, draws the same examples on every run so a
+# red suite is reproducible and never flaky; "dev" draws fresh ones and keeps failures in .hypothesis/;
+# "thorough" runs 25x the examples of the property tests that scale with it (tests/test_fuzz_*.py).
+settings.register_profile("ci", derandomize=True, database=None, deadline=None, print_blob=True)
+settings.register_profile("dev", deadline=None)
+settings.register_profile("thorough", max_examples=5000, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = REPO_ROOT / "configs"

@@ -5,7 +5,9 @@ module-level state, and hides wall-clock timeouts in its ``recv_match``. Here th
 ``poll()`` returns the messages that have arrived, ``send()`` sends one message, and every wait belongs to
 the caller, on the caller's clock (``mavlift.link.clock``).
 
-Like PX4 (and MAVSDK), a ``udpin`` link answers to the address its peer's packets come from.
+Like PX4 (and MAVSDK), a ``udpin`` link answers to the address its peer's packets come from: the sender of
+the newest datagram that held a valid MAVLink frame (junk never moves it; a valid frame from anyone does,
+docs/offboard.md "Foreign traffic").
 
 Speed: pymavlink's pure-Python parser costs ~30 us a message and its encoder ~15 us, most of the bridge's
 control step. On datagram links the messages the loop reads (``FAST_MESSAGES``) are framed, CRC-checked
@@ -84,8 +86,8 @@ class _Udp(_Socket):
         self.sock.setblocking(False)
         self.listen = ep.kind == "udpin"
 
-    def recv(self) -> list[bytes]:
-        out: list[bytes] = []
+    def recv(self) -> list[tuple[bytes, tuple[Any, ...]]]:
+        out: list[tuple[bytes, tuple[Any, ...]]] = []
         while True:
             try:
                 data, addr = self.sock.recvfrom(65535)
@@ -93,9 +95,12 @@ class _Udp(_Socket):
                 return out
             except OSError:  # e.g. ICMP port unreachable surfacing on a udpout socket
                 return out
-            if self.listen:
-                self.peer = addr
-            out.append(data)
+            out.append((data, addr))
+
+    def heard_from(self, addr: tuple[Any, ...]) -> None:
+        """A datagram holding a valid frame came from ``addr``: a udpin link answers there from now on."""
+        if self.listen:
+            self.peer = addr
 
     def send(self, data: bytes) -> bool:
         if self.peer is None:
@@ -238,12 +243,19 @@ class MavlinkLink:
         # A UDP datagram holds whole frames: each is framed on its own, never joined to the next.
         out: list[MavMessage] = []
         rx = self._decoder.stats
-        for chunk in self._io.recv():
+        io = self._io
+        assert isinstance(io, _Udp)
+        for chunk, addr in io.recv():
             before = rx.dropped_frames + rx.garbage_bytes
-            for m, _payload in self._decoder.datagram(chunk):
+            msgs = self._decoder.datagram(chunk)
+            for m, _payload in msgs:
                 self._took(m, m.get_type())
                 out.append(m)
             self.stats.rx_bad += rx.dropped_frames + rx.garbage_bytes - before
+            if msgs:
+                # Only a datagram with a valid frame moves the reply address. Regression: one junk datagram
+                # from anyone once redirected every setpoint of a udpin link to its sender.
+                io.heard_from(addr)
         return out
 
     def _took(self, m: MavMessage, t: str) -> None:

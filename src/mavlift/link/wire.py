@@ -280,7 +280,8 @@ class Decoder:
                 if n - p < HEADER_LEN_V2:
                     st.truncated += 1
                     st.last_error = "truncated MAVLink 2 header"
-                    break
+                    p += 1
+                    continue
                 plen = data[p + 1]
                 incompat = data[p + 2]
                 hlen = HEADER_LEN_V2
@@ -290,7 +291,8 @@ class Decoder:
                 if n - p < HEADER_LEN_V1:
                     st.truncated += 1
                     st.last_error = "truncated MAVLink 1 header"
-                    break
+                    p += 1
+                    continue
                 plen = data[p + 1]
                 incompat = 0
                 hlen = HEADER_LEN_V1
@@ -301,9 +303,12 @@ class Decoder:
                 p += 1
                 continue
             if p + total > n:
+                # Resynchronise rather than stop: a stray magic byte announcing more than the datagram holds
+                # must not hide (uncounted) the valid frames after it. Regression: it once did.
                 st.truncated += 1
                 st.last_error = f"truncated frame (msg id {msg_id}): {n - p} of {total} bytes"
-                break
+                p += 1
+                continue
             if incompat & ~IFLAG_SIGNED:
                 st.bad_incompat += 1
                 st.last_error = f"unknown incompat flags 0x{incompat:02x}"
@@ -312,7 +317,9 @@ class Decoder:
             if msg_id not in mavlink.mavlink_map:
                 st.unknown_msgid += 1
                 st.last_error = f"unknown message id {msg_id}"
-                p += total  # the CRC cannot be checked; skip what the header announced
+                # Its CRC cannot be checked, so its length cannot be trusted either: skipping what the header
+                # announced once hid the valid frames after a corrupted id, uncounted. Resynchronise instead.
+                p += 1
                 continue
             entry = fast.get(msg_id)
             if entry is not None and hlen == HEADER_LEN_V2 and not incompat & IFLAG_SIGNED:
