@@ -33,8 +33,13 @@ class Endpoint:
         return self.url
 
 
+def _digits(text: str) -> bool:
+    # str.isdigit() also says yes to "²" (int() then raises) and to other scripts' digits. Regression.
+    return text.isascii() and text.isdigit()
+
+
 def _port(url: str, text: str) -> int:
-    if not text.isdigit():
+    if not _digits(text):
         raise LinkUrlError(f"{url!r}: port must be a number, got {text!r}")
     port = int(text)
     if not 0 < port < 65536:
@@ -55,7 +60,9 @@ def _host(url: str, text: str, *, listen: bool) -> str:
     except ValueError:
         pass
     labels = text.split(".")
-    if text == "localhost" or all(lab and lab.replace("-", "").isalnum() for lab in labels):
+    # RFC 1123 names, ASCII only. Regression: a label over 63 characters passed here and then failed in the
+    # socket layer with a bare UnicodeError ("label too long") instead of this one-line message.
+    if text.isascii() and all(0 < len(lab) <= 63 and lab.replace("-", "").isalnum() for lab in labels):
         return text
     raise LinkUrlError(f"{url!r}: {text!r} is not a host name or address")
 
@@ -73,7 +80,7 @@ def parse_url(url: str) -> Endpoint:
         device, baud_text = rest.rsplit(":", 1)
         if not device.startswith("/") and not device.upper().startswith("COM"):
             raise LinkUrlError(f"{url!r}: serial device must be a path like /dev/ttyACM0")
-        if not baud_text.isdigit() or int(baud_text) <= 0:
+        if not _digits(baud_text) or int(baud_text) <= 0:
             raise LinkUrlError(f"{url!r}: baud must be a positive number, got {baud_text!r}")
         return Endpoint("serial", device=device, baud=int(baud_text), url=url)
     if scheme not in ("udpin", "udpout", "udp", "tcp"):
