@@ -122,6 +122,9 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
 
     if args.n < 1:
         raise UsageError(f"--n must be at least 1, got {args.n}")
+    if args.seed < 0:
+        # Regression: numpy's "expected non-negative integer" came after the first law had started.
+        raise UsageError(f"--seed must be a non-negative integer, got {args.seed}")
     spread = parse_spread(args.spread)
     scenario = _load(args.config)
     laws = list(LAW_NAMES) if args.law == "all" else [args.law]
@@ -317,6 +320,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(str(exc))
     except LinkError as exc:
         return _fail(str(exc))
+    except OSError as exc:
+        # An unwritable --out, a full disk: one line naming the path. Regression: it was a traceback.
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _fail(f"{where}{exc.strerror or exc}")
     except ValueError as exc:
         return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     except KeyboardInterrupt:
