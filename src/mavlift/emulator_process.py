@@ -7,7 +7,9 @@ API port as base + i), so no port is ever assumed free and none can be taken bet
 
 from __future__ import annotations
 
+import contextlib
 import random
+import re
 import subprocess
 import sys
 import tempfile
@@ -53,6 +55,20 @@ class EmulatorProcess:
     def check_alive(self) -> None:
         if self.proc.poll() is not None:
             raise EmulatorError(f"the emulator exited with code {self.proc.returncode}: {self.last_words()}")
+
+    def api_port(self, i: int, timeout_s: float = 20.0) -> int:
+        """The UDP port vehicle ``i``'s API link bound (from its ready line), e.g. for a second client."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with contextlib.suppress(OSError):
+                for line in self.log_path.read_text(errors="replace").splitlines():
+                    m = re.match(rf"vehicle {i}: .* api udp [\d.]+:(\d+) ", line)
+                    if m:
+                        return int(m.group(1))
+            self.check_alive()
+            if time.monotonic() > deadline:
+                raise EmulatorError(f"no ready line for vehicle {i} within {timeout_s:g} s: {self.last_words()}")
+            time.sleep(0.02)
 
     def last_words(self) -> str:
         try:
