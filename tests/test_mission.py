@@ -267,7 +267,7 @@ def test_unreachable_vehicle_is_one_line_exit_2(tmp_path: Path) -> None:
 
 
 def test_wrong_sysid_connects_nothing_and_arms_nothing(flight: Callable[..., Flight], tmp_path: Path) -> None:
-    f = flight(CONFIGS / "paper_group1.toml", mission_toml="[mission]\nconnect_timeout_s = 1.5\n")
+    f = flight(CONFIGS / "paper_group1.toml", mission_toml="[mission]\nconnect_timeout_s = 3.0\n")
     f.fleet.vehicles[1].sysid = 7  # the config expects sysid 7 where the emulator's vehicle 2 is sysid 2
     result = f.fly()
     assert result.status is MissionStatus.CONNECT_FAILED and "sysid 7" in result.reason
