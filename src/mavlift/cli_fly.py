@@ -5,6 +5,7 @@ takeoff, land, hold). Bad input (config, URL, sysid) is one line and exit code 2
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import math
 import sys
@@ -26,6 +27,7 @@ EPILOG_MISSION = """examples:
   mavlift mission run configs/paper_group1.toml --emulator
   mavlift mission run configs/px4_sitl.toml --dry-run
   mavlift mission run configs/paper_group1.toml --url udpin://0.0.0.0:14540 --url udpin://0.0.0.0:14541
+  mavlift mission run configs/px4_sitl.toml --resume      # take over vehicles left in the air by a dead run
 exit status: 0 success, 1 the mission failed safely (failsafe, abort), 2 bad input (nothing armed)"""
 EPILOG_VEHICLE = """examples:
   mavlift status --watch
@@ -52,6 +54,9 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
     r.add_argument("--law", choices=LAW_NAMES, help="override mission.law")
     r.add_argument("--out", help="run folder (default: runs/<time>-<config>)")
     r.add_argument("--dry-run", action="store_true", help="connect and print the setpoints it would send; arm nothing")
+    r.add_argument("--resume", action="store_true",
+                   help="take over two vehicles already armed (e.g. in Hold after the bridge died): no arming, "
+                        "stream, OFFBOARD, fly to the targets, land")  # fmt: skip
     r.set_defaults(fn=cmd_mission_run)
 
     for name, hlp in (
@@ -75,6 +80,10 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
             p.add_argument("--watch", action="store_true", help="refresh every second until Ctrl-C")
         if name == "kill":
             p.add_argument("--yes", action="store_true", help="confirm: the vehicle will fall")
+        if name == "land":
+            p.add_argument("--no-wait", action="store_true", help="return once the autopilot accepted the landing")
+            p.add_argument("--land-timeout", type=float, default=120.0,
+                           help="seconds to wait for touchdown and disarm (default 120)")  # fmt: skip
         p.set_defaults(fn=cmd_vehicle, action=name)
 
 
@@ -92,6 +101,8 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
         raise FlyUsageError("--emulator and --url exclude each other")
     if len(urls) not in (0, 2):
         raise FlyUsageError(f"--url must be given twice (UAV 1, UAV 2), got {len(urls)}")
+    if args.resume and (args.emulator or args.dry_run):
+        raise FlyUsageError("--resume takes over vehicles already flying: not with --emulator (a new one) or --dry-run")
     cfg = load_mission(args.config, urls=(urls[0], urls[1]) if urls else (None, None))
     if args.law:
         cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, law=args.law))
@@ -100,6 +111,9 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     run = None
     if not args.dry_run:
         out = Path(args.out) if args.out else default_run_dir(cfg.scenario.name)
+        # A killed run's folder is the record of what happened: a new run (a --resume too) never writes into it.
+        if (out / "control.csv").exists() or (out / "flight.tlog").exists():
+            raise FlyUsageError(f"--out {out}: already holds a run; give a new folder")
         run = RunFolder(out, config_file=Path(args.config))
     tlog = run.tlog if run is not None else None
     emu = None
@@ -114,7 +128,7 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             links = [MavlinkLink(v.url, tlog=tlog) for v in cfg.vehicles]
             sysids = [v.sysid for v in cfg.vehicles]
         fleet = Fleet([Vehicle(i, sysids[i], links[i]) for i in (0, 1)], MonotonicClock())
-        mission = Mission(cfg, fleet, run, out=sys.stderr, dry_run=args.dry_run)
+        mission = Mission(cfg, fleet, run, out=sys.stderr, dry_run=args.dry_run, resume=args.resume)
         if emu is not None:
             proc = emu
 
@@ -172,6 +186,9 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
         raise FlyUsageError("kill stops the motors at once, in the air too: add --yes to confirm")
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise FlyUsageError(f"--timeout must be a positive number of seconds, got {args.timeout}")
+    land_timeout = getattr(args, "land_timeout", 1.0)
+    if not (math.isfinite(land_timeout) and land_timeout > 0):
+        raise FlyUsageError(f"--land-timeout must be a positive number of seconds, got {land_timeout}")
     targets = _targets(args)
     links = [MavlinkLink(u) for _, u, _ in targets]
     vehicles = [Vehicle(i, sid, link) for link, (i, _, sid) in zip(links, targets, strict=True)]
@@ -190,13 +207,17 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
         if args.action == "status":
             return _status(fleet, watch=args.watch)
         failed = 0
+        accepted = []
         for v in vehicles:
             try:
                 _act(fleet, v, args.action)
                 print(f"{v.name}: {args.action}: accepted")
+                accepted.append(v)
             except (CommandError, WaitTimeoutError) as exc:
                 print(f"mavlift: error: {exc}", file=sys.stderr)
                 failed += 1
+        if args.action == "land" and not args.no_wait and accepted:
+            failed += _wait_disarmed(fleet, accepted, land_timeout)
         return 1 if failed else 0
     finally:
         for link in links:
@@ -225,6 +246,23 @@ def _act(fleet: Fleet, v: Vehicle, action: str) -> None:
                       label="hold")  # fmt: skip
     else:  # pragma: no cover - argparse limits the choices
         raise FlyUsageError(f"unknown action {action}")
+
+
+def _wait_disarmed(fleet: Fleet, vehicles: list[Vehicle], timeout_s: float) -> int:
+    """Wait until every vehicle's HEARTBEAT says disarmed (touched down and auto-disarmed); how many did not."""
+
+    def down() -> bool:
+        return all(v.cache.heartbeat is not None and not v.cache.heartbeat.value.armed for v in vehicles)
+
+    with contextlib.suppress(WaitTimeoutError):  # who is still armed is said below, vehicle by vehicle
+        fleet.wait_until(down, timeout_s, "touchdown and disarm")
+    late = [v for v in vehicles if v.cache.heartbeat is None or v.cache.heartbeat.value.armed]
+    for v in vehicles:
+        if v in late:
+            print(f"mavlift: error: {v.name}: not landed and disarmed within {timeout_s:g} s", file=sys.stderr)
+        else:
+            print(f"{v.name}: landed and disarmed")
+    return len(late)
 
 
 def _status(fleet: Fleet, *, watch: bool) -> int:

@@ -323,6 +323,8 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
     for name in POSITIVE_SETTINGS:
         if mt.has(name):
             kw[name] = mt.number(name, positive=True)
+    if mt.has("hold_s"):
+        kw["hold_s"] = mt.number("hold_s")
     if mt.has("law"):
         kw["law"] = mt.string("law", LAW_NAMES)
     for name in ("allow_low_rate", "quiet_streams"):

@@ -11,6 +11,9 @@ Safety rules every path keeps:
   run ends with the named reason.
 * Ctrl-C / SIGTERM: the law stops, both vehicles land, the runner waits for touchdown (bounded) and exits.
   A second Ctrl-C kills (forced disarm) after a warning.
+* Armed vehicles are flown only on request (``resume``, after a crashed bridge): then both must be armed,
+  arming is skipped, and each is first switched to Hold so that a pending offboard-loss failsafe cannot
+  snap back to OFFBOARD on the first setpoint, before the stream has run its > 1 s.
 """
 
 from __future__ import annotations
@@ -107,8 +110,9 @@ class Mission:
     """One run of ``cfg`` on ``fleet`` (vehicle 0 = the paper's UAV 1); logs into ``run`` if given."""
 
     def __init__(self, cfg: MissionConfig, fleet: Fleet, run: RunFolder | None, *, out: TextIO = sys.stderr,
-                 dry_run: bool = False, status_period_s: float = 1.0) -> None:  # fmt: skip
+                 dry_run: bool = False, resume: bool = False, status_period_s: float = 1.0) -> None:  # fmt: skip
         self.cfg = cfg
+        self.resume = resume
         self.fleet = fleet
         self.run_folder = run
         self.out = out
@@ -122,6 +126,7 @@ class Mission:
         # rather than at every logged step.
         self._k_p = np.array(cfg.scenario.gains.energy.k_p)
         self.phase = "connect"
+        self._preflight_done = False
         self._last_lp_t: list[float | None] = [None, None]
         self._last_step: StepOutput | None = None
         self._last_step_tb_ms = 0
@@ -189,6 +194,10 @@ class Mission:
         return SwingSnapshot(est.theta, est.theta_dot)
 
     def _snapshots(self) -> tuple[VehicleSnapshot, VehicleSnapshot] | None:
+        if not self._preflight_done:
+            # No control step before preflight has checked the vehicles and their swing sensor: positions
+            # can arrive before the first swing estimate, and a step then would abort a run not yet begun.
+            return None
         snaps = []
         for v in self.vehicles:
             lp = v.cache.local_position
@@ -203,6 +212,12 @@ class Mission:
         m = self.cfg.mission
         wall = self.fleet.clock.now()
         a1, a2, a_sw = self.ages()
+        if max(a1, a2, a_sw) > m.stale_s:
+            # Links are read one after the other, and a bridge descheduled between two reads sees only the later
+            # link's newer data: against a free-running sped-up emulator (lockstep outside OFFBOARD, 4x) 75 ms
+            # of wall time is 0.3 s of vehicle time. So a stale verdict is confirmed on links read just now.
+            self.fleet.pump()
+            a1, a2, a_sw = self.ages()
         for v, age in zip(self.vehicles, (a1, a2), strict=True):
             lp = v.cache.local_position
             silent = wall - (lp.rx_s if lp is not None else -math.inf)
@@ -330,6 +345,8 @@ class Mission:
         since = self._settled_since
         if since is None or self.vehicle_now() - since < self.cfg.mission.settle_hold_s:
             return False
+        if self._offboard_t is None or self.vehicle_now() - self._offboard_t < self.cfg.mission.hold_s:
+            return False
         # A scenario with scheduled disturbances (the emulator applies them in its own time, which its
         # timestamps carry) is only done once the last one is over and the payload has settled again.
         vt = self.vehicles[0].cache.vehicle_time_s
@@ -374,6 +391,20 @@ class Mission:
                 raise MissionAbortError(
                     MissionStatus.CONNECT_FAILED, f"{v.name}: no HEARTBEAT within {m.connect_timeout_s:g} s"
                 ) from None
+        self.check_armed_state()
+
+    def check_armed_state(self) -> None:
+        """Armed vehicles only with ``resume``, and then both. Checked before the bridge sends a vehicle anything
+        (no stream-rate request either), so a refused run has changed nothing."""
+        armed = [v.cache.heartbeat is not None and v.cache.heartbeat.value.armed for v in self.vehicles]
+        if not self.resume and any(armed):
+            names = ", ".join(v.name for v, a in zip(self.vehicles, armed, strict=True) if a)
+            why = f"{names}: already armed (land it first: mavlift land; or take it over in the air: --resume)"
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, why)
+        if self.resume and not all(armed):
+            names = ", ".join(v.name for v, a in zip(self.vehicles, armed, strict=True) if not a)
+            why = f"--resume: {names}: not armed, nothing to resume (run without --resume)"
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, why)
 
     def preflight(self) -> None:
         self.phase = "preflight"
@@ -384,8 +415,6 @@ class Mission:
             assert hb is not None
             if hb.value.autopilot != mavlink2.MAV_AUTOPILOT_PX4:
                 problems.append(f"{v.name}: autopilot {hb.value.autopilot} is not PX4")
-            if hb.value.armed:
-                problems.append(f"{v.name}: already armed (land it first: mavlift land)")
             # Position at the loop rate: the loop steps on every new pair of positions.
             v.request_interval(mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, m.rate_hz)
             if m.quiet_streams:
@@ -410,6 +439,7 @@ class Mission:
                 raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED,
                                         "no swing estimate (DEBUG_FLOAT_ARRAY 'SWING'); "
                                         "set mission.swing = 'disabled' to fly without one") from None  # fmt: skip
+        self._preflight_done = True
 
     def resolve_origins(self) -> None:
         """Place each ``origin = "home"`` vehicle's local NED origin in the paper's plane from the vehicles'
@@ -449,12 +479,14 @@ class Mission:
         The stream is timed in vehicle time, so a sped-up emulator does not stretch it.
         """
         m = self.cfg.mission
+        if self.resume:
+            self.take_over_in_hold()
         self.phase = "stream"
         self._streaming = True
         t_stream = self.vehicle_now()
         self.fleet.wait_until(lambda: self.vehicle_now() - t_stream >= m.stream_before_offboard_s,
                               10 * m.stream_before_offboard_s + 5.0, "setpoint stream")  # fmt: skip
-        for v in self.vehicles:
+        for v in () if self.resume else self.vehicles:  # resumed vehicles are armed (check_armed_state)
             try:
                 self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm")
             except CommandError as exc:
@@ -473,6 +505,19 @@ class Mission:
             raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, "; ".join(self._not_flying())) from None
         self.phase = "fly"
         self._offboard_t = self.vehicle_now()
+
+    def take_over_in_hold(self) -> None:
+        """Resume: put each vehicle in Hold first. A user mode change ends a pending offboard-loss failsafe
+        (PX4 failsafe.cpp: the user takes over); left pending, the first setpoint would clear it and fly
+        OFFBOARD at once, without the > 1 s stream PX4 asks for. Hold also stops a landing in progress."""
+        self.phase = "takeover"
+        hold = px4.Px4Mode.AUTO_LOITER
+        for v in self.vehicles:
+            try:
+                self.fleet.command(v, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, hold.main, hold.sub),
+                                   label="set mode Hold")  # fmt: skip
+            except CommandError as exc:
+                raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, f"--resume: {exc}") from None
 
     def _not_flying(self) -> list[str]:
         """Vehicles whose latest HEARTBEAT is not 'armed in OFFBOARD', with what it says instead."""
@@ -600,7 +645,7 @@ class Mission:
     def abort_actions(self, status: MissionStatus) -> None:
         """After an abort: land on user abort and timeout, else the configured failsafe mode."""
         self.fleet.on_tick = self._tick_abort
-        if status in (MissionStatus.ARM_REJECTED, MissionStatus.OFFBOARD_REJECTED):
+        if status in (MissionStatus.ARM_REJECTED, MissionStatus.OFFBOARD_REJECTED) and not self.resume:
             problems = self._disarm_on_ground()
         elif status in (MissionStatus.USER_ABORT, MissionStatus.TIMEOUT) or self.cfg.mission.on_failsafe == "land":
             problems = self.land_all()
@@ -685,6 +730,7 @@ class Mission:
         out: dict[str, Any] = {
             "exit_status": status.name,
             "reason": reason,
+            "resumed": self.resume,
             "config": _resolved(self.cfg),
             "software": software_versions(),
             "steps": self.steps,

@@ -56,6 +56,7 @@ class MissionSettings:
     settle_band_m: float = 0.05
     settle_hold_s: float = 2.0
     timeout_s: float = 150.0  # flight phase, from the switch to OFFBOARD
+    hold_s: float = 0.0  # vehicle time: fly (hold at the targets) at least this long after OFFBOARD before landing
     stale_s: float = 0.3  # vehicle time: telemetry older than this triggers the failsafe
     link_timeout_wall_s: float = 2.0  # real seconds with no message at all from a vehicle: link lost
     lateral_kp_1_s2: float = 1.0  # out-of-plane hold (offboard.step.LateralHold)
@@ -74,6 +75,10 @@ class MissionSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"mission.{name}: must be a positive number, got {v!r}")
+        if isinstance(self.hold_s, bool) or not isinstance(self.hold_s, int | float) or not 0 <= self.hold_s < math.inf:
+            raise ValueError(f"mission.hold_s: must be a non-negative number, got {self.hold_s!r}")
+        if self.hold_s >= self.timeout_s:
+            raise ValueError(f"mission.hold_s: {self.hold_s:g} s must be less than timeout_s ({self.timeout_s:g} s)")
         if self.stream_before_offboard_s <= 1.0:
             raise ValueError("mission.stream_before_offboard_s: must be more than 1 s (PX4 needs a live stream)")
         if self.swing not in ("required", "disabled"):
