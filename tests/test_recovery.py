@@ -197,7 +197,10 @@ def test_sigkill_then_resume_flies_to_the_targets_and_lands(rig: Rig, tmp_path: 
     assert all(v["armed"] and v["mode"] == HOLD and not v["on_support"] for v in st["vehicles"]), st
     q_killed = st["q"]
     out = tmp_path / "resumed"
-    r = rig.cli("mission", "run", str(CONFIG), "--resume", "--out", str(out))
+    # mission.hold_s: hold at the targets for 20 s of vehicle time after OFFBOARD (group 1 settles in ~11 s).
+    cfg = tmp_path / "hold.toml"
+    cfg.write_text(CONFIG.read_text() + "\n[mission]\nhold_s = 20.0\n")
+    r = rig.cli("mission", "run", str(cfg), "--resume", "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert "COMPLETE" in r.stdout
     summary = json.loads((out / "summary.json").read_text())
@@ -215,9 +218,35 @@ def test_sigkill_then_resume_flies_to_the_targets_and_lands(rig: Rig, tmp_path: 
     t_stream = next(float(r["t"]) for r in rows if r["phase"] == "stream")
     t_fly = next(float(r["t"]) for r in rows if r["phase"] == "fly")
     assert t_fly - t_stream > 1.0
+    t_land = next(float(r["t"]) for r in rows if r["phase"] == "land")
+    assert t_land - t_fly >= 20.0, "landed before mission.hold_s was over"
     log = mavutil.mavlink_connection(str(out / "flight.tlog"))
-    arms = 0
-    while (m := log.recv_match(type="COMMAND_LONG")) is not None:
-        if m.command == mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM and m.param1 == 1:
-            arms += 1
+    arms = setpoints = 0
+    newest_ms = 0  # the newest autopilot timestamp the bridge had received
+    while (m := log.recv_msg()) is not None:
+        if m.get_type() == "SET_ATTITUDE_TARGET":
+            # Lockstep's contract: a setpoint carries the vehicle time of the telemetry it answers.
+            assert 0 < m.time_boot_ms <= newest_ms, (m.time_boot_ms, newest_ms)
+            setpoints += 1
+        elif m.get_type() == "COMMAND_LONG":
+            arms += m.command == mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM and m.param1 == 1
+        elif hasattr(m, "time_boot_ms"):
+            newest_ms = max(newest_ms, m.time_boot_ms)
+        elif hasattr(m, "time_usec"):
+            newest_ms = max(newest_ms, m.time_usec // 1000)
     assert arms == 0, "a resumed mission never arms"
+    assert setpoints > 1000
+
+
+@pytest.mark.parametrize(
+    ("mission", "needle"),
+    [("hold_s = -1.0", "mission.hold_s: must be a non-negative number"),
+     ("hold_s = 200.0", "mission.hold_s: 200 s must be less than timeout_s (150 s)")],
+)  # fmt: skip
+def test_bad_hold_s_is_one_line_exit_2(tmp_path: Path, mission: str, needle: str) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(CONFIG.read_text() + f"\n[mission]\n{mission}\n")
+    r = subprocess.run([sys.executable, "-m", "mavlift", "mission", "run", str(cfg), "--emulator", "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True, timeout=60, cwd=ROOT)  # fmt: skip
+    assert r.returncode == 2 and needle in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert not (tmp_path / "o").exists()

@@ -18,12 +18,14 @@ Safety rules every path keeps:
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import enum
 import math
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any, TextIO
@@ -137,8 +139,9 @@ class Mission:
         self._offboard_t: float | None = None
         self._interrupts = 0
         self._next_status = 0.0
-        self.rows: list[list[float]] = []
+        self.rows: list[list[float]] = []  # only without a run folder (which keeps them in control.csv)
         self.row_phase: list[str] = []
+        self._last_V: float | None = None
         self.steps = 0
         self.resends = 0
         self.clip_steps = 0
@@ -146,7 +149,7 @@ class Mission:
         self.failsafe_at: float | None = None
         self.metrics: Metrics | None = None
         self.killed = False
-        self.latencies_s: list[float] = []
+        self.latencies_s = array.array("d")  # 8 bytes a step: a long hold must not grow the bridge
 
     @property
     def vehicles(self) -> list[Vehicle]:
@@ -284,7 +287,10 @@ class Mission:
             self.lateral_hold,
         )  # fmt: skip
         self._last_step = out
-        self._last_step_tb_ms = int(self.vehicle_now() * 1e3)
+        # The vehicle's own newest timestamp (docs/emulator.md, lockstep), not the bridge-clock vehicle_now():
+        # that one is monotonic time, which answered every lockstep gate (repeats too) and leaves uint32 ms
+        # after 49.7 days of host uptime. round(), not int(): ms / 1e3 * 1e3 can land just below the integer.
+        self._last_step_tb_ms = round(max(v.cache.vehicle_time_s or 0.0 for v in self.vehicles) * 1e3)
         self.steps += 1
         if self._streaming:
             self.send(out)
@@ -318,9 +324,11 @@ class Mission:
             t - self._t0_vehicle, *out.state.q, *out.state.q_dot, *out.command.as_tuple(),
             ta.f1_n, ta.f2_n, ta.phi1_rad, ta.phi2_rad, float(flags), ta.a1_n, ta.a2_n, V,
         ]  # fmt: skip
-        self.rows.append(row)
-        self.row_phase.append(self.phase)
-        if self.run_folder is not None:
+        self._last_V = V
+        if self.run_folder is None:  # with a run folder the history stays on disk (control.csv), not in memory
+            self.rows.append(row)
+            self.row_phase.append(self.phase)
+        else:
             sp1, sp2 = out.setpoints
             terms = law_terms(self.law, out.state, s.target)
             self.run_folder.row([
@@ -370,8 +378,8 @@ class Mission:
         if self._last_step is not None:
             th = np.degrees(self._last_step.state.theta)
             parts.append(f"th=({th[0]:+.1f},{th[1]:+.1f},{th[2]:+.1f})deg")
-            if self.rows:
-                parts.append(f"V={self.rows[-1][-1]:.2f}")
+            if self._last_V is not None:
+                parts.append(f"V={self._last_V:.2f}")
         self.out.write(" | ".join(parts) + "\n")
         self.out.flush()
 
@@ -743,10 +751,12 @@ class Mission:
             "links": {v.name: vars(v.link.stats) | {"foreign": v.foreign, "rejected": v.cache.rejected}
                       for v in self.vehicles},
         }  # fmt: skip
-        fly = [r for r, ph in zip(self.rows, self.row_phase, strict=True) if ph == "fly"]
-        if fly:
+        if self.run_folder is not None:
+            arr = self.run_folder.read_rows(len(CSV_COLUMNS), "fly")
+        else:
+            arr = np.array([r for r, ph in zip(self.rows, self.row_phase, strict=True) if ph == "fly"])
+        if len(arr):
             # Scored like the simulator: from the switch to OFFBOARD to the start of the landing.
-            arr = np.array(fly)
             col = {name: k for k, name in enumerate(CSV_COLUMNS)}
             t = arr[:, col["t"]] - arr[0, col["t"]]
             m = compute_metrics(
@@ -766,7 +776,7 @@ class Mission:
         return out
 
 
-def _percentiles(xs_s: list[float]) -> dict[str, float] | None:
+def _percentiles(xs_s: Sequence[float]) -> dict[str, float] | None:
     if not xs_s:
         return None
     a = np.array(xs_s) * 1e3

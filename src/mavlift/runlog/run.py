@@ -1,13 +1,16 @@
 """A run folder: ``flight.tlog`` (all MAVLink traffic), ``control.csv`` (one row per control step),
 ``summary.json`` (resolved config, versions, outcome, metrics) and the scenario file as given.
 
-Everything is written as it happens: the CSV is line-buffered and flushed per row and the tlog is
-unbuffered, so a killed run leaves both valid up to their last complete record. ``summary.json`` is
+Everything is written as it happens, whole records at a time: each CSV row goes to the OS in one write
+(line-buffered, and flushed per row) and each tlog record too (unbuffered, timestamp and packet in one
+write), so a run killed even by SIGKILL leaves both valid up to their last record, and no partial one
+(tests/test_recovery.py walks both). ``summary.json`` is
 written to a temporary name and renamed, so it is either the previous complete version or the new one.
 """
 
 from __future__ import annotations
 
+import array
 import csv
 import json
 import math
@@ -19,7 +22,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+import numpy as np
+
 from mavlift import __version__
+from mavlift.model.params import FloatArray
 from mavlift.runlog.tlog import TlogWriter
 
 
@@ -63,12 +69,14 @@ class RunFolder:
         self._csv_fh: TextIO | None = None
         self._csv: Any = None
         self._columns: Sequence[str] = ()
+        self._csv_name = "control.csv"
         self.rows = 0
         if config_file is not None and config_file.is_file():
             shutil.copyfile(config_file, path / ("scenario" + config_file.suffix))
 
     def start_csv(self, columns: Sequence[str], name: str = "control.csv") -> None:
         self._columns = list(columns)
+        self._csv_name = name
         self._csv_fh = open(self.path / name, "w", newline="", buffering=1)  # noqa: SIM115 - lives for the run
         self._csv = csv.writer(self._csv_fh)
         self._csv.writerow(self._columns)
@@ -83,6 +91,20 @@ class RunFolder:
         self._csv.writerow([f"{v:.9g}" if isinstance(v, float) else v for v in values])
         self._csv_fh.flush()
         self.rows += 1
+
+    def read_rows(self, n_columns: int, phase: str) -> FloatArray:
+        """The first ``n_columns`` of every control.csv row whose last column is ``phase``, as an (n, n_columns)
+        array: what the summary scores, read back so that a long run need not hold its history in memory."""
+        if self._csv_fh is not None:
+            self._csv_fh.flush()
+        flat = array.array("d")
+        with open(self.path / self._csv_name, newline="") as fh:
+            rd = csv.reader(fh)
+            next(rd, None)
+            for r in rd:
+                if r and r[-1] == phase:
+                    flat.extend(float(x) for x in r[:n_columns])
+        return np.frombuffer(flat, dtype=float).reshape(-1, n_columns).copy()
 
     def write_summary(self, summary: Mapping[str, Any]) -> Path:
         """summary.json, atomically (temp file + rename); non-finite floats become null."""
