@@ -240,7 +240,7 @@ def main() -> int:
         f"wall time {wall_total:.0f} s for {final_stats['t_s']:.0f} s of emulator time "
         f"({final_stats['t_s'] / wall_total:.1f}x real time)",
         "",
-        "| process | VmRSS after warm-up [MB] | VmRSS at the end of the hold [MB] | growth |",
+        "| process | VmRSS after warm-up [MiB] | VmRSS at the end of the hold [MiB] | growth |",
         "|---|---:|---:|---:|",
     ]
     if warm is not None and end is not None:
