@@ -219,7 +219,8 @@ def test_sigkill_then_resume_flies_to_the_targets_and_lands(rig: Rig, tmp_path: 
     t_fly = next(float(r["t"]) for r in rows if r["phase"] == "fly")
     assert t_fly - t_stream > 1.0
     t_land = next(float(r["t"]) for r in rows if r["phase"] == "land")
-    assert t_land - t_fly >= 20.0, "landed before mission.hold_s was over"
+    # The hold counts from the switch, which the first flight row follows by up to a control period (4 ms).
+    assert t_land - t_fly >= 20.0 - 0.004, "landed before mission.hold_s was over"
     log = mavutil.mavlink_connection(str(out / "flight.tlog"))
     arms = setpoints = 0
     newest_ms = 0  # the newest autopilot timestamp the bridge had received
