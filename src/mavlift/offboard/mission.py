@@ -11,16 +11,21 @@ Safety rules every path keeps:
   run ends with the named reason.
 * Ctrl-C / SIGTERM: the law stops, both vehicles land, the runner waits for touchdown (bounded) and exits.
   A second Ctrl-C kills (forced disarm) after a warning.
+* Armed vehicles are flown only on request (``resume``, after a crashed bridge): then both must be armed,
+  arming is skipped, and each is first switched to Hold so that a pending offboard-loss failsafe cannot
+  snap back to OFFBOARD on the first setpoint, before the stream has run its > 1 s.
 """
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import enum
 import math
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any, TextIO
@@ -116,8 +121,9 @@ class Mission:
     """One run of ``cfg`` on ``fleet`` (vehicle 0 = the paper's UAV 1); logs into ``run`` if given."""
 
     def __init__(self, cfg: MissionConfig, fleet: Fleet, run: RunFolder | None, *, out: TextIO = sys.stderr,
-                 dry_run: bool = False, status_period_s: float = 1.0) -> None:  # fmt: skip
+                 dry_run: bool = False, resume: bool = False, status_period_s: float = 1.0) -> None:  # fmt: skip
         self.cfg = cfg
+        self.resume = resume
         self.fleet = fleet
         self.run_folder = run
         self.out = out
@@ -134,9 +140,11 @@ class Mission:
         self._term_gains = list(term_gains(self.law).values())
         self._target_q = cfg.scenario.target_state()
         self._target_arr = cfg.scenario.target.as_array()
-        self._pending_rows: list[list[Any]] = []  # control.csv rows whose V is not computed yet
-        self._next_log_flush = 0
+        # Rows not yet written (simulator columns, extra control.csv columns), and how many make a batch.
+        self._pending_rows: list[tuple[list[float], list[Any] | None]] = []
+        self._log_batch = max(1, round(0.1 * cfg.mission.rate_hz))
         self.phase = "connect"
+        self._preflight_done = False
         self._last_lp_t: list[float | None] = [None, None]
         self._last_step: StepOutput | None = None
         self._last_step_tb_ms = 0
@@ -147,8 +155,9 @@ class Mission:
         self._offboard_t: float | None = None
         self._interrupts = 0
         self._next_status = 0.0
-        self.rows: list[list[float]] = []
+        self.rows: list[list[float]] = []  # only without a run folder (which keeps them in control.csv)
         self.row_phase: list[str] = []
+        self._last_V: float | None = None
         self.steps = 0
         self.resends = 0
         self.clip_steps = 0
@@ -156,7 +165,7 @@ class Mission:
         self.failsafe_at: float | None = None
         self.metrics: Metrics | None = None
         self.killed = False
-        self.latencies_s: list[float] = []
+        self.latencies_s = array.array("d")  # 8 bytes a step: a long hold must not grow the bridge
 
     @property
     def vehicles(self) -> list[Vehicle]:
@@ -219,6 +228,10 @@ class Mission:
 
     def _snapshot_vector(self) -> np.ndarray | None:
         """Both positions and the swing estimate as ``step.pack_snapshot`` lays them out (None: no position)."""
+        if not self._preflight_done:
+            # No control step before preflight has checked the vehicles and their swing sensor: positions
+            # can arrive before the first swing estimate, and a step then would abort a run not yet begun.
+            return None
         a, b = (v.cache.local_position for v in self.vehicles)
         if a is None or b is None:
             return None
@@ -234,6 +247,12 @@ class Mission:
         m = self.cfg.mission
         wall = self.fleet.clock.now()
         a1, a2, a_sw = ages = self.ages()
+        if max(a1, a2, a_sw) > m.stale_s:
+            # Links are read one after the other, and a bridge descheduled between two reads sees only the later
+            # link's newer data: against a free-running sped-up emulator (lockstep outside OFFBOARD, 4x) 75 ms
+            # of wall time is 0.3 s of vehicle time. So a stale verdict is confirmed on links read just now.
+            self.fleet.pump()
+            a1, a2, a_sw = ages = self.ages()
         for v, age in zip(self.vehicles, (a1, a2), strict=True):
             lp = v.cache.local_position
             silent = wall - (lp.rx_s if lp is not None else -math.inf)
@@ -299,7 +318,10 @@ class Mission:
             return
         out = run_step(self._plan, snap)
         self._last_step = out
-        self._last_step_tb_ms = int(self.vehicle_now() * 1e3)
+        # The vehicle's own newest timestamp (docs/emulator.md, lockstep), not the bridge-clock vehicle_now():
+        # that one is monotonic time, which answered every lockstep gate (repeats too) and leaves uint32 ms
+        # after 49.7 days of host uptime. round(), not int(): ms / 1e3 * 1e3 can land just below the integer.
+        self._last_step_tb_ms = round(max(v.cache.vehicle_time_s or 0.0 for v in self.vehicles) * 1e3)
         self.steps += 1
         if self._streaming:
             self.send(out)
@@ -316,8 +338,8 @@ class Mission:
         self._last_send = self.fleet.clock.now()
 
     def log(self, out: StepOutput, ages: tuple[float, float, float] | None = None) -> None:
-        """One row for ``self.rows`` and control.csv. V (eq. (10)) is filled in per batch (``flush_log``),
-        vectorised: a batch is handed over every 0.1 s of flight and at every status line."""
+        """One control.csv row (or, without a run folder, one row of ``self.rows``). V (eq. (10)) is filled in
+        per batch, vectorised (``flush_log``): a batch goes out every 0.1 s of flight and at every status line."""
         t = self.vehicle_now()
         if self._t0_vehicle is None:
             self._t0_vehicle = t
@@ -326,15 +348,17 @@ class Mission:
         if flags:
             self.clip_steps += 1
         self.min_margin = [min(self.min_margin[0], ta.a1_n), min(self.min_margin[1], ta.a2_n)]
-        a1, a2, a_sw = self.ages() if ages is None else ages
         st = out.state
         row = [
             t - self._t0_vehicle, *st.q.tolist(), *st.q_dot.tolist(), *out.command.as_tuple(),
             ta.f1_n, ta.f2_n, ta.phi1_rad, ta.phi2_rad, float(flags), ta.a1_n, ta.a2_n, math.nan,  # V: flush_log
         ]  # fmt: skip
-        self.rows.append(row)
-        self.row_phase.append(self.phase)
-        if self.run_folder is not None:
+        extra: list[Any] | None = None
+        if self.run_folder is None:  # with a run folder the history stays on disk (control.csv), not in memory
+            self.rows.append(row)
+            self.row_phase.append(self.phase)
+        else:
+            a1, a2, a_sw = self.ages() if ages is None else ages
             sp1, sp2 = out.setpoints
             x = np.concatenate((st.q, st.q_dot))
             terms = []
@@ -342,27 +366,27 @@ class Mission:
             for g in self._term_gains:  # control.laws.law_terms, with the masked gains built once
                 law_kernel(self._law_id, g, x, self._target_arr, u)
                 terms += u.tolist()
-            self._pending_rows.append([
+            extra = [
                 *self._target_q.tolist(), sp1.thrust_norm, sp2.thrust_norm, *sp1.q.tolist(), *sp2.q.tolist(),
                 *out.lateral_m, a1, a2, a_sw, *terms, self.phase,
-            ])  # fmt: skip
-        if len(self.rows) >= self._next_log_flush:
+            ]  # fmt: skip
+        self._pending_rows.append((row, extra))
+        if len(self._pending_rows) >= self._log_batch:
             self.flush_log()
 
     def flush_log(self) -> None:
-        """Compute V for the rows that lack it and hand the pending control.csv rows over in one write."""
-        n_new = next((k for k in range(len(self.rows)) if not math.isnan(self.rows[-1 - k][-1])), len(self.rows))
-        if n_new:
-            block = np.array(self.rows[-n_new:])
-            q, q_dot = block[:, 1:8], block[:, 8:15]
-            V = storage_function(q, q_dot, q[:, :4] - self._target_q, self._k_p, self.cfg.scenario.params)
-            for r, v in zip(self.rows[-n_new:], np.atleast_1d(V).tolist(), strict=True):
-                r[-1] = v
-        if self.run_folder is not None and self._pending_rows:
-            k = len(self._pending_rows)
-            self.run_folder.write_rows([a + b for a, b in zip(self.rows[-k:], self._pending_rows, strict=True)])
-            self._pending_rows.clear()
-        self._next_log_flush = len(self.rows) + max(1, round(0.1 * self.cfg.mission.rate_hz))
+        """Fill in V for the pending rows (one vectorised call) and hand them to control.csv in one write."""
+        if not self._pending_rows:
+            return
+        block = np.array([r for r, _ in self._pending_rows])
+        q, q_dot = block[:, 1:8], block[:, 8:15]
+        V = np.atleast_1d(storage_function(q, q_dot, q[:, :4] - self._target_q, self._k_p, self.cfg.scenario.params))
+        for (r, _), v in zip(self._pending_rows, V.tolist(), strict=True):
+            r[-1] = v
+        self._last_V = float(V[-1])
+        if self.run_folder is not None:
+            self.run_folder.write_rows([r + (x or []) for r, x in self._pending_rows])
+        self._pending_rows.clear()
 
     def check_settled(self, out: StepOutput) -> None:
         m = self.cfg.mission
@@ -380,6 +404,8 @@ class Mission:
     def settled(self) -> bool:
         since = self._settled_since
         if since is None or self.vehicle_now() - since < self.cfg.mission.settle_hold_s:
+            return False
+        if self._offboard_t is None or self.vehicle_now() - self._offboard_t < self.cfg.mission.hold_s:
             return False
         # A scenario with scheduled disturbances (the emulator applies them in its own time, which its
         # timestamps carry) is only done once the last one is over and the payload has settled again.
@@ -405,8 +431,8 @@ class Mission:
             th = np.degrees(self._last_step.state.theta)
             parts.append(f"th=({th[0]:+.1f},{th[1]:+.1f},{th[2]:+.1f})deg")
             self.flush_log()
-            if self.rows:
-                parts.append(f"V={self.rows[-1][-1]:.2f}")
+            if self._last_V is not None:
+                parts.append(f"V={self._last_V:.2f}")
         self.out.write(" | ".join(parts) + "\n")
         self.out.flush()
 
@@ -426,6 +452,20 @@ class Mission:
                 raise MissionAbortError(
                     MissionStatus.CONNECT_FAILED, f"{v.name}: no HEARTBEAT within {m.connect_timeout_s:g} s"
                 ) from None
+        self.check_armed_state()
+
+    def check_armed_state(self) -> None:
+        """Armed vehicles only with ``resume``, and then both. Checked before the bridge sends a vehicle anything
+        (no stream-rate request either), so a refused run has changed nothing."""
+        armed = [v.cache.heartbeat is not None and v.cache.heartbeat.value.armed for v in self.vehicles]
+        if not self.resume and any(armed):
+            names = ", ".join(v.name for v, a in zip(self.vehicles, armed, strict=True) if a)
+            why = f"{names}: already armed (land it first: mavlift land; or take it over in the air: --resume)"
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, why)
+        if self.resume and not all(armed):
+            names = ", ".join(v.name for v, a in zip(self.vehicles, armed, strict=True) if not a)
+            why = f"--resume: {names}: not armed, nothing to resume (run without --resume)"
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, why)
 
     def preflight(self) -> None:
         self.phase = "preflight"
@@ -436,8 +476,6 @@ class Mission:
             assert hb is not None
             if hb.value.autopilot != mavlink2.MAV_AUTOPILOT_PX4:
                 problems.append(f"{v.name}: autopilot {hb.value.autopilot} is not PX4")
-            if hb.value.armed:
-                problems.append(f"{v.name}: already armed (land it first: mavlift land)")
             # Position at the loop rate: the loop steps on every new pair of positions.
             v.request_interval(mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, m.rate_hz)
             if m.quiet_streams:
@@ -462,6 +500,7 @@ class Mission:
                 raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED,
                                         "no swing estimate (DEBUG_FLOAT_ARRAY 'SWING'); "
                                         "set mission.swing = 'disabled' to fly without one") from None  # fmt: skip
+        self._preflight_done = True
 
     def resolve_origins(self) -> None:
         """Place each ``origin = "home"`` vehicle's local NED origin in the paper's plane from the vehicles'
@@ -501,12 +540,14 @@ class Mission:
         The stream is timed in vehicle time, so a sped-up emulator does not stretch it.
         """
         m = self.cfg.mission
+        if self.resume:
+            self.take_over_in_hold()
         self.phase = "stream"
         self._streaming = True
         t_stream = self.vehicle_now()
         self.fleet.wait_until(lambda: self.vehicle_now() - t_stream >= m.stream_before_offboard_s,
                               10 * m.stream_before_offboard_s + 5.0, "setpoint stream")  # fmt: skip
-        for v in self.vehicles:
+        for v in () if self.resume else self.vehicles:  # resumed vehicles are armed (check_armed_state)
             try:
                 self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm")
             except CommandError as exc:
@@ -525,6 +566,19 @@ class Mission:
             raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, "; ".join(self._not_flying())) from None
         self.phase = "fly"
         self._offboard_t = self.vehicle_now()
+
+    def take_over_in_hold(self) -> None:
+        """Resume: put each vehicle in Hold first. A user mode change ends a pending offboard-loss failsafe
+        (PX4 failsafe.cpp: the user takes over); left pending, the first setpoint would clear it and fly
+        OFFBOARD at once, without the > 1 s stream PX4 asks for. Hold also stops a landing in progress."""
+        self.phase = "takeover"
+        hold = px4.Px4Mode.AUTO_LOITER
+        for v in self.vehicles:
+            try:
+                self.fleet.command(v, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, hold.main, hold.sub),
+                                   label="set mode Hold")  # fmt: skip
+            except CommandError as exc:
+                raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, f"--resume: {exc}") from None
 
     def _not_flying(self) -> list[str]:
         """Vehicles whose latest HEARTBEAT is not 'armed in OFFBOARD', with what it says instead."""
@@ -653,7 +707,7 @@ class Mission:
     def abort_actions(self, status: MissionStatus) -> None:
         """After an abort: land on user abort and timeout, else the configured failsafe mode."""
         self.fleet.on_tick = self._tick_abort
-        if status in (MissionStatus.ARM_REJECTED, MissionStatus.OFFBOARD_REJECTED):
+        if status in (MissionStatus.ARM_REJECTED, MissionStatus.OFFBOARD_REJECTED) and not self.resume:
             problems = self._disarm_on_ground()
         elif status in (MissionStatus.USER_ABORT, MissionStatus.TIMEOUT) or self.cfg.mission.on_failsafe == "land":
             problems = self.land_all()
@@ -738,6 +792,7 @@ class Mission:
         out: dict[str, Any] = {
             "exit_status": status.name,
             "reason": reason,
+            "resumed": self.resume,
             "config": _resolved(self.cfg),
             "software": software_versions(),
             "steps": self.steps,
@@ -750,10 +805,12 @@ class Mission:
             "links": {v.name: vars(v.link.stats) | {"foreign": v.foreign, "rejected": v.cache.rejected}
                       for v in self.vehicles},
         }  # fmt: skip
-        fly = [r for r, ph in zip(self.rows, self.row_phase, strict=True) if ph == "fly"]
-        if fly:
+        if self.run_folder is not None:
+            arr = self.run_folder.read_rows(len(CSV_COLUMNS), "fly")
+        else:
+            arr = np.array([r for r, ph in zip(self.rows, self.row_phase, strict=True) if ph == "fly"])
+        if len(arr):
             # Scored like the simulator: from the switch to OFFBOARD to the start of the landing.
-            arr = np.array(fly)
             col = {name: k for k, name in enumerate(CSV_COLUMNS)}
             t = arr[:, col["t"]] - arr[0, col["t"]]
             m = compute_metrics(
@@ -773,7 +830,7 @@ class Mission:
         return out
 
 
-def _percentiles(xs_s: list[float]) -> dict[str, float] | None:
+def _percentiles(xs_s: Sequence[float]) -> dict[str, float] | None:
     if not xs_s:
         return None
     a = np.array(xs_s) * 1e3
