@@ -10,7 +10,7 @@ the physics helper's (``sim_plant.plant.PlantConfig``). Validation errors are on
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
@@ -201,38 +201,72 @@ class SwingSensorConfig:
 
 @dataclass(frozen=True)
 class LinkFault:
-    """Faults on a vehicle's links: fraction of MAVLink packets dropped emulator -> client (``loss_down``)
-    and client -> emulator (``loss_up``), and one-way latency [s of emulator time] per direction."""
+    """Faults on a vehicle's links, per direction (``_down``: emulator -> client, ``_up``: client ->
+    emulator): fraction of MAVLink packets lost (``loss``), one-way latency [s of emulator time], jitter (the
+    scale [s] of a random extra delay per packet, ``FaultConfig.jitter_dist``), the probability a packet is
+    delivered twice (``duplicate``) and the probability it is held back (``reorder``) so later ones overtake
+    it."""
 
     loss_down: float = 0.0
     loss_up: float = 0.0
     latency_down_s: float = 0.0
     latency_up_s: float = 0.0
+    jitter_down_s: float = 0.0
+    jitter_up_s: float = 0.0
+    duplicate_down: float = 0.0
+    duplicate_up: float = 0.0
+    reorder_down: float = 0.0
+    reorder_up: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("loss_down", "loss_up"):
+        for name in ("loss_down", "loss_up", "duplicate_down", "duplicate_up", "reorder_down", "reorder_up"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v <= 1.0):
                 raise ValueError(f"faults.{name}: must be a fraction in [0, 1], got {v!r}")
-        for name in ("latency_down_s", "latency_up_s"):
+        for name in ("latency_down_s", "latency_up_s", "jitter_down_s", "jitter_up_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v <= 10.0):
                 raise ValueError(f"faults.{name}: must be in [0, 10] s, got {v!r}")
 
+    def down(self) -> tuple[float, float, float, float, float]:
+        """(loss, latency, jitter, duplicate, reorder) emulator -> client."""
+        return self.loss_down, self.latency_down_s, self.jitter_down_s, self.duplicate_down, self.reorder_down
+
+    def up(self) -> tuple[float, float, float, float, float]:
+        """(loss, latency, jitter, duplicate, reorder) client -> emulator."""
+        return self.loss_up, self.latency_up_s, self.jitter_up_s, self.duplicate_up, self.reorder_up
+
+
+#: LinkFault's per-direction fields (each a number or a [vehicle0, vehicle1] pair in ``[faults]``).
+LINK_FAULT_KEYS: tuple[str, ...] = tuple(f.name for f in fields(LinkFault))
+
 
 @dataclass(frozen=True)
 class FaultConfig:
-    """Faults active from the start (they can be changed at run time through the control socket)."""
+    """Faults active from the start (they can be changed at run time through the control socket).
+
+    ``jitter_dist``: "uniform" (extra delay uniform in [0, jitter]) or "gauss" (|N(0, jitter)|).
+    ``reorder_delay_s``: how long a held-back packet waits [s]; ``duplicate_delay_s``: how long after the
+    original its copy arrives [s]. ``seed``: every random draw is seeded (per vehicle and direction)."""
 
     links: tuple[LinkFault, LinkFault] = (LinkFault(), LinkFault())
     freeze: tuple[bool, bool] = (False, False)
     freeze_mode: Literal["stale", "silent"] = "stale"
     swing_sensor_stopped: bool = False
+    jitter_dist: Literal["uniform", "gauss"] = "uniform"
+    reorder_delay_s: float = 0.01
+    duplicate_delay_s: float = 0.002
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.freeze_mode not in ("stale", "silent"):
             raise ValueError(f"faults.freeze_mode: must be 'stale' or 'silent', got {self.freeze_mode!r}")
+        if self.jitter_dist not in ("uniform", "gauss"):
+            raise ValueError(f"faults.jitter_dist: must be 'uniform' or 'gauss', got {self.jitter_dist!r}")
+        for name in ("reorder_delay_s", "duplicate_delay_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v <= 10.0):
+                raise ValueError(f"faults.{name}: must be in [0, 10] s, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -431,15 +465,8 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
     st.done()
 
     ft = root.sub("faults", optional=True) or Table({}, "faults", src)
-    loss_down = _pair(ft, "loss_down", 0.0)
-    loss_up = _pair(ft, "loss_up", 0.0)
-    lat_down = _pair(ft, "latency_down_s", 0.0)
-    lat_up = _pair(ft, "latency_up_s", 0.0)
-    link_faults = tuple(
-        _build(ft, LinkFault, loss_down=loss_down[i], loss_up=loss_up[i], latency_down_s=lat_down[i],
-               latency_up_s=lat_up[i])
-        for i in range(2)
-    )  # fmt: skip
+    pairs = {k: _pair(ft, k, 0.0) for k in LINK_FAULT_KEYS}
+    link_faults = tuple(_build(ft, LinkFault, **{k: v[i] for k, v in pairs.items()}) for i in range(2))
     freeze_raw = ft.raw("freeze_vehicles", [])
     if not isinstance(freeze_raw, list) or not all(v in (0, 1) and not isinstance(v, bool) for v in freeze_raw):
         raise ft.err("freeze_vehicles", f"must be a list of vehicle indices (0, 1), got {freeze_raw!r}")
@@ -447,7 +474,10 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
         ft, FaultConfig,
         links=link_faults, freeze=(0 in freeze_raw, 1 in freeze_raw),
         freeze_mode=ft.string("freeze_mode", ("stale", "silent"), "stale"),
-        swing_sensor_stopped=ft.boolean("swing_sensor_stopped", False), seed=_int(ft, "seed", 0),
+        swing_sensor_stopped=ft.boolean("swing_sensor_stopped", False),
+        jitter_dist=ft.string("jitter_dist", ("uniform", "gauss"), "uniform"),
+        reorder_delay_s=ft.number("reorder_delay_s", 0.01), duplicate_delay_s=ft.number("duplicate_delay_s", 0.002),
+        seed=_int(ft, "seed", 0),
     )  # fmt: skip
     ft.done()
 

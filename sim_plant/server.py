@@ -719,12 +719,16 @@ class Server:
         self._pcache: dict[tuple[int, str], bytes] = {}
         self._next_ap = 0.0
         self._ap_period = 1.0 / cfg.autopilot.control_rate_hz
-        self._uplink: DelayLine[tuple[int, Link, Any, bytes]] = DelayLine()
+        # Received messages the physics sees later (uplink faults, pipelined answers): (vehicle, link, message,
+        # payload, whether its lockstep gate was already credited on arrival).
+        self._uplink: DelayLine[tuple[int, Link, Any, bytes, bool]] = DelayLine()
         # Lockstep: per vehicle, the gates still waiting for an answer (state time delivered [ms], emulator
         # time the physics may not pass without the answer [s], wall time it began waiting [s]), and whether
         # the vehicle was released after a timeout. Without the pipeline a gate holds the physics at once.
         self.gates: list[list[list[float]]] = [[], []]
         self.released = [False, False]
+        self._gate_key = [-1, -1]  # per vehicle, the newest state time [ms] that opened a gate
+        self._late = False  # the setpoint being dispatched comes off the uplink DelayLine, its gate credited
         self.counters: Counter[str] = Counter()
         self.setpoint_drops: list[Counter[str]] = [Counter(), Counter()]
         self._warned: set[str] = set()
@@ -835,21 +839,28 @@ class Server:
 
     def emit(self, link: Link, name: str, payload: bytes, compid: int = AUTOPILOT_COMPONENT_ID,
              content_ms: int = -1) -> None:  # fmt: skip
-        """Queue one message on a link, through the fault layer (loss, latency)."""
+        """Queue one message on a link, through the fault layer (loss, latency, jitter, duplicates, reorder)."""
         i = link.vehicle
         faults = self.faults
-        if faults.down_active[i] and faults.drop_down(i):
-            return
+        dues: tuple[float, ...] | None = None
+        if faults.down_active[i]:
+            dues = faults.deliveries(i, False, self.t, link)
+            if not dues:
+                return
         sg = self.signing[i].active
         if sg is None:
             fr = wire.frame(wire.spec(name), payload, link.seq(compid), self.sysids[i], compid)
         else:
             fr = sg.frame(wire.spec(name), payload, link.seq(compid), self.sysids[i], compid, link.link_id)
-        lat = faults.latency_down(i) if faults.down_active[i] else 0.0
-        if lat > 0:
-            link.delayed.push(self.t + lat, (fr, content_ms))
-        else:
+        if dues is None:
             link.out.append((fr, content_ms))
+            return
+        t = self.t
+        for due in dues:
+            if due > t + _EPS_T:
+                link.delayed.push(due, (fr, content_ms))
+            else:
+                link.out.append((fr, content_ms))
 
     def statustext(self, i: int, severity: int, text: str) -> None:
         payload = wire.spec("STATUSTEXT").pack(severity, text.encode("ascii", "replace")[:50], 0, 0)
@@ -867,8 +878,9 @@ class Server:
         t = self.t
         hold = self._holding(i)
         for link in self.links[i]:
-            for item in link.delayed.pop_due(t):
-                link.out.append(item)
+            if len(link.delayed):
+                # Sent before what was queued this instant: delivered ahead of it.
+                link.out[:0] = link.delayed.pop_due(t)
             if hold and link.kind == "api":
                 continue
             newest = link.flush()
@@ -888,6 +900,11 @@ class Server:
         applied then, whenever it arrives, so the run stays deterministic)."""
         if self.clock.mode is not ClockMode.LOCKSTEP:
             return
+        if key_ms <= self._gate_key[i]:
+            # A state no newer than one already delivered (a duplicate, a late reordered copy, a frozen
+            # sample): the controller has nothing new to answer.
+            return
+        self._gate_key[i] = key_ms
         gates = self.gates[i]
         if not self.gated(i):
             gates.clear()  # nothing waits while the vehicle runs free: keep only the newest
@@ -1049,20 +1066,24 @@ class Server:
             text = self.signing[i].report_due()
             if text is not None:
                 self.statustext(i, SEV_WARNING, text)
-        lat = self.faults.latency_up(i)
+        if not self.faults.up_active[i]:
+            for msg, payload in msgs:
+                self._dispatch(i, link, msg, payload)
+            return
+        t = self.t
         for msg, payload in msgs:
-            if self.faults.drop_up(i):
-                # The controller did answer: a lost setpoint still closes its lockstep gate (the physics
-                # just never sees it), so uplink loss does not stall a lockstep run.
-                self._setpoint_for(i, msg, payload, credit_gate=True)
+            dues = self.faults.deliveries(i, True, t, i)
+            if len(dues) == 1 and dues[0] <= t + _EPS_T:
+                self._dispatch(i, link, msg, payload)
                 continue
-            if lat > 0:
-                # The lockstep gate counts what the client sent; the physics sees it ``lat`` later.
-                sp = self._setpoint_for(i, msg, payload, credit_gate=True)
-                if sp is not False:
-                    self._uplink.push(self.t + lat, (i, link, msg, payload))
+            # Lost, late or doubled. The lockstep gate counts what the client sent: the controller did answer
+            # (a lost setpoint still closes its gate; the physics just never sees it), so these faults do not
+            # stall a lockstep run; the physics sees the message when it arrives, if ever.
+            sp = self._setpoint_for(i, msg, payload, credit_gate=True)
+            if sp is False:
                 continue
-            self._dispatch(i, link, msg, payload)
+            for due in dues:
+                self._uplink.push(due, (i, link, msg, payload, True))
 
     def _log_drops(self, link: Link) -> None:
         now = self._now()
@@ -1074,13 +1095,15 @@ class Server:
             link.last_drop_log = now
             link.logged_drops = total
 
-    def _dispatch(self, i: int, link: Link, msg: Any, payload: bytes) -> None:
+    def _dispatch(self, i: int, link: Link, msg: Any, payload: bytes, late: bool = False) -> None:
         name = msg.get_type()
         handler = _HANDLERS.get(name)
         if handler is None:
             self.counters["ignored_messages"] += 1
             return
+        self._late = late
         handler(self, i, link, msg, payload)
+        self._late = False
 
     def _for_me(self, i: int, target_system: int, target_component: int, allow_broadcast: bool = False) -> bool:
         ok_sys = target_system == self.sysids[i] or (allow_broadcast and target_system == 0)
@@ -1325,11 +1348,11 @@ class Server:
         if sp is None or sp is False:
             return
         assert not isinstance(sp, bool)
-        if self.faults.latency_up(i) <= 0:  # with uplink latency the gate was credited on arrival
+        if not self._late:  # a late one (uplink faults, pipeline) had its gate credited on arrival
             due = self._credit_gate(i, msg.time_boot_ms)
             if due > self.t + _EPS_T:
                 # Pipelined lockstep: the answer to the state of instant t acts one stream period after t.
-                self._uplink.push(due, (i, link, msg, payload))
+                self._uplink.push(due, (i, link, msg, payload, True))
                 return
         ap = self.autopilots[i]
         if ap.accept_setpoint(sp, self.t):

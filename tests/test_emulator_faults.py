@@ -3,6 +3,7 @@ direction, latency per direction, a vehicle's telemetry frozen (stale or silent)
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -198,3 +199,105 @@ def test_uplink_loss_does_not_stall_lockstep(tmp_path: Path) -> None:
         assert all(v["mode"] == "OFFBOARD" for v in emu.state()["vehicles"])  # 70 % of setpoints kept it alive
     finally:
         emu.stop()
+
+
+def _inversions(stamps: list[int]) -> int:
+    """Packets that arrived after a newer one (out of order)."""
+    newest, n = -1, 0
+    for s in stamps:
+        if s < newest:
+            n += 1
+        newest = max(newest, s)
+    return n
+
+
+def test_jitter_keeps_order_reorder_and_duplicates_do_not(tmp_path: Path) -> None:
+    # Vehicle 0: up to 30 ms of extra delay per packet; vehicle 1: 20 % held back 25 ms, 20 % sent twice.
+    extra = ("[faults]\njitter_down_s = [0.03, 0.0]\nreorder_down = [0.0, 0.2]\nduplicate_down = [0.0, 0.2]\n"
+             "reorder_delay_s = 0.025\nseed = 11\n")  # fmt: skip
+    emu = start_emulator(tmp_path, clock=SPEED, extra=extra)
+    try:
+        emu.connect()
+        c0, c1 = emu.clients
+        lags: list[int] = []
+        got0: list = []
+        got1: list = []
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            c0.pump(0.005)
+            c1.pump(0.0)
+            got0 += c0.take()
+            got1 += c1.take()
+            if c1.newest_ms > 500:
+                lags.append(c1.newest_ms - c0.newest_ms)
+        s0 = [s for s in _stamps(got0, "ATTITUDE") if s > 500]  # 100 Hz
+        s1 = [s for s in _stamps(got1, "ATTITUDE") if s > 500]
+        assert len(s0) > 200 and len(s1) > 200
+        # Jitter delays but never reorders, and loses nothing: one packet per sample, in order.
+        assert _inversions(s0) == 0 and len(set(s0)) == len(s0)
+        lag = sorted(lags)[len(lags) // 2]
+        assert 5 <= lag <= 30, lag  # vehicle 0 trails the clean vehicle 1 by the jitter (uniform 0..30 ms)
+        # Reordered and duplicated on vehicle 1.
+        inv = _inversions(s1)
+        dup = len(s1) - len(set(s1))
+        assert 0.1 < inv / len(set(s1)) < 0.35, inv
+        assert 0.1 < dup / len(set(s1)) < 0.3, dup
+        f = emu.stats()["faults"]
+        assert f["reordered"]["down"][1] > 0 and f["duplicated"]["down"][1] > 0
+        assert f["reordered"]["down"][0] == 0 and f["duplicated"]["down"][0] == 0
+    finally:
+        emu.stop()
+
+
+def test_uplink_duplicate_and_jitter_at_run_time(emu: Emulator) -> None:
+    c = emu.clients[0]
+    r = emu.control(cmd="fault", vehicle=0, duplicate_up=1.0, jitter_up_s=0.1, jitter_dist="gauss")
+    assert r["faults"]["links"][0]["duplicate_up"] == 1.0 and r["faults"]["jitter_dist"] == "gauss"
+    assert r["faults"]["links"][1]["duplicate_up"] == 0.0  # only the vehicle asked for
+    c.take()
+    c.command(1, Cmd.REQUEST_MESSAGE, 148)
+    acks = [m for m in c.drain(0.5) if m.get_type() == "COMMAND_ACK"]
+    assert len(acks) == 2  # one command, delivered twice
+    assert emu.stats()["faults"]["duplicated"]["up"] == [1, 0]
+    assert emu.control(cmd="fault", reorder_up=0.5, reorder_delay_s=0.05)["faults"]["reorder_delay_s"] == 0.05
+    for bad in ({"jitter_dist": "pareto"}, {"reorder_delay_s": -1}, {"duplicate_down": 1.5}, {"jitter_up_s": "x"}):
+        assert emu.control(cmd="fault", **bad)["ok"] is False, bad
+    assert emu.stats()["faults"]["jitter_dist"] == "gauss"  # nothing of the refused requests applied
+
+
+def test_bad_fault_config_is_one_line(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from emulator_fixtures import REPO, SCENARIO, emulator_config
+
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(emulator_config((14999, 15000), extra="[faults]\njitter_dist = 'pareto'\n"))
+    p = subprocess.run([sys.executable, "-m", "sim_plant", "--scenario", str(SCENARIO), "--config", str(cfg)],
+                       capture_output=True, text=True, cwd=REPO, timeout=30)  # fmt: skip
+    assert p.returncode == 2 and "jitter_dist" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+def test_fault_schedule_is_seeded_and_kept_in_order() -> None:
+    from sim_plant.config import FaultConfig, LinkFault
+    from sim_plant.faults import FaultState
+
+    lf = LinkFault(loss_down=0.1, latency_down_s=0.02, jitter_down_s=0.01, duplicate_down=0.1, reorder_down=0.1)
+    cfg = FaultConfig(links=(lf, LinkFault()), seed=3)
+
+    def schedule(c: FaultConfig) -> list[tuple[float, ...]]:
+        fs = FaultState(c)
+        return [fs.deliveries(0, False, k * 0.004, "q") for k in range(2000)]
+
+    a = schedule(cfg)
+    assert a == schedule(cfg)  # reproducible
+    assert a != schedule(FaultConfig(links=(lf, LinkFault()), seed=4))
+    firsts = [d[0] for d in a if d]
+    assert 0.07 < sum(1 for d in a if not d) / len(a) < 0.13  # lost
+    assert 0.07 < sum(1 for d in a if len(d) == 2) / len(a) < 0.13  # duplicated
+    late = sum(1 for x, y in itertools.pairwise(firsts) if y < x)
+    assert late > 50  # held-back packets are overtaken ...
+    fs = FaultState(FaultConfig(links=(LinkFault(jitter_down_s=0.05), LinkFault())))
+    due = [fs.deliveries(0, False, k * 0.004, "q")[0] for k in range(500)]
+    assert due == sorted(due) and max(b - a for a, b in itertools.pairwise(due)) > 0.004  # ... jitter not
+    assert all(d >= k * 0.004 for k, d in enumerate(due))
