@@ -79,3 +79,21 @@ def test_command_ack_for_another_gcs_is_not_taken() -> None:
     for m in frames(1, ack_other, ack_ours):
         v.handle(m, 1.0)
     assert set(v.acks) == {176}
+
+
+def test_reordered_or_duplicated_state_never_replaces_newer() -> None:
+    # A late reordered LOCAL_POSITION_NED (or a duplicate) must not overwrite the newer one: the loop would
+    # step on the old position and the age checks would see the vehicle as older than it is.
+    v = make_vehicle(0, 1)
+    q = (1.0, 0.0, 0.0, 0.0)
+    for m in frames(1, lpn(1008, z=-2.0), lpn(1004, z=-1.0), lpn(1008, z=-9.0),
+                    mavlink2.MAVLink_attitude_quaternion_message(1008, *q, 0, 0, 0),
+                    mavlink2.MAVLink_attitude_quaternion_message(1004, 0.0, 1.0, 0.0, 0.0, 0, 0, 0)):  # fmt: skip
+        v.handle(m, 0.0)
+    lp = v.cache.local_position
+    assert lp is not None and lp.vehicle_s == 1.008 and lp.value.position_ned_m[2] == -2.0
+    assert v.cache.attitude_q is not None and v.cache.attitude_q.value[0] == 1.0
+    assert v.cache.stale_copies == 3
+    for m in frames(1, lpn(1012, z=-3.0)):  # the next new one is taken
+        v.handle(m, 0.1)
+    assert v.cache.local_position is not None and v.cache.local_position.value.position_ned_m[2] == -3.0

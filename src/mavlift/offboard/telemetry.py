@@ -78,6 +78,7 @@ class TelemetryCache:
     vehicle_time_rx_s: float | None = None  # bridge-clock time that newest timestamp arrived
     statustext: deque[tuple[float, int, str]] = field(default_factory=lambda: deque(maxlen=50))
     rejected: int = 0  # messages with non-finite or impossible fields, dropped
+    stale_copies: int = 0  # state messages no newer than the one held (duplicated or reordered), dropped
     _now: float = 0.0
 
     def _vt(self, t: float | None) -> float | None:
@@ -85,6 +86,14 @@ class TelemetryCache:
             self.vehicle_time_s = t
             self.vehicle_time_rx_s = self._now
         return t
+
+    def _older(self, entry: Stamped[Any] | None, t: float | None) -> bool:
+        """Whether a sample stamped ``t`` is no newer than ``entry``'s: a duplicate or a late reordered copy
+        must never replace newer data (the loop steps on new samples only, the age checks on the newest)."""
+        if entry is None or entry.vehicle_s is None or t is None or t > entry.vehicle_s:
+            return False
+        self.stale_copies += 1
+        return True
 
     def update(self, msg: Any, now_s: float) -> None:
         """Fold one message (already known to come from this vehicle) into the cache."""
@@ -99,6 +108,8 @@ class TelemetryCache:
             if not all(math.isfinite(v) for v in vals):
                 self.rejected += 1
                 return
+            if self._older(self.local_position, msg.time_boot_ms / 1e3):
+                return
             lp = LocalPosition(np.array(vals[:3]), np.array(vals[3:]))
             self.local_position = Stamped(lp, now_s, self._vt(msg.time_boot_ms / 1e3))
         elif t == "ATTITUDE_QUATERNION":
@@ -106,6 +117,8 @@ class TelemetryCache:
             n = float(np.linalg.norm(q)) if np.all(np.isfinite(q)) else 0.0
             if not 0.5 < n < 1.5:
                 self.rejected += 1
+                return
+            if self._older(self.attitude_q, msg.time_boot_ms / 1e3):
                 return
             self.attitude_q = Stamped(q / n, now_s, self._vt(msg.time_boot_ms / 1e3))
         elif t == "EXTENDED_SYS_STATE":
@@ -117,7 +130,10 @@ class TelemetryCache:
                     self.rejected += 1
                 return
             synced = bool(est.flags & px4.SWING_FLAG_TIME_SYNCED)
-            self.swing = Stamped(est, now_s, est.time_usec / 1e6 if synced else None)
+            t_est = est.time_usec / 1e6 if synced else None
+            if self._older(self.swing, t_est):
+                return
+            self.swing = Stamped(est, now_s, t_est)
         elif t == "BATTERY_STATUS":
             self.battery_remaining_pct = Stamped(int(msg.battery_remaining), now_s, None)
         elif t == "HOME_POSITION":
