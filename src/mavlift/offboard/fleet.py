@@ -85,11 +85,15 @@ class Fleet:
             self.idle()
 
     def command(self, v: Vehicle, cmd: int, params: tuple[float, ...] = (), *, label: str | None = None,
-                timeout_s: float = 0.5, retries: int = 3) -> None:  # fmt: skip
+                timeout_s: float = 0.5, retries: int = 3, done: Callable[[], bool] | None = None) -> None:  # fmt: skip
         """Send COMMAND_LONG and wait for its COMMAND_ACK; retry on silence (confirmation counts up).
 
+        ``done``: the vehicle's own state already shows the command took effect (its HEARTBEAT says armed, or
+        in the mode asked for). That counts as success when the ACK is lost: on a lossy link the command can
+        get through while every ACK of it is dropped, and a retry then only adds an "already armed".
+
         Raises CommandError when the final verdict is not ACCEPTED (IN_PROGRESS is waited through) or when
-        no ACK comes after ``retries`` sends.
+        no ACK comes after ``retries`` sends and ``done`` does not hold.
         """
         name = label or _cmd_name(cmd)
         v.acks.pop(int(cmd), None)
@@ -99,13 +103,18 @@ class Fleet:
 
             def answered(sent_at: float = sent_at) -> bool:
                 a = v.acks.get(int(cmd))
-                return a is not None and a.rx_s >= sent_at and a.result != px4.Result.IN_PROGRESS
+                if a is not None and a.rx_s >= sent_at and a.result != px4.Result.IN_PROGRESS:
+                    return True
+                return done is not None and done()
 
             try:
                 self.wait_until(answered, timeout_s, f"{v.name}: {name}")
             except WaitTimeoutError:
                 continue
-            result = v.acks[int(cmd)].result
+            a = v.acks.get(int(cmd))
+            if a is None or a.rx_s < sent_at or a.result == px4.Result.IN_PROGRESS:
+                return  # no ACK, but ``done``: the vehicle's state shows it took effect
+            result = a.result
             if result == px4.Result.ACCEPTED:
                 return
             raise CommandError(v, name, _result_name(result))

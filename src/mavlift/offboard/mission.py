@@ -22,6 +22,7 @@ import signal
 import sys
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from types import FrameType
 from typing import Any, TextIO
 
@@ -508,14 +509,14 @@ class Mission:
                               10 * m.stream_before_offboard_s + 5.0, "setpoint stream")  # fmt: skip
         for v in self.vehicles:
             try:
-                self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm")
+                self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", done=partial(_shows, v))
             except CommandError as exc:
                 raise MissionAbortError(MissionStatus.ARM_REJECTED, str(exc)) from None
         off = px4.Px4Mode.OFFBOARD
         for v in self.vehicles:
             try:
                 self.fleet.command(v, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, off.main, off.sub),
-                                   label="set mode OFFBOARD")  # fmt: skip
+                                   label="set mode OFFBOARD", done=partial(_shows, v, off))  # fmt: skip
             except CommandError as exc:
                 raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, str(exc)) from None
         # An ACK is not the state: believe the HEARTBEATs (PX4 sends one right after a mode change).
@@ -570,10 +571,10 @@ class Mission:
             try:
                 if mode is px4.Px4Mode.AUTO_LAND:
                     self.fleet.command(v, px4.Cmd.NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan),
-                                       label="land")  # fmt: skip
+                                       label="land", done=partial(_shows, v, mode, armed=None))  # fmt: skip
                 else:
                     self.fleet.command(v, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub),
-                                       label=f"set mode {mode.label}")  # fmt: skip
+                                       label=f"set mode {mode.label}", done=partial(_shows, v, mode, armed=None))  # fmt: skip
             except (CommandError, MissionAbortError) as exc:
                 failed.append(v.name)
                 self.out.write(f"mavlift: warning: {exc}\n")
@@ -771,6 +772,15 @@ class Mission:
             out["final_error_m"] = None
             out["peak_theta_deg"] = None
         return out
+
+
+def _shows(v: Vehicle, mode: px4.Px4Mode | None = None, *, armed: bool | None = True) -> bool:
+    """Whether ``v``'s latest HEARTBEAT shows it armed (``armed``; None: either) and in ``mode`` (None: any):
+    proof that a command whose ACK was lost took effect."""
+    hb = v.cache.heartbeat
+    if hb is None or (armed is not None and hb.value.armed != armed):
+        return False
+    return mode is None or hb.value.mode is mode
 
 
 def _percentiles(xs_s: list[float]) -> dict[str, float] | None:
