@@ -429,3 +429,23 @@ def test_emulator_killed_mid_flight_ends_link_lost_without_hanging(flight: Calla
     assert summary["exit_status"] == "LINK_LOST"
     rows = (f.run.path / "control.csv").read_text().splitlines()
     assert len(rows) - 1 == summary["steps"]
+
+
+def test_lossy_late_link_ends_safe_and_named(flight: Callable[..., Flight]) -> None:
+    """Group 1, energy law, 20 % loss both ways plus 50 ms one-way latency both ways (docs/results/faults.md).
+
+    Loss alone is flown through (the loop steps on what arrives, lost ACKs are judged by HEARTBEATs), but the
+    law's coordination term has a -200 1/s mode (docs/model.md): 100 ms of round trip is far beyond its delay
+    margin, the thrust chatters between its limits and the pair climbs. So the mission cannot COMPLETE; what
+    it must do is end in a named safe state, never leave a vehicle armed in OFFBOARD."""
+    faults = "[faults]\nloss_down = 0.2\nloss_up = 0.2\nlatency_down_s = 0.05\nlatency_up_s = 0.05\nseed = 7\n"
+    f = flight(CONFIGS / "paper_group1.toml", extra_toml=faults, mission_toml="[mission]\ntimeout_s = 60.0\n")
+    result = f.fly()
+    assert result.status in (MissionStatus.GEOFENCE, MissionStatus.SWING_LIMIT, MissionStatus.TIMEOUT), result.reason
+    assert result.status.exit_code == 1 and result.reason
+    summary = json.loads((f.run.path / "summary.json").read_text())
+    assert summary["exit_status"] == result.status.name and summary["failsafe_at_s"] is not None
+    state = control(f.emu, {"cmd": "state"})
+    assert not any(v["armed"] and v["mode"] == "OFFBOARD" for v in state["vehicles"]), state["vehicles"]
+    faults_seen = control(f.emu, {"cmd": "stats"})["faults"]
+    assert min(faults_seen["dropped_down"]) > 100 and min(faults_seen["dropped_up"]) > 100  # the faults were on
