@@ -574,7 +574,8 @@ class Mission:
                                        label="land", done=partial(_shows, v, mode, armed=None))  # fmt: skip
                 else:
                     self.fleet.command(v, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub),
-                                       label=f"set mode {mode.label}", done=partial(_shows, v, mode, armed=None))  # fmt: skip
+                                       label=f"set mode {mode.label}",
+                                       done=partial(_shows, v, mode, armed=None))  # fmt: skip
             except (CommandError, MissionAbortError) as exc:
                 failed.append(v.name)
                 self.out.write(f"mavlift: warning: {exc}\n")
