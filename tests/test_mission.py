@@ -7,6 +7,7 @@ state through its sim-control socket.
 
 from __future__ import annotations
 
+import csv
 import json
 import signal
 import socket
@@ -449,3 +450,12 @@ def test_lossy_late_link_ends_safe_and_named(flight: Callable[..., Flight]) -> N
     assert not any(v["armed"] and v["mode"] == "OFFBOARD" for v in state["vehicles"]), state["vehicles"]
     faults_seen = control(f.emu, {"cmd": "stats"})["faults"]
     assert min(faults_seen["dropped_down"]) > 100 and min(faults_seen["dropped_up"]) > 100  # the faults were on
+    # A run-away is stopped near the flight's box (mission.corridor_m = 5 m around start..target), not at the
+    # 60 m geofence ceiling it once climbed to.
+    with (f.run.path / "control.csv").open(newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["phase"] == "fly"]
+    assert rows
+    peak_z = max(max(float(r["z1"]), float(r["z2"])) for r in rows)
+    assert peak_z < 10.0 + 5.0 + 1.0, peak_z
+    if result.status is MissionStatus.GEOFENCE:
+        assert "corridor_m" in result.reason

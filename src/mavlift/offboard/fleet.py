@@ -85,7 +85,7 @@ class Fleet:
             self.idle()
 
     def command(self, v: Vehicle, cmd: int, params: tuple[float, ...] = (), *, label: str | None = None,
-                timeout_s: float = 0.5, retries: int = 3, done: Callable[[], bool] | None = None) -> None:  # fmt: skip
+                timeout_s: float = 0.5, retries: int = 5, done: Callable[[], bool] | None = None) -> None:  # fmt: skip
         """Send COMMAND_LONG and wait for its COMMAND_ACK; retry on silence (confirmation counts up).
 
         ``done``: the vehicle's own state already shows the command took effect (its HEARTBEAT says armed, or

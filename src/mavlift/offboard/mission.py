@@ -147,13 +147,14 @@ class Mission:
         self.phase = "connect"
         self._preflight_done = False
         self._last_lp_t: list[float | None] = [None, None]
+        self._partial_since: float | None = None  # when one vehicle's new position began waiting for the other's
         self._last_step: StepOutput | None = None
-        self._last_step_tb_ms = 0
         self._last_send = -math.inf
         self._streaming = False
         self._settled_since: float | None = None
         self._t0_vehicle: float | None = None
         self._offboard_t: float | None = None
+        self._corridor: tuple[tuple[tuple[float, float], tuple[float, float]], ...] | None = None
         self._interrupts = 0
         self._next_status = 0.0
         self.rows: list[list[float]] = []  # only without a run folder (which keeps them in control.csv)
@@ -275,6 +276,13 @@ class Mission:
                 y, z = q[2 * i], q[2 * i + 1]
                 if not (ylo <= y <= yhi and zlo <= z <= zhi):
                     raise MissionAbortError(MissionStatus.GEOFENCE, f"UAV {i + 1} at ({y:.2f}, {z:.2f}) left the fence")
+                if self._corridor is not None:
+                    (cylo, cyhi), (czlo, czhi) = self._corridor[i]
+                    out = max(cylo - y, y - cyhi, czlo - z, z - czhi)
+                    if out > m.corridor_m:
+                        why = (f"UAV {i + 1} at ({y:.2f}, {z:.2f}) is {out:.1f} m outside the box from its start "
+                               f"to its target (corridor_m = {m.corridor_m:g})")  # fmt: skip
+                        raise MissionAbortError(MissionStatus.GEOFENCE, why)
         return ages
 
     # --- the loop ------------------------------------------------------------------------------------------
@@ -290,12 +298,21 @@ class Mission:
             # The autopilot left OFFBOARD or disarmed on its own (its failsafe, an operator, a kill).
             raise MissionAbortError(MissionStatus.OFFBOARD_LOST, "; ".join(gone))
         lp = [v.cache.local_position for v in self.vehicles]
-        fresh = all(
+        new = [
             e is not None and e.vehicle_s is not None and (last is None or e.vehicle_s > last)
             for e, last in zip(lp, self._last_lp_t, strict=True)
-        )
+        ]
         now = self.fleet.clock.now()
+        fresh = all(new)
+        if any(new) and not fresh and all(e is not None and e.vehicle_s is not None for e in lp):
+            # One vehicle's new position without the other's: normally the other's is a moment behind, but on
+            # a lossy link it may never come, and a lockstep emulator would wait for an answer that never
+            # comes. After two loop periods step on what there is (the other's newest position).
+            if self._partial_since is None:
+                self._partial_since = now
+            fresh = now - self._partial_since > 2.0 / self.cfg.mission.rate_hz
         if fresh:
+            self._partial_since = None
             self._last_lp_t = [e.vehicle_s for e in lp]  # type: ignore[union-attr]
             t_rx = max(e.rx_s for e in lp)  # type: ignore[union-attr]
             self.step(ages)
@@ -319,10 +336,6 @@ class Mission:
             return
         out = run_step(self._plan, snap)
         self._last_step = out
-        # The vehicle's own newest timestamp (docs/emulator.md, lockstep), not the bridge-clock vehicle_now():
-        # that one is monotonic time, which answered every lockstep gate (repeats too) and leaves uint32 ms
-        # after 49.7 days of host uptime. round(), not int(): ms / 1e3 * 1e3 can land just below the integer.
-        self._last_step_tb_ms = round(max(v.cache.vehicle_time_s or 0.0 for v in self.vehicles) * 1e3)
         self.steps += 1
         if self._streaming:
             self.send(out)
@@ -331,9 +344,15 @@ class Mission:
             self.check_settled(out)
 
     def send(self, out: StepOutput) -> None:
-        # time_boot_ms says when the setpoint was computed: a repeat keeps its original stamp, so a lockstep
-        # emulator can tell it from an answer to its latest telemetry.
-        tb = self._last_step_tb_ms
+        """Both setpoints, stamped with the newest vehicle timestamp seen (time_boot_ms).
+
+        The stamp is the vehicles' own time (docs/emulator.md, lockstep), not the bridge-clock vehicle_now(),
+        which is monotonic time and leaves uint32 ms after 49.7 days of host uptime; round(), not int():
+        ms / 1e3 * 1e3 can land just below the integer. A repeat (a gap in telemetry, or the stream kept
+        alive while aborting) carries the newest stamp too: it is the bridge's answer to everything it has
+        seen, "keep this setpoint". With the stamp of its first sending, a lockstep emulator waited for an
+        answer that never came, and held the ACKs of the abort's mode commands with it."""
+        tb = round(max(v.cache.vehicle_time_s or 0.0 for v in self.vehicles) * 1e3)
         for v, sp in zip(self.vehicles, out.setpoints, strict=True):
             v.send_attitude_target(sp.q, sp.thrust_norm, tb)
         self._last_send = self.fleet.clock.now()
@@ -567,6 +586,18 @@ class Mission:
             raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, "; ".join(self._not_flying())) from None
         self.phase = "fly"
         self._offboard_t = self.vehicle_now()
+        self._corridor = self._flight_box()
+
+    def _flight_box(self) -> tuple[tuple[tuple[float, float], tuple[float, float]], ...] | None:
+        """Per UAV, the (y, z) ranges spanned by where it is now and its target, for ``corridor_m``."""
+        if self._last_step is None:
+            return None
+        q, tgt = self._last_step.state.q, self._target_q
+        return tuple(
+            ((min(q[2 * i], tgt[2 * i]), max(q[2 * i], tgt[2 * i])),
+             (min(q[2 * i + 1], tgt[2 * i + 1]), max(q[2 * i + 1], tgt[2 * i + 1])))
+            for i in (0, 1)
+        )  # fmt: skip
 
     def take_over_in_hold(self) -> None:
         """Resume: put each vehicle in Hold first. A user mode change ends a pending offboard-loss failsafe

@@ -44,7 +44,7 @@ class VehicleLink:
 POSITIVE_SETTINGS: tuple[str, ...] = (
     "rate_hz", "connect_timeout_s", "stream_before_offboard_s", "settle_band_m", "settle_hold_s", "timeout_s",
     "stale_s", "link_timeout_wall_s", "swing_limit_deg", "land_timeout_s", "lateral_kp_1_s2", "lateral_kd_1_s",
-    "lateral_tilt_max_deg",
+    "lateral_tilt_max_deg", "corridor_m",
 )  # fmt: skip
 
 
@@ -73,6 +73,9 @@ class MissionSettings:
     land_timeout_s: float = 90.0
     geofence_y_m: tuple[float, float] = (-50.0, 50.0)  # paper Y range the targets must lie in
     geofence_z_m: tuple[float, float] = (0.0, 60.0)  # paper Z range
+    # m: in flight, each UAV must stay within this of the box spanned by where it was at the switch to
+    # OFFBOARD and its target (a run-away, e.g. the law unstable on a slow link, is stopped early; GEOFENCE).
+    corridor_m: float = 5.0
 
     def __post_init__(self) -> None:
         for name in POSITIVE_SETTINGS:
