@@ -442,7 +442,8 @@ def test_lossy_late_link_ends_safe_and_named(flight: Callable[..., Flight]) -> N
     faults = "[faults]\nloss_down = 0.2\nloss_up = 0.2\nlatency_down_s = 0.05\nlatency_up_s = 0.05\nseed = 7\n"
     f = flight(CONFIGS / "paper_group1.toml", extra_toml=faults, mission_toml="[mission]\ntimeout_s = 60.0\n")
     result = f.fly()
-    assert result.status in (MissionStatus.GEOFENCE, MissionStatus.SWING_LIMIT, MissionStatus.TIMEOUT), result.reason
+    assert result.status in (MissionStatus.SATURATED, MissionStatus.GEOFENCE, MissionStatus.SWING_LIMIT,
+                             MissionStatus.TIMEOUT), result.reason  # fmt: skip
     assert result.status.exit_code == 1 and result.reason
     summary = json.loads((f.run.path / "summary.json").read_text())
     assert summary["exit_status"] == result.status.name and summary["failsafe_at_s"] is not None
@@ -450,12 +451,12 @@ def test_lossy_late_link_ends_safe_and_named(flight: Callable[..., Flight]) -> N
     assert not any(v["armed"] and v["mode"] == "OFFBOARD" for v in state["vehicles"]), state["vehicles"]
     faults_seen = control(f.emu, {"cmd": "stats"})["faults"]
     assert min(faults_seen["dropped_down"]) > 100 and min(faults_seen["dropped_up"]) > 100  # the faults were on
-    # A run-away is stopped near the flight's box (mission.corridor_m = 5 m around start..target), not at the
-    # 60 m geofence ceiling it once climbed to.
+    # The chatter is caught as SATURATED within mission.saturation_window_s, and in any case a run-away is
+    # stopped near the flight's box (mission.corridor_m = 5 m around start..target), not at the 60 m geofence
+    # ceiling it once climbed to.
     with (f.run.path / "control.csv").open(newline="") as fh:
         rows = [r for r in csv.DictReader(fh) if r["phase"] == "fly"]
     assert rows
     peak_z = max(max(float(r["z1"]), float(r["z2"])) for r in rows)
     assert peak_z < 10.0 + 5.0 + 1.0, peak_z
-    if result.status is MissionStatus.GEOFENCE:
-        assert "corridor_m" in result.reason
+    assert result.status is MissionStatus.SATURATED, result.reason  # long before the corridor

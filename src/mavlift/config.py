@@ -343,6 +343,8 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
             kw[name] = mt.number(name, positive=True)
     if mt.has("hold_s"):
         kw["hold_s"] = mt.number("hold_s")
+    if mt.has("saturation_share"):
+        kw["saturation_share"] = mt.number("saturation_share", positive=True)
     if mt.has("law"):
         kw["law"] = mt.string("law", LAW_NAMES)
     for name in ("allow_low_rate", "quiet_streams"):

@@ -19,6 +19,7 @@ Safety rules every path keeps:
 from __future__ import annotations
 
 import array
+import collections
 import dataclasses
 import enum
 import math
@@ -65,6 +66,7 @@ class MissionStatus(enum.Enum):
     SWING_LOST = "swing sensor lost"
     SWING_LIMIT = "swing limit"
     GEOFENCE = "geofence"
+    SATURATED = "thrust or tilt saturated"
     OFFBOARD_REJECTED = "offboard rejected"
     OFFBOARD_LOST = "a vehicle left offboard"
     ARM_REJECTED = "arm rejected"
@@ -155,6 +157,10 @@ class Mission:
         self._t0_vehicle: float | None = None
         self._offboard_t: float | None = None
         self._corridor: tuple[tuple[tuple[float, float], tuple[float, float]], ...] | None = None
+        # Clip flags of the last saturation_window_s of flight steps, and how many of them are set.
+        self._clips: collections.deque[bool] = collections.deque(
+            maxlen=max(1, round(cfg.mission.saturation_window_s * cfg.mission.rate_hz)))  # fmt: skip
+        self._n_clipped = 0
         self._interrupts = 0
         self._next_status = 0.0
         self.rows: list[list[float]] = []  # only without a run folder (which keeps them in control.csv)
@@ -341,7 +347,27 @@ class Mission:
             self.send(out)
         self.log(out, ages)
         if self.phase == "fly":
+            self.check_saturation(out)
             self.check_settled(out)
+
+    def check_saturation(self, out: StepOutput) -> None:
+        """SATURATED when Remark 1's limits clipped thrust or tilt in more than ``saturation_share`` of the
+        last ``saturation_window_s`` of flight. The paper's runs never clip; a law that is unstable (the
+        improved law on a slow link: its coordination term chatters the thrust between its limits,
+        docs/results/faults.md) clips almost every step, and is stopped here before it climbs away."""
+        ta = out.thrust_attitude
+        clipped = ta.clipped_f1 or ta.clipped_f2 or ta.clipped_tilt1 or ta.clipped_tilt2
+        q = self._clips
+        if len(q) == q.maxlen:
+            self._n_clipped -= q[0]
+        q.append(clipped)
+        self._n_clipped += clipped
+        m = self.cfg.mission
+        if len(q) == q.maxlen and self._n_clipped > m.saturation_share * len(q):
+            why = (f"thrust or tilt clipped in {100 * self._n_clipped / len(q):.0f} % of the last "
+                   f"{m.saturation_window_s:g} s: the law is not in control (on a slow link the improved "
+                   "law's coordination term is unstable; law = 'energy-basic' tolerates it)")  # fmt: skip
+            raise MissionAbortError(MissionStatus.SATURATED, why)
 
     def send(self, out: StepOutput) -> None:
         """Both setpoints, stamped with the newest vehicle timestamp seen (time_boot_ms).

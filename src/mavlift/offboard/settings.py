@@ -44,7 +44,7 @@ class VehicleLink:
 POSITIVE_SETTINGS: tuple[str, ...] = (
     "rate_hz", "connect_timeout_s", "stream_before_offboard_s", "settle_band_m", "settle_hold_s", "timeout_s",
     "stale_s", "link_timeout_wall_s", "swing_limit_deg", "land_timeout_s", "lateral_kp_1_s2", "lateral_kd_1_s",
-    "lateral_tilt_max_deg", "corridor_m",
+    "lateral_tilt_max_deg", "corridor_m", "saturation_window_s",
 )  # fmt: skip
 
 
@@ -76,6 +76,10 @@ class MissionSettings:
     # m: in flight, each UAV must stay within this of the box spanned by where it was at the switch to
     # OFFBOARD and its target (a run-away, e.g. the law unstable on a slow link, is stopped early; GEOFENCE).
     corridor_m: float = 5.0
+    # In flight, thrust or tilt clipped (Remark 1's limits) in more than ``saturation_share`` of the steps of
+    # the last ``saturation_window_s`` [s, vehicle time]: the law is not in control (SATURATED).
+    saturation_window_s: float = 0.5
+    saturation_share: float = 0.5
 
     def __post_init__(self) -> None:
         for name in POSITIVE_SETTINGS:
@@ -88,6 +92,9 @@ class MissionSettings:
             raise ValueError(f"mission.hold_s: {self.hold_s:g} s must be less than timeout_s ({self.timeout_s:g} s)")
         if self.stream_before_offboard_s <= 1.0:
             raise ValueError("mission.stream_before_offboard_s: must be more than 1 s (PX4 needs a live stream)")
+        sh = self.saturation_share
+        if isinstance(sh, bool) or not isinstance(sh, int | float) or not 0.0 < sh <= 1.0:
+            raise ValueError(f"mission.saturation_share: must be in (0, 1], got {sh!r}")
         if self.swing not in ("required", "disabled"):
             raise ValueError(f"mission.swing: must be 'required' or 'disabled', got {self.swing!r}")
         if self.on_failsafe not in ("hold", "land"):
