@@ -11,7 +11,7 @@ Measured, and printed as a Markdown report (``--report`` also writes it to a fil
 * memory: VmRSS of the bridge and of the emulator (``/proc/<pid>/status``) just before the first gust
   (warm-up done: compiled kernels, buffers, the first minute of logging) and at the end of the hold;
 * loop rate: control steps per minute of vehicle time, and per wall second, minute by minute;
-* missed setpoints: steps further apart than 1.5 control periods in ``control.csv``, the emulator's lockstep
+* missed setpoints: steps two control periods or more apart in ``control.csv``, the emulator's lockstep
   gate timeouts and dropped setpoints, the bridge's repeated setpoints;
 * peak swing and position error after each gust.
 
@@ -219,7 +219,9 @@ def main() -> int:
     summary = json.loads((run_dir / "summary.json").read_text())
     t, th, err = read_control(run_dir / "control.csv")
     rate = cfg.mission.rate_hz
-    gaps = sum(1 for a, b in itertools.pairwise(t) if b - a > 1.5 / rate)
+    # A missed step leaves two periods between rows; the rows' time is the newest vehicle timestamp of any
+    # message, which jitters by a couple of ms around the 4 ms grid, so 1.5 periods would count jitter.
+    gaps = sum(1 for a, b in itertools.pairwise(t) if b - a > 1.9 / rate)
     flying = [s for s in samples if s.modes == ("OFFBOARD", "OFFBOARD")]
     offsets = sorted(s.csv_offset_s for s in flying if s.csv_offset_s is not None)
     offset = offsets[len(offsets) // 2] if offsets else math.nan
@@ -252,7 +254,7 @@ def main() -> int:
         "",
         f"- control steps per vehicle-second, per whole minute of the flight phase: {stats3(per_minute_rates(t))}",
         f"- control steps per wall second, between looks {args.sample_s:g} s apart: {stats3(wall_rates)}",
-        f"- flight-phase steps: {len(t)}; gaps over 1.5 control periods: {gaps}",
+        f"- flight-phase steps: {len(t)}; gaps of two control periods or more: {gaps}",
         f"- emulator lockstep gate timeouts: {final_stats['lockstep']['timeouts']}; setpoints dropped: "
         f"{sum(sum(d.values()) for d in final_stats['setpoint_drops'])}; accepted: "
         f"{final_stats['setpoints_accepted']}",

@@ -168,6 +168,7 @@ class Mission:
         self._last_V: float | None = None
         self.steps = 0
         self.resends = 0
+        self.partial_steps = 0  # steps on one vehicle's new position, the other's having not come in time
         self.clip_steps = 0
         self.min_margin = [math.inf, math.inf]
         self.failsafe_at: float | None = None
@@ -317,6 +318,7 @@ class Mission:
             if self._partial_since is None:
                 self._partial_since = now
             fresh = now - self._partial_since > 2.0 / self.cfg.mission.rate_hz
+            self.partial_steps += fresh
         if fresh:
             self._partial_since = None
             self._last_lp_t = [e.vehicle_s for e in lp]  # type: ignore[union-attr]
@@ -856,6 +858,7 @@ class Mission:
             "software": software_versions(),
             "steps": self.steps,
             "resent_setpoints": self.resends,
+            "partial_steps": self.partial_steps,
             "clipped_steps": self.clip_steps,
             "loop_latency_ms": _percentiles(self.latencies_s),
             "wall_time_s": wall_s,
