@@ -59,9 +59,14 @@ class Fleet:
             for v in self.vehicles:
                 v.send_heartbeat()
             self._next_heartbeat = now + self.heartbeat_period_s
-        for v in self.vehicles:
-            v.link.flush_log()  # what was sent since the last pass and what just came in, in one write
+        if self.on_tick is None:
+            self.flush_logs()
         return n
+
+    def flush_logs(self) -> None:
+        """Hand every link's queued tlog records to the OS, in one write per file."""
+        for v in self.vehicles:
+            v.link.flush_log()
 
     def idle(self) -> None:
         """Sleep until any link has data, at most ``idle_wait_s`` real seconds (only so loops do not spin)."""
@@ -80,6 +85,8 @@ class Fleet:
                 return
             if self.on_tick is not None:
                 self.on_tick()
+                # After the tick, not in the pump: the step's setpoints go out before the log is written.
+                self.flush_logs()
             if self.clock.now() >= deadline:
                 raise WaitTimeoutError(f"{what}: no answer within {timeout_s:g} s")
             self.idle()

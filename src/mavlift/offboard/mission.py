@@ -22,6 +22,7 @@ import array
 import collections
 import dataclasses
 import enum
+import gc
 import math
 import signal
 import sys
@@ -43,6 +44,7 @@ from mavlift.model.dynamics import storage_function
 from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
 from mavlift.offboard.settings import MissionConfig
 from mavlift.offboard.step import (
+    N_SNAPSHOT,
     ZERO_SWING,
     LateralHold,
     StepOutput,
@@ -146,9 +148,14 @@ class Mission:
         # Rows not yet written (simulator columns, extra control.csv columns), and how many make a batch.
         self._pending_rows: list[tuple[list[float], list[Any] | None]] = []
         self._log_batch = max(1, round(0.1 * cfg.mission.rate_hz))
+        # Load (or, after an install or an edit, compile) the step's kernels now: a first call in flight
+        # would stall the setpoint stream for up to seconds.
+        run_step(self._plan, np.zeros(N_SNAPSHOT))
+        law_kernel(self._law_id, self._term_gains[0], np.zeros(14), self._target_arr, np.empty(4))
         self.phase = "connect"
         self._preflight_done = False
         self._last_lp_t: list[float | None] = [None, None]
+        self._last_safety = -math.inf  # bridge clock of the last safety check
         self._partial_since: float | None = None  # when one vehicle's new position began waiting for the other's
         self._last_step: StepOutput | None = None
         self._last_send = -math.inf
@@ -298,12 +305,6 @@ class Mission:
         """Called between pumps: interrupts, safety, and a control step on every new pair of positions."""
         if self._interrupts:
             raise MissionAbortError(MissionStatus.USER_ABORT, "interrupted (Ctrl-C / SIGTERM)")
-        ages = None
-        if self.phase in ("stream", "fly"):
-            ages = self.check_safety()
-        if self.phase == "fly" and (gone := self._not_flying()):
-            # The autopilot left OFFBOARD or disarmed on its own (its failsafe, an operator, a kill).
-            raise MissionAbortError(MissionStatus.OFFBOARD_LOST, "; ".join(gone))
         lp = [v.cache.local_position for v in self.vehicles]
         new = [
             e is not None and e.vehicle_s is not None and (last is None or e.vehicle_s > last)
@@ -319,6 +320,15 @@ class Mission:
                 self._partial_since = now
             fresh = now - self._partial_since > 2.0 / self.cfg.mission.rate_hz
             self.partial_steps += fresh
+        ages = None
+        # Safety before every step, and at least every 2 ms of wall time between steps (a pass that only took
+        # in the first vehicle's position need not judge the same data again).
+        if self.phase in ("stream", "fly") and (fresh or now - self._last_safety >= 0.002):
+            ages = self.check_safety()
+            self._last_safety = now
+        if self.phase == "fly" and (gone := self._not_flying()):
+            # The autopilot left OFFBOARD or disarmed on its own (its failsafe, an operator, a kill).
+            raise MissionAbortError(MissionStatus.OFFBOARD_LOST, "; ".join(gone))
         if fresh:
             self._partial_since = None
             self._last_lp_t = [e.vehicle_s for e in lp]  # type: ignore[union-attr]
@@ -438,9 +448,10 @@ class Mission:
 
     def check_settled(self, out: StepOutput) -> None:
         m = self.cfg.mission
-        err = np.abs(out.state.q[:4] - self.cfg.scenario.target_state())
+        q, tgt = out.state.q, self._target_q
+        err = max(abs(q[0] - tgt[0]), abs(q[1] - tgt[1]), abs(q[2] - tgt[2]), abs(q[3] - tgt[3]))
         t = self.vehicle_now()
-        if np.all(err < m.settle_band_m):
+        if err < m.settle_band_m:
             if self._settled_since is None:
                 self._settled_since = t
         else:
@@ -733,6 +744,11 @@ class Mission:
                 self.print_dry_run()
                 status, reason = MissionStatus.DRY_RUN, "connected and computed setpoints; nothing armed or sent"
             else:
+                # Everything built so far lives for the whole run: frozen out of the garbage collector's
+                # generations (after a collection, so no garbage is kept), a full collection in flight does
+                # not scan it: fewer ms-long loop stalls. Unfrozen when the run ends.
+                gc.collect()
+                gc.freeze()
                 self.arm_and_offboard()
                 self.fly()
                 problems = self.land_all()
@@ -751,6 +767,7 @@ class Mission:
                 except (MissionAbortError, WaitTimeoutError) as again:  # e.g. the link died while landing
                     self.out.write(f"mavlift: warning: abort incomplete: {again}\n")
         finally:
+            gc.unfreeze()
             self.fleet.on_tick = None
             for s, h in old.items():
                 signal.signal(s, h)

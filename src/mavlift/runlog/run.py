@@ -69,7 +69,7 @@ class RunFolder:
         self._csv_fh: TextIO | None = None
         self._csv: Any = None
         self._columns: Sequence[str] = ()
-        self._formats: dict[tuple[bool, ...], str] = {}
+        self._formats: dict[tuple[type, ...], tuple[str, tuple[int, ...]]] = {}
         self._csv_name = "control.csv"
         self.rows = 0
         if config_file is not None and config_file.is_file():
@@ -101,16 +101,22 @@ class RunFolder:
         self.rows += len(lines)
 
     def _line(self, values: Sequence[float | int | str]) -> str:
-        # One %-format per row (floats as %.9g) costs a fifth of formatting each value and csv.writer; a text
-        # value that would need CSV quoting goes through csv's own quoting instead.
-        if any(isinstance(v, str) and (not v or any(c in v for c in ',"\r\n')) for v in values):
-            buf = _LineBuffer()
-            csv.writer(buf).writerow([f"{v:.9g}" if isinstance(v, float) else v for v in values])
-            return buf.text
-        kinds = tuple(isinstance(v, float) for v in values)
-        fmt = self._formats.get(kinds)
-        if fmt is None:
-            fmt = self._formats[kinds] = ",".join("%.9g" if k else "%s" for k in kinds) + "\r\n"
+        # One %-format per row (floats as %.9g), cached per row shape (the types of its values), costs a
+        # fraction of formatting each value and csv.writer. A text value that would need CSV quoting goes
+        # through csv's own quoting instead.
+        key = tuple(map(type, values))
+        entry = self._formats.get(key)
+        if entry is None:
+            fmt = ",".join("%.9g" if issubclass(t, float) else "%s" for t in key) + "\r\n"
+            entry = self._formats[key] = (fmt, tuple(k for k, t in enumerate(key) if issubclass(t, str)))
+        fmt, text_at = entry
+        for k in text_at:
+            v = values[k]
+            assert isinstance(v, str)
+            if not v or any(c in v for c in ',"\r\n'):
+                buf = _LineBuffer()
+                csv.writer(buf).writerow([f"{x:.9g}" if isinstance(x, float) else x for x in values])
+                return buf.text
         return fmt % tuple(values)
 
     def read_rows(self, n_columns: int, phase: str) -> FloatArray:
