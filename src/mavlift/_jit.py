@@ -7,14 +7,17 @@ tests check that compilation changes nothing but speed.
 Numba's ``cache=True`` checks only the source file of the function it compiled, not the files of the
 kernels it calls: change ``model/dynamics.py`` and ``sim/integrate.py``'s cached closed loop would keep the
 old physics. So the cache directory is keyed on a hash of every source file of mavlift and sim_plant: any
-edit starts a fresh cache. ``NUMBA_CACHE_DIR``, if set, is the parent of those keyed directories.
+edit starts a fresh cache. ``NUMBA_CACHE_DIR``, if set, is the parent of those keyed directories; the
+``KEEP_CACHES`` most recently used are kept, older ones deleted.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import os
+import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -39,6 +42,10 @@ def source_stamp() -> str:
     return h.hexdigest()[:16]
 
 
+#: Keyed cache directories kept (the newest by last use): each edit or upgrade of mavlift starts a new one.
+KEEP_CACHES = 8
+
+
 def cache_dir() -> Path:
     base = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
     path = Path(base) / "mavlift-numba" / source_stamp()
@@ -47,7 +54,25 @@ def cache_dir() -> Path:
     except OSError:
         path = Path(tempfile.gettempdir()) / "mavlift-numba" / source_stamp()
         path.mkdir(parents=True, exist_ok=True)
+    prune_caches(path)
     return path
+
+
+def prune_caches(current: Path, keep: int = KEEP_CACHES) -> None:
+    """Mark ``current`` as used now and delete all but the ``keep`` most recently used sibling directories.
+
+    Without it every edit or upgrade would leave its compiled kernels behind for good. A directory another
+    process still uses was used recently, so it is among the kept ones (and numba recompiles what it misses).
+    """
+    with contextlib.suppress(OSError):
+        os.utime(current)
+    try:
+        siblings = [p for p in current.parent.iterdir() if p.is_dir() and p != current]
+        siblings.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    for old in siblings[max(keep - 1, 0) :]:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 if JIT_ENABLED:
