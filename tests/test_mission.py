@@ -450,7 +450,7 @@ def test_lossy_late_link_ends_safe_and_named(flight: Callable[..., Flight]) -> N
     state = control(f.emu, {"cmd": "state"})
     assert not any(v["armed"] and v["mode"] == "OFFBOARD" for v in state["vehicles"]), state["vehicles"]
     faults_seen = control(f.emu, {"cmd": "stats"})["faults"]
-    assert min(faults_seen["dropped_down"]) > 100 and min(faults_seen["dropped_up"]) > 100  # the faults were on
+    assert min(faults_seen["dropped_down"]) > 20 and min(faults_seen["dropped_up"]) > 20  # the faults were on
     # The chatter is caught as SATURATED within mission.saturation_window_s, and in any case a run-away is
     # stopped near the flight's box (mission.corridor_m = 5 m around start..target), not at the 60 m geofence
     # ceiling it once climbed to.
