@@ -52,6 +52,7 @@ from mavlift.offboard.step import (
     SwingSnapshot,
     plan_step,
     run_step,
+    snapshot_vector,
 )
 from mavlift.offboard.vehicle import Vehicle
 from mavlift.runlog.run import RunFolder
@@ -141,17 +142,15 @@ class Mission:
         # Built once (the gains are frozen) rather than at every logged step: the energy law's position gains
         # as storage_function wants them, and each law term's masked gains for the law's kernel.
         self._k_p = np.array(cfg.scenario.gains.energy.k_p)
-        self._law_id = self.law.kernel_spec().law_id
         self._term_gains = list(term_gains(self.law).values())
         self._target_q = cfg.scenario.target_state()
-        self._target_arr = cfg.scenario.target.as_array()
         # Rows not yet written (simulator columns, extra control.csv columns), and how many make a batch.
         self._pending_rows: list[tuple[list[float], list[Any] | None]] = []
         self._log_batch = max(1, round(0.1 * cfg.mission.rate_hz))
         # Load (or, after an install or an edit, compile) the step's kernels now: a first call in flight
         # would stall the setpoint stream for up to seconds.
         run_step(self._plan, np.zeros(N_SNAPSHOT))
-        law_kernel(self._law_id, self._term_gains[0], np.zeros(14), self._target_arr, np.empty(4))
+        law_kernel(self._plan.law_id, self._term_gains[0], np.zeros(14), self._target_q, np.empty(4))
         self.phase = "connect"
         self._preflight_done = False
         self._last_lp_t: list[float | None] = [None, None]
@@ -243,7 +242,7 @@ class Mission:
         return SwingSnapshot(est.theta, est.theta_dot)
 
     def _snapshot_vector(self) -> np.ndarray | None:
-        """Both positions and the swing estimate as ``step.pack_snapshot`` lays them out (None: no position)."""
+        """Both positions and the swing estimate as the step kernel reads them (None: no position yet)."""
         if not self._preflight_done:
             # No control step before preflight has checked the vehicles and their swing sensor: positions
             # can arrive before the first swing estimate, and a step then would abort a run not yet begun.
@@ -252,8 +251,8 @@ class Mission:
         if a is None or b is None:
             return None
         sw = self._swing()
-        return np.concatenate((a.value.position_ned_m, a.value.velocity_ned_m_s, b.value.position_ned_m,
-                               b.value.velocity_ned_m_s, sw.theta, sw.theta_dot))  # fmt: skip
+        return snapshot_vector(a.value.position_ned_m, a.value.velocity_ned_m_s, b.value.position_ned_m,
+                               b.value.velocity_ned_m_s, sw.theta, sw.theta_dot)  # fmt: skip
 
     # --- safety ----------------------------------------------------------------------------------------------
 
@@ -422,7 +421,7 @@ class Mission:
             terms = []
             u = np.empty(4)
             for g in self._term_gains:  # control.laws.law_terms, with the masked gains built once
-                law_kernel(self._law_id, g, x, self._target_arr, u)
+                law_kernel(self._plan.law_id, g, x, self._target_q, u)
                 terms += u.tolist()
             extra = [
                 *self._target_q.tolist(), sp1.thrust_norm, sp2.thrust_norm, *sp1.q.tolist(), *sp2.q.tolist(),

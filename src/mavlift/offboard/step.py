@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from mavlift._jit import njit
 from mavlift.control.kernels import CLIP_F1, CLIP_F2, CLIP_TILT1, CLIP_TILT2, law_kernel, remark1_kernel
@@ -205,11 +206,25 @@ def step_kernel(snap: FloatArray, maps: FloatArray, law_id: int, gains: FloatArr
         out[_THR + i] = thrust_to_normalised(f_sent, max_thrust_n[i])
 
 
+def snapshot_vector(
+    position1_ned_m: ArrayLike,
+    velocity1_ned_m_s: ArrayLike,
+    position2_ned_m: ArrayLike,
+    velocity2_ned_m_s: ArrayLike,
+    theta_rad: ArrayLike,
+    theta_dot_rad_s: ArrayLike,
+) -> FloatArray:
+    """The kernel's snapshot vector (N_SNAPSHOT,): each vehicle's NED position and velocity, then th1..th3 and
+    their rates (the one definition of the layout ``step_kernel`` reads)."""
+    return np.concatenate((position1_ned_m, velocity1_ned_m_s, position2_ned_m, velocity2_ned_m_s, theta_rad,
+                           theta_dot_rad_s), dtype=np.float64)  # fmt: skip
+
+
 def pack_snapshot(vehicles: tuple[VehicleSnapshot, VehicleSnapshot], swing: SwingSnapshot) -> FloatArray:
-    """The kernel's snapshot vector (N_SNAPSHOT,) from both vehicles' NED estimates and the swing estimate."""
+    """``snapshot_vector`` from both vehicles' snapshots and the swing estimate."""
     a, b = vehicles
-    return np.array([*a.position_ned_m, *a.velocity_ned_m_s, *b.position_ned_m, *b.velocity_ned_m_s,
-                     *swing.theta, *swing.theta_dot], dtype=np.float64)  # fmt: skip
+    return snapshot_vector(a.position_ned_m, a.velocity_ned_m_s, b.position_ned_m, b.velocity_ned_m_s,
+                           swing.theta, swing.theta_dot)  # fmt: skip
 
 
 def run_step(plan: StepPlan, snap: FloatArray) -> StepOutput:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import array
 import csv
+import io
 import json
 import math
 import os
@@ -114,9 +115,9 @@ class RunFolder:
             v = values[k]
             assert isinstance(v, str)
             if not v or any(c in v for c in ',"\r\n'):
-                buf = _LineBuffer()
+                buf = io.StringIO()
                 csv.writer(buf).writerow([f"{x:.9g}" if isinstance(x, float) else x for x in values])
-                return buf.text
+                return buf.getvalue()
         return fmt % tuple(values)
 
     def read_rows(self, n_columns: int, phase: str) -> FloatArray:
@@ -151,13 +152,3 @@ class RunFolder:
             self._csv = None
         if self.tlog is not None:
             self.tlog.close()
-
-
-class _LineBuffer:
-    """Collects what csv.writer writes (it wants a file-like ``write``)."""
-
-    def __init__(self) -> None:
-        self.text = ""
-
-    def write(self, s: str) -> None:
-        self.text += s
