@@ -460,3 +460,28 @@ def test_lossy_late_link_ends_safe_and_named(flight: Callable[..., Flight]) -> N
     peak_z = max(max(float(r["z1"]), float(r["z2"])) for r in rows)
     assert peak_z < 10.0 + 5.0 + 1.0, peak_z
     assert result.status is MissionStatus.SATURATED, result.reason  # long before the corridor
+
+
+def test_a_lost_position_of_one_vehicle_does_not_stall_the_loop(flight: Callable[..., Flight]) -> None:
+    """30 % of vehicle 2's telemetry lost, vehicle 1's intact: the bridge steps on vehicle 1's new position
+    when vehicle 2's has not come within two loop periods (``partial_steps``). Waiting for the pair instead
+    left the lockstep emulator waiting for an answer that never came, 0.5 s of wall time per lost packet."""
+    f = flight(CONFIGS / "paper_group1.toml", extra_toml="[faults]\nloss_down = [0.0, 0.3]\nseed = 3\n",
+               mission_toml="[mission]\ntimeout_s = 60.0\n")  # fmt: skip
+    result = f.fly()
+    assert result.status is MissionStatus.COMPLETE, result.reason
+    summary = json.loads((f.run.path / "summary.json").read_text())
+    assert summary["partial_steps"] > 50
+    assert max(summary["final_error_m"]) < 0.05
+    assert control(f.emu, {"cmd": "stats"})["lockstep"]["timeouts"] == 0
+
+
+def test_leaving_the_corridor_ends_geofence_in_hold(flight: Callable[..., Flight]) -> None:
+    """``mission.corridor_m``: a UAV more than that outside the box from where it was at the switch to
+    OFFBOARD to its target ends the flight (GEOFENCE, both in Hold). Group 1's climb overshoots its target
+    height by a few cm, so a 1 cm corridor trips in an otherwise normal flight."""
+    f = flight(CONFIGS / "paper_group1.toml", mission_toml="[mission]\ncorridor_m = 0.01\n")
+    result = f.fly()
+    assert result.status is MissionStatus.GEOFENCE and "corridor_m = 0.01" in result.reason, result.reason
+    state = control(f.emu, {"cmd": "state"})
+    assert all(v["armed"] and v["mode"] == "AUTO.LOITER" for v in state["vehicles"]), state["vehicles"]
