@@ -38,12 +38,16 @@ class ClockSettings:
     lockstep_timeout_s: float = 0.5
     max_lag_s: float = 0.25
     lockstep_pipeline: bool = True
+    lockstep_busy_poll_s: float = 300e-6
 
     def __post_init__(self) -> None:
         for name in ("speed", "free_speed", "lockstep_timeout_s", "max_lag_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"clock.{name}: must be a positive number, got {v!r}")
+        bp = self.lockstep_busy_poll_s
+        if not (isinstance(bp, int | float) and 0.0 <= bp <= 0.01):
+            raise ValueError(f"clock.lockstep_busy_poll_us: must be in [0, 10000] us, got {bp * 1e6!r}")
         if self.mode is ClockMode.REALTIME and self.speed != 1.0:
             raise ValueError("clock: real time means speed 1")
 
@@ -55,6 +59,7 @@ class ClockSettings:
             "lockstep_timeout_s": cfg.lockstep_timeout_s,
             "max_lag_s": cfg.max_lag_s,
             "lockstep_pipeline": cfg.lockstep_pipeline,
+            "lockstep_busy_poll_s": cfg.lockstep_busy_poll_us * 1e-6,
         }
         if lockstep:
             if speed is not None:

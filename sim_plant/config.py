@@ -121,18 +121,23 @@ class ClockConfig:
     run free until its next one [s]; ``max_lag_s``: how far behind its schedule a paced run may fall before
     it stops trying to catch up [wall s]; ``lockstep_pipeline``: a setpoint answering the state of instant t
     takes effect one state-stream period after t, so the controller computes while the physics steps
-    (docs/emulator.md); false: at t itself, the emulator waiting idle for every answer."""
+    (docs/emulator.md); false: at t itself, the emulator waiting idle for every answer;
+    ``lockstep_busy_poll_us``: how long a lockstep gate looks for its answer without sleeping before it
+    blocks in select [us] (0: always block; docs/emulator.md)."""
 
     free_speed: float = 4.0
     lockstep_timeout_s: float = 0.5
     max_lag_s: float = 0.25
     lockstep_pipeline: bool = True
+    lockstep_busy_poll_us: float = 300.0
 
     def __post_init__(self) -> None:
         for name in ("free_speed", "lockstep_timeout_s", "max_lag_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"clock.{name}: must be a positive number, got {v!r}")
+        if not (math.isfinite(self.lockstep_busy_poll_us) and 0.0 <= self.lockstep_busy_poll_us <= 10000.0):
+            raise ValueError(f"clock.lockstep_busy_poll_us: must be in [0, 10000], got {self.lockstep_busy_poll_us!r}")
 
 
 @dataclass(frozen=True)
@@ -431,7 +436,8 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
     clock = _build(ct, ClockConfig, free_speed=ct.number("free_speed", dc.free_speed),
                    lockstep_timeout_s=ct.number("lockstep_timeout_s", dc.lockstep_timeout_s),
                    max_lag_s=ct.number("max_lag_s", dc.max_lag_s),
-                   lockstep_pipeline=ct.boolean("lockstep_pipeline", dc.lockstep_pipeline))  # fmt: skip
+                   lockstep_pipeline=ct.boolean("lockstep_pipeline", dc.lockstep_pipeline),
+                   lockstep_busy_poll_us=ct.number("lockstep_busy_poll_us", dc.lockstep_busy_poll_us))  # fmt: skip
     ct.done()
 
     at = root.sub("autopilot", optional=True) or Table({}, "autopilot", src)

@@ -23,7 +23,6 @@ import contextlib
 import json
 import logging
 import math
-import select
 import socket
 import struct
 import time
@@ -36,6 +35,7 @@ import numpy as np
 
 from mavlift import frames
 from mavlift.config import ConfigError
+from mavlift.link.busy import wait_readable
 from mavlift.px4 import (
     ATT_IGNORE_ATTITUDE,
     ATT_IGNORE_PITCH_RATE,
@@ -1028,13 +1028,14 @@ class Server:
 
     # -- receiving --
 
-    def poll(self, timeout: float) -> None:
-        """Wait up to ``timeout`` wall seconds for datagrams and handle every one that arrived."""
+    def poll(self, timeout: float, busy_s: float = 0.0) -> None:
+        """Wait up to ``timeout`` wall seconds for datagrams and handle every one that arrived; look without
+        sleeping for the first ``busy_s`` of them (a lockstep gate: see ``_wait_gates``)."""
         socks = [lk.sock for links in self.links for lk in links]
         if self.control_sock is not None:
             socks.append(self.control_sock)
         try:
-            ready, _, _ = select.select(socks, [], [], max(timeout, 0.0))
+            ready = wait_readable(socks, timeout, busy_s)
         except InterruptedError:
             return
         for sock in ready:
@@ -1622,7 +1623,9 @@ class Server:
                     self.counters["lockstep_timeouts"] += 1
                     log.warning("vehicle %d: no setpoint answered telemetry t=%d ms within %.2f s wall; running free "
                                 "until its next setpoint", i, oldest[0], timeout)  # fmt: skip
-            self.poll(0.02)
+            # The answer usually comes within a fraction of a millisecond: looking for it without sleeping first
+            # spares the 30-60 us a wake-up costs, at every gate (mavlift.link.busy).
+            self.poll(0.02, self.clock.lockstep_busy_poll_s)
             if should_stop():
                 return
 

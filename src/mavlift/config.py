@@ -343,6 +343,8 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
             kw[name] = mt.number(name, positive=True)
     if mt.has("hold_s"):
         kw["hold_s"] = mt.number("hold_s")
+    if mt.has("busy_poll_us"):
+        kw["busy_poll_us"] = mt.number("busy_poll_us")
     if mt.has("saturation_share"):
         kw["saturation_share"] = mt.number("saturation_share", positive=True)
     if mt.has("law"):

@@ -73,6 +73,18 @@ def law_kernel(law_id: int, gains: FloatArray, x: FloatArray, target: FloatArray
 
 
 @njit
+def law_kernel_rows(law_id: int, gains: FloatArray, x: FloatArray, target: FloatArray, out: FloatArray) -> None:
+    """``law_kernel`` for every state row of x (n, 14) and every gain row of ``gains`` (m, G): row r of ``out``
+    (n, 4 m) holds u_t (4,) [N] for gains 0, then for gains 1, ... (the law's terms, ``laws.term_gains``)."""
+    u = np.empty(4)
+    for r in range(x.shape[0]):
+        for k in range(gains.shape[0]):
+            law_kernel(law_id, gains[k], x[r], target, u)
+            for j in range(4):
+                out[r, 4 * k + j] = u[j]
+
+
+@njit
 def _clip(v: float, lo: float, hi: float) -> tuple[float, bool]:
     """v limited to [lo, hi], and whether it had to be."""
     if v > hi:

@@ -7,12 +7,11 @@ OFFBOARD stream lapse.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import select
 from collections.abc import Callable, Sequence
 
 from mavlift import px4
+from mavlift.link.busy import wait_readable
 from mavlift.link.clock import Clock
 from mavlift.offboard.vehicle import Vehicle
 
@@ -37,21 +36,27 @@ class Fleet:
     """The vehicles of one mission and the clock every timeout is measured on."""
 
     def __init__(self, vehicles: Sequence[Vehicle], clock: Clock, *, heartbeat_period_s: float = 1.0,
-                 idle_wait_s: float = 0.002) -> None:  # fmt: skip
+                 idle_wait_s: float = 0.002, log_flush_s: float = 0.05, busy_poll_s: float = 0.0) -> None:  # fmt: skip
         self.vehicles = list(vehicles)
         self.clock = clock
         self.heartbeat_period_s = heartbeat_period_s
         self.idle_wait_s = idle_wait_s
+        #: The tlogs reach the OS at most this often (bridge clock) while a wait runs, and on close; a write per
+        #: pass was a system call per control step. A killed bridge loses at most this much of the tlog's tail.
+        self.log_flush_s = log_flush_s
+        self._next_flush = -math.inf
+        self.busy_poll_s = busy_poll_s  # see ``idle``; the mission sets it from mission.busy_poll_us
         self.on_tick: Callable[[], None] | None = None
         #: Called on every pass of every wait; may raise to end it (e.g. "the emulator process died").
         self.watchdogs: list[Callable[[], None]] = []
         self._next_heartbeat = -math.inf
 
-    def pump(self) -> int:
-        """Take in everything that has arrived on every link; send the companion heartbeat when due."""
+    def pump(self, ready: Sequence[Vehicle] | None = None) -> int:
+        """Take in everything that has arrived on every link (or on the links of ``ready``: those ``idle``
+        found readable); send the companion heartbeat when due."""
         now = self.clock.now()
         n = 0
-        for v in self.vehicles:
+        for v in self.vehicles if ready is None else ready:
             for msg in v.link.poll():
                 v.handle(msg, now)
                 n += 1
@@ -60,25 +65,38 @@ class Fleet:
                 v.send_heartbeat()
             self._next_heartbeat = now + self.heartbeat_period_s
         if self.on_tick is None:
-            self.flush_logs()
+            self.flush_logs(now)
         return n
 
-    def flush_logs(self) -> None:
-        """Hand every link's queued tlog records to the OS, in one write per file."""
+    def flush_logs(self, now: float | None = None) -> None:
+        """Hand every link's queued tlog records to the OS, in one write per file: always without ``now``,
+        else when ``log_flush_s`` has passed since the last time."""
+        if now is not None:
+            if now < self._next_flush:
+                return
+            self._next_flush = now + self.log_flush_s
         for v in self.vehicles:
             v.link.flush_log()
 
-    def idle(self) -> None:
-        """Sleep until any link has data, at most ``idle_wait_s`` real seconds (only so loops do not spin)."""
+    def idle(self) -> list[Vehicle] | None:
+        """Wait until any link has data, at most ``idle_wait_s`` real seconds (only so loops do not spin).
+        Returns the vehicles whose links are readable (None: could not tell, poll them all).
+
+        For the first ``busy_poll_s`` real seconds it looks without sleeping (``link.busy``): a wake-up from
+        select costs 30-60 us, on both sides of every lockstep round trip."""
         fds = [v.link.fileno() for v in self.vehicles]
-        with contextlib.suppress(OSError, ValueError):
-            select.select(fds, [], [], self.idle_wait_s)
+        try:
+            r = wait_readable(fds, self.idle_wait_s, self.busy_poll_s)
+        except (OSError, ValueError):
+            return None
+        return [v for v, fd in zip(self.vehicles, fds, strict=True) if fd in r]
 
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
         """Pump (and tick) until ``predicate()``; raise WaitTimeoutError naming ``what`` after ``timeout_s``."""
         deadline = self.clock.now() + timeout_s
+        ready: list[Vehicle] | None = None  # first pass: every link
         while True:
-            self.pump()
+            self.pump(ready)
             for check in self.watchdogs:
                 check()
             if predicate():
@@ -86,10 +104,10 @@ class Fleet:
             if self.on_tick is not None:
                 self.on_tick()
                 # After the tick, not in the pump: the step's setpoints go out before the log is written.
-                self.flush_logs()
+                self.flush_logs(self.clock.now())
             if self.clock.now() >= deadline:
                 raise WaitTimeoutError(f"{what}: no answer within {timeout_s:g} s")
-            self.idle()
+            ready = self.idle()
 
     def command(self, v: Vehicle, cmd: int, params: tuple[float, ...] = (), *, label: str | None = None,
                 timeout_s: float = 0.5, retries: int = 5, done: Callable[[], bool] | None = None) -> None:  # fmt: skip

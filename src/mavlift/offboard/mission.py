@@ -37,7 +37,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlift import px4
-from mavlift.control.kernels import law_kernel
+from mavlift.control.kernels import law_kernel_rows
 from mavlift.control.laws import TERM_NAMES, Law, term_gains
 from mavlift.frames import PlaneMapping
 from mavlift.model.dynamics import storage_function
@@ -45,14 +45,17 @@ from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
 from mavlift.offboard.settings import MissionConfig
 from mavlift.offboard.step import (
     N_SNAPSHOT,
+    OUT,
     ZERO_SWING,
     LateralHold,
     StepOutput,
     StepPlan,
     SwingSnapshot,
+    output_from_vector,
     plan_step,
     run_step,
     snapshot_vector,
+    step_vector,
 )
 from mavlift.offboard.vehicle import Vehicle
 from mavlift.runlog.run import RunFolder
@@ -131,6 +134,7 @@ class Mission:
         self.cfg = cfg
         self.resume = resume
         self.fleet = fleet
+        fleet.busy_poll_s = cfg.mission.busy_poll_us * 1e-6
         self.run_folder = run
         self.out = out
         self.dry_run = dry_run
@@ -142,21 +146,26 @@ class Mission:
         # Built once (the gains are frozen) rather than at every logged step: the energy law's position gains
         # as storage_function wants them, and each law term's masked gains for the law's kernel.
         self._k_p = np.array(cfg.scenario.gains.energy.k_p)
-        self._term_gains = list(term_gains(self.law).values())
+        self._term_gains = np.array(list(term_gains(self.law).values()))
         self._target_q = cfg.scenario.target_state()
+        self._target_list: list[float] = self._target_q.tolist()
         # Rows not yet written (simulator columns, extra control.csv columns), and how many make a batch.
-        self._pending_rows: list[tuple[list[float], list[Any] | None]] = []
+        self._pending_rows: list[tuple[float, list[float], tuple[float, float, float] | None, str]] = []
         self._log_batch = max(1, round(0.1 * cfg.mission.rate_hz))
         # Load (or, after an install or an edit, compile) the step's kernels now: a first call in flight
         # would stall the setpoint stream for up to seconds.
         run_step(self._plan, np.zeros(N_SNAPSHOT))
-        law_kernel(self._plan.law_id, self._term_gains[0], np.zeros(14), self._target_q, np.empty(4))
+        n_terms = 4 * len(self._term_gains)
+        law_kernel_rows(self._plan.law_id, self._term_gains, np.zeros((1, 14)), self._target_q, np.empty((1, n_terms)))
         self.phase = "connect"
         self._preflight_done = False
         self._last_lp_t: list[float | None] = [None, None]
         self._last_safety = -math.inf  # bridge clock of the last safety check
         self._partial_since: float | None = None  # when one vehicle's new position began waiting for the other's
-        self._last_step: StepOutput | None = None
+        # The last step's kernel output vector (OUT layout) as a list: the loop reads it, and builds the
+        # StepOutput dataclasses only when something asks (``last_step``).
+        self._last_vec: list[float] | None = None
+        self._last_out: StepOutput | None = None
         self._last_send = -math.inf
         self._streaming = False
         self._settled_since: float | None = None
@@ -181,6 +190,15 @@ class Mission:
         self.metrics: Metrics | None = None
         self.killed = False
         self.latencies_s = array.array("d")  # 8 bytes a step: a long hold must not grow the bridge
+
+    @property
+    def _last_step(self) -> StepOutput | None:
+        """The last control step as ``StepOutput`` (built on first use after each step)."""
+        if self._last_vec is None:
+            return None
+        if self._last_out is None:
+            self._last_out = output_from_vector(np.array(self._last_vec))
+        return self._last_out
 
     @property
     def vehicles(self) -> list[Vehicle]:
@@ -251,8 +269,8 @@ class Mission:
         if a is None or b is None:
             return None
         sw = self._swing()
-        return snapshot_vector(a.value.position_ned_m, a.value.velocity_ned_m_s, b.value.position_ned_m,
-                               b.value.velocity_ned_m_s, sw.theta, sw.theta_dot)  # fmt: skip
+        pa, pb = a.value.ned, b.value.ned
+        return snapshot_vector(pa[:3], pa[3:], pb[:3], pb[3:], sw.theta, sw.theta_dot)
 
     # --- safety ----------------------------------------------------------------------------------------------
 
@@ -282,8 +300,8 @@ class Mission:
                 shown = ", ".join(f"{a:.1f}" for a in th)
                 why = f"swing ({shown}) deg beyond {m.swing_limit_deg:g} deg"
                 raise MissionAbortError(MissionStatus.SWING_LIMIT, why)
-        if self._last_step is not None:
-            q = self._last_step.state.q
+        if self._last_vec is not None:
+            q = self._last_vec  # x = [y1, z1, y2, z2, ...] leads the output vector (OUT.X = 0)
             (ylo, yhi), (zlo, zhi) = m.geofence_y_m, m.geofence_z_m
             for i in (0, 1):
                 y, z = q[2 * i], q[2 * i + 1]
@@ -336,10 +354,10 @@ class Mission:
             if self._streaming:
                 # Telemetry taken off the socket -> both setpoints sent (logging comes after the send).
                 self.latencies_s.append(self._last_send - t_rx)
-        elif self._streaming and self._last_step is not None and now - self._last_send > 2.0 / self.cfg.mission.rate_hz:
+        elif self._streaming and self._last_vec is not None and now - self._last_send > 2.0 / self.cfg.mission.rate_hz:
             # No new telemetry this period: repeat the last setpoint so the OFFBOARD stream stays alive
             # through a short gap; the staleness check decides when a gap is too long.
-            self.send(self._last_step)
+            self.send(self._last_vec)
             self.resends += 1
         if now >= self._next_status:
             self.print_status()
@@ -351,8 +369,11 @@ class Mission:
         snap = self._snapshot_vector()
         if snap is None:
             return
-        out = run_step(self._plan, snap)
-        self._last_step = out
+        out = step_vector(self._plan, snap).tolist()
+        if not math.isfinite(math.fsum(out[OUT.X : OUT.X + 14])):
+            output_from_vector(np.array(out))  # raises ValueError naming the non-finite state
+        self._last_vec = out
+        self._last_out = None
         self.steps += 1
         if self._streaming:
             self.send(out)
@@ -361,13 +382,12 @@ class Mission:
             self.check_saturation(out)
             self.check_settled(out)
 
-    def check_saturation(self, out: StepOutput) -> None:
+    def check_saturation(self, out: list[float]) -> None:
         """SATURATED when Remark 1's limits clipped thrust or tilt in more than ``saturation_share`` of the
         last ``saturation_window_s`` of flight. The paper's runs never clip; a law that is unstable (the
         improved law on a slow link: its coordination term chatters the thrust between its limits,
         docs/results/faults.md) clips almost every step, and is stopped here before it climbs away."""
-        ta = out.thrust_attitude
-        clipped = ta.clipped_f1 or ta.clipped_f2 or ta.clipped_tilt1 or ta.clipped_tilt2
+        clipped = out[OUT.FLAGS] != 0.0  # thrust or tilt clipped on either vehicle
         q = self._clips
         if len(q) == q.maxlen:
             self._n_clipped -= q[0]
@@ -380,7 +400,7 @@ class Mission:
                    "law's coordination term is unstable; law = 'energy-basic' tolerates it)")  # fmt: skip
             raise MissionAbortError(MissionStatus.SATURATED, why)
 
-    def send(self, out: StepOutput) -> None:
+    def send(self, out: list[float]) -> None:
         """Both setpoints, stamped with the newest vehicle timestamp seen (time_boot_ms).
 
         The stamp is the vehicles' own time (docs/emulator.md, lockstep), not the bridge-clock vehicle_now(),
@@ -390,64 +410,64 @@ class Mission:
         seen, "keep this setpoint". With the stamp of its first sending, a lockstep emulator waited for an
         answer that never came, and held the ACKs of the abort's mode commands with it."""
         tb = round(max(v.cache.vehicle_time_s or 0.0 for v in self.vehicles) * 1e3)
-        for v, sp in zip(self.vehicles, out.setpoints, strict=True):
-            v.send_attitude_target(sp.q, sp.thrust_norm, tb)
+        v1, v2 = self.vehicles
+        v1.send_attitude_target(out[OUT.Q1 : OUT.Q1 + 4], out[OUT.THR], tb)
+        v2.send_attitude_target(out[OUT.Q2 : OUT.Q2 + 4], out[OUT.THR + 1], tb)
         self._last_send = self.fleet.clock.now()
 
-    def log(self, out: StepOutput, ages: tuple[float, float, float] | None = None) -> None:
-        """One control.csv row (or, without a run folder, one row of ``self.rows``). V (eq. (10)) is filled in
-        per batch, vectorised (``flush_log``): a batch goes out every 0.1 s of flight and at every status line."""
+    def log(self, out: list[float], ages: tuple[float, float, float] | None = None) -> None:
+        """Queue one control.csv row (or, without a run folder, one row of ``self.rows``): the step's output
+        vector, its time and data ages. ``flush_log`` turns a batch of them into rows, with V (eq. (10)) and
+        the law's terms computed for the whole batch at once; a batch goes out every 0.1 s of flight and at
+        every status line."""
         t = self.vehicle_now()
         if self._t0_vehicle is None:
             self._t0_vehicle = t
-        ta = out.thrust_attitude
-        flags = (ta.clipped_f1 * 1) | (ta.clipped_f2 * 2) | (ta.clipped_tilt1 * 4) | (ta.clipped_tilt2 * 8)
-        if flags:
-            self.clip_steps += 1
-        self.min_margin = [min(self.min_margin[0], ta.a1_n), min(self.min_margin[1], ta.a2_n)]
-        st = out.state
-        row = [
-            t - self._t0_vehicle, *st.q.tolist(), *st.q_dot.tolist(), *out.command.as_tuple(),
-            ta.f1_n, ta.f2_n, ta.phi1_rad, ta.phi2_rad, float(flags), ta.a1_n, ta.a2_n, math.nan,  # V: flush_log
-        ]  # fmt: skip
-        extra: list[Any] | None = None
-        if self.run_folder is None:  # with a run folder the history stays on disk (control.csv), not in memory
-            self.rows.append(row)
-            self.row_phase.append(self.phase)
-        else:
-            a1, a2, a_sw = self.ages() if ages is None else ages
-            sp1, sp2 = out.setpoints
-            x = np.concatenate((st.q, st.q_dot))
-            terms = []
-            u = np.empty(4)
-            for g in self._term_gains:  # control.laws.law_terms, with the masked gains built once
-                law_kernel(self._plan.law_id, g, x, self._target_q, u)
-                terms += u.tolist()
-            extra = [
-                *self._target_q.tolist(), sp1.thrust_norm, sp2.thrust_norm, *sp1.q.tolist(), *sp2.q.tolist(),
-                *out.lateral_m, a1, a2, a_sw, *terms, self.phase,
-            ]  # fmt: skip
-        self._pending_rows.append((row, extra))
+        if self.run_folder is not None and ages is None:
+            ages = self.ages()
+        self._pending_rows.append((t - self._t0_vehicle, out, ages, self.phase))
         if len(self._pending_rows) >= self._log_batch:
             self.flush_log()
 
     def flush_log(self) -> None:
-        """Fill in V for the pending rows (one vectorised call) and hand them to control.csv in one write."""
-        if not self._pending_rows:
+        """Turn the pending steps into rows (V and the law terms vectorised over the batch) and hand them to
+        control.csv in one write."""
+        pend = self._pending_rows
+        if not pend:
             return
-        block = np.array([r for r, _ in self._pending_rows])
-        q, q_dot = block[:, 1:8], block[:, 8:15]
+        block = np.array([o for _, o, _, _ in pend])
+        x = block[:, OUT.X : OUT.X + 14]
+        q, q_dot = x[:, :7], x[:, 7:]
         V = np.atleast_1d(storage_function(q, q_dot, q[:, :4] - self._target_q, self._k_p, self.cfg.scenario.params))
-        for (r, _), v in zip(self._pending_rows, V.tolist(), strict=True):
-            r[-1] = v
         self._last_V = float(V[-1])
-        if self.run_folder is not None:
-            self.run_folder.write_rows([r + (x or []) for r, x in self._pending_rows])
-        self._pending_rows.clear()
+        flags = block[:, OUT.FLAGS]
+        self.clip_steps += int(np.count_nonzero(flags))
+        a1, a2 = block[:, OUT.TA + 5].min(), block[:, OUT.TA + 6].min()  # Remark 1's margins
+        self.min_margin = [min(self.min_margin[0], float(a1)), min(self.min_margin[1], float(a2))]
+        # The simulator's columns: t, x, u_t, then Remark 1 (f1, f2, phi1, phi2, flags, a1, a2) as the output
+        # vector lays them out after x and u_t, and V.
+        t = np.array([r[0] for r in pend])
+        sim = np.column_stack((t, block[:, : OUT.TA + 7], V))
+        if self.run_folder is None:  # with a run folder the history stays on disk (control.csv), not in memory
+            self.rows.extend(sim.tolist())
+            self.row_phase.extend(r[3] for r in pend)
+        else:
+            terms = np.empty((len(pend), 4 * len(self._term_gains)))
+            law_kernel_rows(self._plan.law_id, self._term_gains, x, self._target_q, terms)
+            extra = np.column_stack((
+                np.broadcast_to(self._target_q, (len(pend), 4)), block[:, OUT.THR : OUT.THR + 2],
+                block[:, OUT.Q1 : OUT.Q1 + 4], block[:, OUT.Q2 : OUT.Q2 + 4], block[:, OUT.LAT : OUT.LAT + 2],
+                np.array([r[2] for r in pend]), terms,
+            ))  # fmt: skip
+            rows = np.hstack((sim, extra)).tolist()
+            for row, r in zip(rows, pend, strict=True):
+                row.append(r[3])
+            self.run_folder.write_rows(rows)
+        pend.clear()
 
-    def check_settled(self, out: StepOutput) -> None:
+    def check_settled(self, out: list[float]) -> None:
         m = self.cfg.mission
-        q, tgt = out.state.q, self._target_q
+        q, tgt = out, self._target_list  # x leads the output vector (OUT.X = 0)
         err = max(abs(q[0] - tgt[0]), abs(q[1] - tgt[1]), abs(q[2] - tgt[2]), abs(q[3] - tgt[3]))
         t = self.vehicle_now()
         if err < m.settle_band_m:
@@ -835,10 +855,10 @@ class Mission:
 
     def _tick_abort(self) -> None:
         """While aborting: keep the stream alive until each vehicle is out of OFFBOARD; no safety raises."""
-        if self._streaming and self._last_step is not None:
+        if self._streaming and self._last_vec is not None:
             now = self.fleet.clock.now()
             if now - self._last_send > 1.0 / self.cfg.mission.rate_hz:
-                self.send(self._last_step)
+                self.send(self._last_vec)
         now = self.fleet.clock.now()
         if now >= self._next_status:
             self.print_status()

@@ -80,6 +80,10 @@ class MissionSettings:
     # the last ``saturation_window_s`` [s, vehicle time]: the law is not in control (SATURATED).
     saturation_window_s: float = 0.5
     saturation_share: float = 0.5
+    # us: after a pass, look for the next datagram without sleeping for this long before blocking in select
+    # (0: always block). A sleeping process is woken 30-60 us after its datagram arrives, on each side of
+    # every lockstep round trip; docs/offboard.md. Not used on a single CPU, where it would only delay the peer.
+    busy_poll_us: float = 300.0
 
     def __post_init__(self) -> None:
         for name in POSITIVE_SETTINGS:
@@ -92,6 +96,9 @@ class MissionSettings:
             raise ValueError(f"mission.hold_s: {self.hold_s:g} s must be less than timeout_s ({self.timeout_s:g} s)")
         if self.stream_before_offboard_s <= 1.0:
             raise ValueError("mission.stream_before_offboard_s: must be more than 1 s (PX4 needs a live stream)")
+        bp = self.busy_poll_us
+        if isinstance(bp, bool) or not isinstance(bp, int | float) or not 0.0 <= bp <= 10000.0:
+            raise ValueError(f"mission.busy_poll_us: must be in [0, 10000] us, got {bp!r}")
         sh = self.saturation_share
         if isinstance(sh, bool) or not isinstance(sh, int | float) or not 0.0 < sh <= 1.0:
             raise ValueError(f"mission.saturation_share: must be in (0, 1], got {sh!r}")

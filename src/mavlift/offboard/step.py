@@ -108,6 +108,16 @@ _X, _U, _TA, _LAT, _LAT_DOT, _TILT, _Q1, _Q2, _THR, _F_SENT = 0, 14, 18, 25, 27,
 N_STEP_OUT = 43
 
 
+class OUT:
+    """Where each quantity sits in the kernel's output vector (``step_vector``), for readers of the raw vector:
+    x = [q (7), q_dot (7)], u_t (4), Remark 1 (f1, f2, phi1, phi2, clip flags, a1, a2), lateral position (2),
+    lateral velocity (2), lateral tilt (2), q1 and q2 [w, x, y, z] (4 each), thrust_norm (2), thrust sent [N] (2).
+    """
+
+    X, U, TA, LAT, LAT_DOT, TILT, Q1, Q2, THR, F_SENT = _X, _U, _TA, _LAT, _LAT_DOT, _TILT, _Q1, _Q2, _THR, _F_SENT
+    FLAGS = _TA + 4
+
+
 @dataclass(frozen=True)
 class StepPlan:
     """What a control step needs besides the snapshot, packed once for ``step_kernel``.
@@ -216,8 +226,10 @@ def snapshot_vector(
 ) -> FloatArray:
     """The kernel's snapshot vector (N_SNAPSHOT,): each vehicle's NED position and velocity, then th1..th3 and
     their rates (the one definition of the layout ``step_kernel`` reads)."""
-    return np.concatenate((position1_ned_m, velocity1_ned_m_s, position2_ned_m, velocity2_ned_m_s, theta_rad,
-                           theta_dot_rad_s), dtype=np.float64)  # fmt: skip
+    # One array from the unpacked values: the loop passes the messages' tuples, and np.concatenate of six
+    # small sequences costs three times as much.
+    return np.array([*position1_ned_m, *velocity1_ned_m_s, *position2_ned_m, *velocity2_ned_m_s,  # type: ignore[misc]
+                     *theta_rad, *theta_dot_rad_s], dtype=np.float64)  # fmt: skip
 
 
 def pack_snapshot(vehicles: tuple[VehicleSnapshot, VehicleSnapshot], swing: SwingSnapshot) -> FloatArray:
@@ -227,12 +239,19 @@ def pack_snapshot(vehicles: tuple[VehicleSnapshot, VehicleSnapshot], swing: Swin
                            swing.theta, swing.theta_dot)  # fmt: skip
 
 
-def run_step(plan: StepPlan, snap: FloatArray) -> StepOutput:
-    """One step of ``plan`` on snapshot vector ``snap`` (``pack_snapshot``). Raises ValueError (through
-    ``State``) for a non-finite state."""
+def step_vector(plan: StepPlan, snap: FloatArray) -> FloatArray:
+    """One step of ``plan`` on snapshot vector ``snap`` (``pack_snapshot``), as the kernel's output vector
+    (N_STEP_OUT,; layout in ``OUT``). The flight loop reads it directly: building ``StepOutput``'s dataclasses
+    costs about as much as the kernel itself. Not checked for finiteness (``StepOutput.from_vector`` is)."""
     out = np.empty(N_STEP_OUT)
     step_kernel(snap, plan.maps, plan.law_id, plan.gains, plan.target, plan.prm, plan.lim, plan.hold,
                 plan.max_thrust_n, out)  # fmt: skip
+    return out
+
+
+def output_from_vector(out: FloatArray) -> StepOutput:
+    """``StepOutput`` from a kernel output vector. Raises ValueError (through ``State``) for a non-finite
+    state."""
     v = out.tolist()
     state = State(q=out[_X : _X + 7], q_dot=out[_X + 7 : _X + 14])
     flags = int(v[_TA + 4])
@@ -248,6 +267,12 @@ def run_step(plan: StepPlan, snap: FloatArray) -> StepOutput:
     )
     u = ForceCommand(v[_U], v[_U + 1], v[_U + 2], v[_U + 3])
     return StepOutput(state, u, ta, sps, (v[_LAT], v[_LAT + 1]), (v[_TILT], v[_TILT + 1]))
+
+
+def run_step(plan: StepPlan, snap: FloatArray) -> StepOutput:
+    """One step of ``plan`` on snapshot vector ``snap`` (``pack_snapshot``). Raises ValueError (through
+    ``State``) for a non-finite state."""
+    return output_from_vector(step_vector(plan, snap))
 
 
 def control_step(

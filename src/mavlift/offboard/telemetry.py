@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Generic, TypeVar
 
 import numpy as np
@@ -42,8 +43,8 @@ class HeartbeatInfo:
     def armed(self) -> bool:
         return bool(self.base_mode & px4.MODE_FLAG_SAFETY_ARMED)
 
-    @property
-    def mode(self) -> px4.Px4Mode | None:
+    @cached_property
+    def mode(self) -> px4.Px4Mode | None:  # cached: the loop asks at every pass
         if not self.base_mode & px4.MODE_FLAG_CUSTOM_MODE_ENABLED:
             return None
         return px4.mode_from_custom_mode(self.custom_mode)
@@ -56,10 +57,20 @@ class HeartbeatInfo:
 
 @dataclass(frozen=True)
 class LocalPosition:
-    """LOCAL_POSITION_NED: position [m] and velocity [m/s] in the vehicle's own local NED frame."""
+    """LOCAL_POSITION_NED: position [m] and velocity [m/s] in the vehicle's own local NED frame.
 
-    position_ned_m: FloatArray
-    velocity_ned_m_s: FloatArray
+    Kept as the message's six floats (x, y, z, vx, vy, vz), which is what the control step packs; the arrays
+    are made only when asked for."""
+
+    ned: tuple[float, float, float, float, float, float]
+
+    @cached_property
+    def position_ned_m(self) -> FloatArray:
+        return np.array(self.ned[:3])
+
+    @cached_property
+    def velocity_ned_m_s(self) -> FloatArray:
+        return np.array(self.ned[3:])
 
 
 @dataclass
@@ -105,13 +116,13 @@ class TelemetryCache:
             )
         elif t == "LOCAL_POSITION_NED":
             vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            if not all(math.isfinite(v) for v in vals):
+            if not all(map(math.isfinite, vals)):
                 self.rejected += 1
                 return
-            if self._older(self.local_position, msg.time_boot_ms / 1e3):
+            tb = msg.time_boot_ms / 1e3
+            if self._older(self.local_position, tb):
                 return
-            lp = LocalPosition(np.array(vals[:3]), np.array(vals[3:]))
-            self.local_position = Stamped(lp, now_s, self._vt(msg.time_boot_ms / 1e3))
+            self.local_position = Stamped(LocalPosition(vals), now_s, self._vt(tb))
         elif t == "ATTITUDE_QUATERNION":
             q = np.array([msg.q1, msg.q2, msg.q3, msg.q4])
             n = float(np.linalg.norm(q)) if np.all(np.isfinite(q)) else 0.0

@@ -92,14 +92,13 @@ class Vehicle:
         msg = self.link.mav.command_long_encode(self.sysid, self.compid, int(cmd), confirmation, *p[:7])
         return self.link.send(msg)
 
-    def send_attitude_target(self, q: FloatArray, thrust_norm: float, time_boot_ms: int = 0) -> bool:
+    def send_attitude_target(self, q: FloatArray | list[float], thrust_norm: float, time_boot_ms: int = 0) -> bool:
         """SET_ATTITUDE_TARGET with attitude and thrust (type_mask 7: body rates ignored, as MAVSDK sends).
 
         Thrust is always set: an attitude-only message keeps no PX4 in the air (px4-facts §8.3).
         """
-        q = np.asarray(q, dtype=np.float64)
-        qf: list[float] = q.tolist() if q.shape == (4,) else []
-        if not qf or not all(map(math.isfinite, qf)) or not math.isfinite(thrust_norm):
+        qf: list[float] = q if type(q) is list else np.asarray(q, dtype=np.float64).ravel().tolist()
+        if len(qf) != 4 or not all(map(math.isfinite, qf)) or not math.isfinite(thrust_norm):
             raise ValueError(f"{self.name}: refusing a non-finite setpoint q={q} thrust={thrust_norm}")
         s = _SET_ATTITUDE_TARGET
         payload = s.pack(
