@@ -134,3 +134,38 @@ def test_compiled_step_equals_the_pieces_composed(name: str) -> None:
             f_sent = f * math.sqrt(1.0 + (math.cos(phi) * math.tan(tilt)) ** 2)
             assert out.setpoints[i].thrust_n == pytest.approx(f_sent)
             assert out.setpoints[i].thrust_norm == pytest.approx(TMAPS[i].to_normalised(f_sent))
+
+
+@pytest.mark.parametrize("name", ["energy", "pd"])
+def test_batched_law_terms_match_law_terms_row_by_row(name: str) -> None:
+    """control.csv's term columns come from ``law_kernel_rows`` over a batch of states (the mission's log)."""
+    from mavlift.control.kernels import law_kernel_rows
+    from mavlift.control.laws import TERM_NAMES, law_terms, term_gains
+    from mavlift.model.params import State
+
+    rng = np.random.default_rng(5)
+    law = S.law(name)
+    states = [State(q=rng.uniform(-1, 1, 7) + np.r_[S.start.q[:4], 0, 0, 0], q_dot=rng.normal(size=7))
+              for _ in range(7)]  # fmt: skip
+    gains = np.array(list(term_gains(law).values()))
+    out = np.empty((len(states), 4 * len(TERM_NAMES)))
+    law_kernel_rows(law.kernel_spec().law_id, gains, np.array([st.x for st in states]), S.target.as_array(), out)
+    for row, st in zip(out, states, strict=True):
+        terms = law_terms(law, st, S.target)
+        assert np.allclose(row, np.concatenate([terms[n] for n in TERM_NAMES]), atol=1e-12)
+
+
+def test_the_output_vector_layout_is_the_step_outputs() -> None:
+    """The loop reads the kernel's vector through ``OUT``; ``StepOutput`` is built from the same vector."""
+    from mavlift.offboard.step import OUT, pack_snapshot, plan_step, step_vector
+
+    plan = plan_step(MAPS, S.law("energy"), S.target, S.controller_params, S.limits, TMAPS, HOLD)
+    v = step_vector(plan, pack_snapshot(snaps(east1=0.3, ve1=0.1), SWING))
+    o = step(east1=0.3, ve1=0.1)
+    assert np.array_equal(v[OUT.X : OUT.X + 14], o.state.x)
+    assert np.array_equal(v[OUT.Q1 : OUT.Q1 + 4], o.setpoints[0].q) and np.array_equal(
+        v[OUT.Q2 : OUT.Q2 + 4], o.setpoints[1].q
+    )
+    assert (v[OUT.THR], v[OUT.THR + 1]) == (o.setpoints[0].thrust_norm, o.setpoints[1].thrust_norm)
+    assert v[OUT.TA] == o.thrust_attitude.f1_n and v[OUT.LAT] == o.lateral_m[0] and v[OUT.TILT] == o.lateral_tilt_rad[0]
+    assert v[OUT.FLAGS] == 0.0 and o.lateral_tilt_rad[0] != 0.0

@@ -32,15 +32,21 @@ BUSY_POLL_OK = cpus_available() >= 2
 
 def wait_readable(fds: Sequence[Any], timeout_s: float, busy_s: float = 0.0) -> list[Any]:
     """The members of ``fds`` (sockets or file descriptors) readable within ``timeout_s`` real seconds, looking
-    without sleeping for the first ``busy_s`` of them (capped by ``timeout_s``; ignored on a single CPU).
+    without sleeping for the first ``busy_s`` of them (capped by ``timeout_s``; not on a single CPU).
     Raises what ``select.select`` raises."""
     if busy_s > 0.0 and BUSY_POLL_OK:
-        until = time.perf_counter() + min(busy_s, timeout_s)
-        while True:
-            r, _, _ = select.select(fds, [], [], 0.0)
-            if r:
-                return r
-            if time.perf_counter() >= until:
-                break
+        r = poll_without_sleeping(fds, min(busy_s, timeout_s))
+        if r:
+            return r
     r, _, _ = select.select(fds, [], [], max(timeout_s, 0.0))
     return r
+
+
+def poll_without_sleeping(fds: Sequence[Any], budget_s: float) -> list[Any]:
+    """The members of ``fds`` found readable by zero-timeout selects repeated for up to ``budget_s`` real
+    seconds ([] if none): the process never sleeps, so it takes a datagram the moment it is in."""
+    until = time.perf_counter() + budget_s
+    while True:
+        r, _, _ = select.select(fds, [], [], 0.0)
+        if r or time.perf_counter() >= until:
+            return r
