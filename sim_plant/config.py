@@ -123,7 +123,8 @@ class ClockConfig:
     takes effect one state-stream period after t, so the controller computes while the physics steps
     (docs/emulator.md); false: at t itself, the emulator waiting idle for every answer;
     ``lockstep_busy_poll_us``: how long a lockstep gate looks for its answer without sleeping before it
-    blocks in select [us] (0: always block; docs/emulator.md)."""
+    blocks in select [us] (0: always block; docs/emulator.md). Paced runs always sleep: there a busy emulator
+    halved a real-time client's median latency but raised its p99 (scripts/bench_bridge.py, docs/offboard.md)."""
 
     free_speed: float = 4.0
     lockstep_timeout_s: float = 0.5
@@ -136,8 +137,9 @@ class ClockConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"clock.{name}: must be a positive number, got {v!r}")
-        if not (math.isfinite(self.lockstep_busy_poll_us) and 0.0 <= self.lockstep_busy_poll_us <= 10000.0):
-            raise ValueError(f"clock.lockstep_busy_poll_us: must be in [0, 10000], got {self.lockstep_busy_poll_us!r}")
+        bp = self.lockstep_busy_poll_us
+        if not (math.isfinite(bp) and 0.0 <= bp <= 10000.0):
+            raise ValueError(f"clock.lockstep_busy_poll_us: must be in [0, 10000], got {bp!r}")
 
 
 @dataclass(frozen=True)

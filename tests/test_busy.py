@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from mavlift.config import ConfigError, load_mission
 from mavlift.emulator_process import open_link_pair
 from mavlift.link import busy
-from mavlift.link.clock import MonotonicClock
+from mavlift.link.clock import ManualClock, MonotonicClock
 from mavlift.offboard.fleet import Fleet
 from mavlift.offboard.vehicle import Vehicle
 from sim_plant.config import emulator_config_from_dict
@@ -114,7 +114,7 @@ def test_bad_busy_poll_settings_are_named(tmp_path: Path, value: str) -> None:
     cfg.write_text((CONFIGS / "paper_group1.toml").read_text() + f"\n[mission]\nbusy_poll_us = {value}\n")
     with pytest.raises(ConfigError, match="busy_poll_us"):
         load_mission(cfg)
-    with pytest.raises(ConfigError, match="lockstep_busy_poll_us"):
+    with pytest.raises(ConfigError, match=r"clock\.lockstep_busy_poll_us"):
         emulator_config_from_dict({"clock": {"lockstep_busy_poll_us": float(value) if value != "true" else True}},
                                   "emulator.toml")  # fmt: skip
 
@@ -130,5 +130,35 @@ def test_the_mission_takes_its_busy_poll_budget_from_the_config(tmp_path: Path) 
         Mission(load_mission(cfg), fleet, None)
         assert fleet.busy_poll_s == pytest.approx(120e-6)
     finally:
+        l1.close()
+        l2.close()
+
+
+class _TickingClock(ManualClock):
+    """Moves 1 ms at every reading, so each reading the fleet takes is told apart."""
+
+    def now(self) -> float:
+        self.advance(0.001)
+        return super().now()
+
+
+def test_each_link_is_stamped_when_it_is_read() -> None:
+    """A position's arrival time (the loop latency's start, the data's wall age) is the moment its own link was
+    read, not the start of a pass that first took in the other link's messages."""
+    l1, l2 = open_link_pair()
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        v1, v2 = Vehicle(0, 1, l1), Vehicle(1, 2, l2)
+        fleet = Fleet([v1, v2], _TickingClock())
+        for sysid, link in ((1, l1), (2, l2)):
+            lp = mavlink2.MAVLink_local_position_ned_message(1000, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
+            peer.sendto(lp.pack(mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)),
+                        ("127.0.0.1", link.endpoint.port))  # fmt: skip
+        time.sleep(0.01)
+        fleet.pump()
+        a, b = v1.cache.local_position, v2.cache.local_position
+        assert a is not None and b is not None and b.rx_s > a.rx_s
+    finally:
+        peer.close()
         l1.close()
         l2.close()

@@ -54,12 +54,15 @@ class Fleet:
     def pump(self, ready: Sequence[Vehicle] | None = None) -> int:
         """Take in everything that has arrived on every link (or on the links of ``ready``: those ``idle``
         found readable); send the companion heartbeat when due."""
-        now = self.clock.now()
         n = 0
         for v in self.vehicles if ready is None else ready:
+            # Stamped when this link is read, not when the pass began: the other link's messages may have
+            # taken their time first (the loop's latency and the data ages start at the read).
+            now = self.clock.now()
             for msg in v.link.poll():
                 v.handle(msg, now)
                 n += 1
+        now = self.clock.now()
         if now >= self._next_heartbeat:
             for v in self.vehicles:
                 v.send_heartbeat()
