@@ -1,10 +1,11 @@
 """Telemetry log (``.tlog``) as QGroundControl and pymavlink write it: for every MAVLink packet, an 8-byte
 big-endian timestamp in microseconds (Unix time) followed by the packet's bytes.
 
-Records are collected in memory and reach the OS in one write per ``flush()`` (the bridge flushes once per
-pass of its receive loop, i.e. every few ms, and at close), always as whole records: a killed process
-leaves a log that parses up to its last complete record and misses at most the last pass's packets. One
-``write`` per packet was a system call per MAVLink message, a tenth of the bridge's control step.
+Records are collected in memory and reach the OS in one write per ``flush()`` (the bridge flushes every
+``Fleet.log_flush_s`` = 50 ms of its loop, and at close), always as whole records: a killed process leaves
+a log that parses up to its last complete record and misses at most the last 50 ms of packets. One
+``write`` per packet was a system call per MAVLink message, a tenth of the bridge's control step; one per
+pass of the receive loop was still one per control step.
 """
 
 from __future__ import annotations
