@@ -9,7 +9,9 @@
 3. **Lockstep throughput**: group 1 in lockstep at the default 250 Hz, held for 100 s of flight: control
    steps per wall second and the mission's wall time (target: a 100 s mission in <= 5 s), with the
    emulator's pipelined lockstep (the default) against plain lockstep (``clock.lockstep_pipeline = false``)
-   as the baseline of the same run, and each process's CPU time per control step while flying.
+   as the baseline of the same run, and against the pipeline with both ends sleeping in select between
+   datagrams (``mission.busy_poll_us = 0``, ``clock.lockstep_busy_poll_us = 0``; ``mavlift.link.busy``), and
+   each process's CPU time per control step while flying.
 
 The paper's gains need a loop above 100.6 Hz (docs/model.md); parts 1 and 2 fly 100 Hz with
 ``allow_low_rate`` because the issue's latency target is stated at 100 Hz: it measures the plumbing, not
@@ -51,7 +53,7 @@ def pct(xs_ms: list[float]) -> str:
 
 
 def config(tmp: Path, extra: str) -> Path:
-    p = tmp / "bench.toml"
+    p = tmp / f"bench-{len(list(tmp.glob('bench-*.toml')))}.toml"  # a file per config: runs read theirs late
     p.write_text((ROOT / "configs/paper_group1.toml").read_text() + "\n" + extra)
     return p
 
@@ -193,12 +195,17 @@ def main() -> int:
         print(f"mavlift p99 / MAVSDK p99 = {lat['p99'] / m_p99:.2f} (below 1: mavlift is faster)")
     except Exception as exc:
         print(f"MAVSDK baseline failed: {exc}")
-    ls = config(tmp, "[mission]\nsettle_hold_s = 100.0\ntimeout_s = 300.0\n")
+    hold = "[mission]\nsettle_hold_s = 100.0\ntimeout_s = 300.0\n"
+    ls = config(tmp, hold)
     print("\n## lockstep throughput, 250 Hz, >= 100 s of flight (flight phase: OFFBOARD to settled)")
     walls = {}
-    for label, extra in (("plain lockstep (baseline)", "[clock]\nlockstep_pipeline = false\n"),
-                         ("pipelined lockstep (default)", "")):  # fmt: skip
-        b = fly_mavlift(tmp, ls, lockstep=True, extra_toml=extra)
+    for label, extra, mission_extra in (
+        ("plain lockstep (baseline)", "[clock]\nlockstep_pipeline = false\n", ""),
+        ("pipelined, both ends asleep", "[clock]\nlockstep_busy_poll_us = 0.0\n", "busy_poll_us = 0.0\n"),
+        ("pipelined lockstep (default)", "", ""),
+    ):
+        cfg_path = config(tmp, hold + mission_extra) if mission_extra else ls
+        b = fly_mavlift(tmp, cfg_path, lockstep=True, extra_toml=extra)
         f = b["flight"]
         sim_s = f["steps"] / 250.0  # control steps at 250 Hz: seconds of flight
         per100 = f["wall_s"] * 100.0 / sim_s
@@ -209,8 +216,9 @@ def main() -> int:
               f"{f['bridge_cpu_us']:.0f} us, emulator {f['emulator_cpu_us']:.0f} us; whole mission "
               f"{b['wall_time_s']:.1f} s wall, {b['status']}; loop latency p50 {b['loop_latency_ms']['p50']:.3f} "
               f"p99 {b['loop_latency_ms']['p99']:.3f} ms")  # fmt: skip
-    base, new = walls.values()
+    base, asleep, new = walls.values()
     print(f"pipelined / plain wall time = {new / base:.2f} (below 1: the pipeline is faster)")
+    print(f"busy polling / both ends asleep = {new / asleep:.2f} (below 1: busy polling is faster)")
     return 0
 
 
