@@ -472,6 +472,9 @@ def test_a_lost_position_of_one_vehicle_does_not_stall_the_loop(flight: Callable
     assert result.status is MissionStatus.COMPLETE, result.reason
     summary = json.loads((f.run.path / "summary.json").read_text())
     assert summary["partial_steps"] > 50
+    # The wait for vehicle 2 ends in a step on the new data, not in a repeat of the old setpoint, which
+    # (stamped with vehicle 1's new time) would answer vehicle 1's lockstep gate with stale commands.
+    assert summary["resent_setpoints"] < summary["partial_steps"] / 10
     assert max(summary["final_error_m"]) < 0.05
     assert control(f.emu, {"cmd": "stats"})["lockstep"]["timeouts"] == 0
 

@@ -354,9 +354,13 @@ class Mission:
             if self._streaming:
                 # Telemetry taken off the socket -> both setpoints sent (logging comes after the send).
                 self.latencies_s.append(self._last_send - t_rx)
-        elif self._streaming and self._last_vec is not None and now - self._last_send > 2.0 / self.cfg.mission.rate_hz:
+        elif (self._streaming and self._last_vec is not None and self._partial_since is None
+              and now - self._last_send > 2.0 / self.cfg.mission.rate_hz):  # fmt: skip
             # No new telemetry this period: repeat the last setpoint so the OFFBOARD stream stays alive
-            # through a short gap; the staleness check decides when a gap is too long.
+            # through a short gap; the staleness check decides when a gap is too long. Not while one vehicle's
+            # new position waits for the other's: the partial step comes within two periods with new data,
+            # and a repeat first (stamped with that new position's time) would answer its lockstep gate with
+            # the old setpoint.
             self.send(self._last_vec)
             self.resends += 1
         if now >= self._next_status:
