@@ -48,3 +48,73 @@ def test_a_lost_ack_counts_when_the_heartbeat_shows_the_result() -> None:
     finally:
         peer.close()
         v.link.close()
+
+
+class _Autopilot:
+    """A bare peer on real UDP that answers COMMAND_LONG by a rule: ``answers[k]`` for its k-th command
+    (None: no ACK, as when the ACK is lost), and notes when each command arrived."""
+
+    def __init__(self, sysid: int, port: int, answers: list[int | None]) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.dest = ("127.0.0.1", port)
+        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.answers = answers
+        self.arrived: list[float] = []
+        hb = mavlink2.MAVLink_heartbeat_message(2, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 3, 3)
+        self.sock.sendto(hb.pack(self.mav), self.dest)  # the udpin link learns where to answer
+
+    def serve(self, now: float) -> None:
+        while True:
+            try:
+                data = self.sock.recv(2048)
+            except BlockingIOError:
+                return
+            for m in mavlink2.MAVLink(None).parse_buffer(data) or []:
+                if m.get_type() != "COMMAND_LONG":
+                    continue
+                k = len(self.arrived)
+                self.arrived.append(now)
+                result = self.answers[min(k, len(self.answers) - 1)]
+                if result is not None:
+                    ack = mavlink2.MAVLink_command_ack_message(m.command, result, 0, 0, 0, 0)
+                    self.sock.sendto(ack.pack(self.mav), self.dest)
+
+
+def _two_autopilots(a1: list[int | None], a2: list[int | None]) -> tuple[Fleet, list[_Autopilot]]:
+    l1, l2 = open_link_pair()
+    fleet = Fleet([Vehicle(0, 1, l1), Vehicle(1, 2, l2)], MonotonicClock())
+    aps = [_Autopilot(1, l1.endpoint.port, a1), _Autopilot(2, l2.endpoint.port, a2)]
+    fleet.watchdogs.append(lambda: [ap.serve(fleet.clock.now()) for ap in aps])
+    fleet.pump()
+    return fleet, aps
+
+
+def _close(fleet: Fleet, aps: list[_Autopilot]) -> None:
+    for ap in aps:
+        ap.sock.close()
+    for v in fleet.vehicles:
+        v.link.close()
+
+
+def test_command_all_sends_to_both_before_waiting_for_either() -> None:
+    """Vehicle 1's first ACK is lost; vehicle 2's command still goes out at once, not after vehicle 1's retry."""
+    ok = px4.Result.ACCEPTED
+    fleet, aps = _two_autopilots([None, ok], [ok])
+    try:
+        fleet.command_all(fleet.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", timeout_s=0.3)
+        (a1, a1_retry), (a2,) = aps[0].arrived, aps[1].arrived
+        assert abs(a2 - a1) < 0.1, "both vehicles get the first try together"
+        assert a1_retry - a1 >= 0.3, "vehicle 1 is retried after the timeout"
+    finally:
+        _close(fleet, aps)
+
+
+def test_command_all_names_the_vehicle_that_refused() -> None:
+    fleet, aps = _two_autopilots([px4.Result.ACCEPTED], [px4.Result.DENIED])
+    try:
+        with pytest.raises(CommandError, match=r"vehicle 2 .*arm: DENIED"):
+            fleet.command_all(fleet.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", timeout_s=0.3)
+        assert len(aps[0].arrived) == 1 and len(aps[1].arrived) == 1  # a refusal is final: no retry
+    finally:
+        _close(fleet, aps)

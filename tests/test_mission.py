@@ -121,9 +121,15 @@ def offline_peak_th3(config: Path, tau_s: float, rate_hz: float, duration_s: flo
 
 @pytest.mark.slow
 def test_group1_mission_completes_like_the_offline_run(flight: Callable[..., Flight]) -> None:
+    from mavlift.control.kernels import law_kernel_rows
+    from mavlift.offboard.step import step_kernel
+
     f = flight(CONFIGS / "paper_group1.toml")
+    loaded = (set(step_kernel.signatures), set(law_kernel_rows.signatures))  # by Mission.__init__
     result = f.fly()
     assert result.status is MissionStatus.COMPLETE, result.reason
+    # Nothing compiled in flight: a first call with another array layout compiles (a 0.45 s stall).
+    assert (set(step_kernel.signatures), set(law_kernel_rows.signatures)) == loaded
     summary = json.loads((f.run.path / "summary.json").read_text())
     assert summary["exit_status"] == "COMPLETE"
     assert max(summary["final_error_m"]) < 0.05

@@ -7,6 +7,7 @@ OFFBOARD stream lapse.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable, Sequence
 
@@ -123,30 +124,57 @@ class Fleet:
         Raises CommandError when the final verdict is not ACCEPTED (IN_PROGRESS is waited through) or when
         no ACK comes after ``retries`` sends and ``done`` does not hold.
         """
+        self.command_all([v], cmd, params, label=label, timeout_s=timeout_s, retries=retries,
+                         done=None if done is None else (lambda _v: done()))  # fmt: skip
+
+    def command_all(self, vehicles: Sequence[Vehicle], cmd: int, params: tuple[float, ...] = (), *,
+                    label: str | None = None, timeout_s: float = 0.5, retries: int = 5,
+                    done: Callable[[Vehicle], bool] | None = None) -> None:  # fmt: skip
+        """``command`` to several vehicles at once: each try goes to every vehicle still unanswered before any
+        answer is awaited, so a lost ACK of one vehicle does not hold back the others. Two vehicles sharing a
+        payload switch to OFFBOARD together; one after the other, a lost ACK left the second on the ground
+        for the 0.5 s retry (seconds of a lockstep emulator's time) while the first climbed. ``done(v)``: as
+        in ``command``. Raises CommandError for the first vehicle (in order) that refused or never answered;
+        a refusal is raised once every vehicle has answered or run out of tries."""
         name = label or _cmd_name(cmd)
-        v.acks.pop(int(cmd), None)
+        pending = list(vehicles)
+        for v in pending:
+            v.acks.pop(int(cmd), None)
+        failed: dict[int, CommandError] = {}
         for attempt in range(retries):
             sent_at = self.clock.now()
-            v.send_command(cmd, params, confirmation=attempt)
+            for v in pending:
+                v.send_command(cmd, params, confirmation=attempt)
 
-            def answered(sent_at: float = sent_at) -> bool:
+            def answered(v: Vehicle, sent_at: float = sent_at) -> bool:
                 a = v.acks.get(int(cmd))
                 if a is not None and a.rx_s >= sent_at and a.result != px4.Result.IN_PROGRESS:
                     return True
-                return done is not None and done()
+                return done is not None and done(v)
 
-            try:
-                self.wait_until(answered, timeout_s, f"{v.name}: {name}")
-            except WaitTimeoutError:
-                continue
-            a = v.acks.get(int(cmd))
-            if a is None or a.rx_s < sent_at or a.result == px4.Result.IN_PROGRESS:
-                return  # no ACK, but ``done``: the vehicle's state shows it took effect
-            result = a.result
-            if result == px4.Result.ACCEPTED:
-                return
-            raise CommandError(v, name, _result_name(result))
-        raise CommandError(v, name, f"no COMMAND_ACK after {retries} tries of {timeout_s:g} s")
+            def all_answered(waiting: list[Vehicle] = pending) -> bool:
+                return all(answered(v) for v in waiting)
+
+            with contextlib.suppress(WaitTimeoutError):
+                self.wait_until(all_answered, timeout_s, name)
+            still = []
+            for v in pending:
+                if not answered(v):
+                    still.append(v)
+                    continue
+                a = v.acks.get(int(cmd))
+                if a is None or a.rx_s < sent_at or a.result == px4.Result.IN_PROGRESS:
+                    continue  # no ACK, but ``done``: the vehicle's state shows it took effect
+                if a.result != px4.Result.ACCEPTED:
+                    failed[v.index] = CommandError(v, name, _result_name(a.result))
+            pending = still
+            if not pending:
+                break
+        for v in pending:
+            failed[v.index] = CommandError(v, name, f"no COMMAND_ACK after {retries} tries of {timeout_s:g} s")
+        for v in vehicles:
+            if v.index in failed:
+                raise failed[v.index]
 
 
 def _cmd_name(cmd: int) -> str:

@@ -440,7 +440,9 @@ class Mission:
         if not pend:
             return
         block = np.array([o for _, o, _, _ in pend])
-        x = block[:, OUT.X : OUT.X + 14]
+        # Contiguous, as the kernel was loaded for in __init__: a strided slice is another numba signature,
+        # compiled at its first use (a 0.45 s stall of the setpoint stream after every install or edit).
+        x = np.ascontiguousarray(block[:, OUT.X : OUT.X + 14])
         q, q_dot = x[:, :7], x[:, 7:]
         V = np.atleast_1d(storage_function(q, q_dot, q[:, :4] - self._target_q, self._k_p, self.cfg.scenario.params))
         self._last_V = float(V[-1])
@@ -558,13 +560,21 @@ class Mission:
             assert hb is not None
             if hb.value.autopilot != mavlink2.MAV_AUTOPILOT_PX4:
                 problems.append(f"{v.name}: autopilot {hb.value.autopilot} is not PX4")
-            # Position at the loop rate: the loop steps on every new pair of positions.
-            v.request_interval(mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, m.rate_hz)
-            if m.quiet_streams:
-                for msg_id in UNUSED_STREAMS:
-                    v.send_command(px4.Cmd.SET_MESSAGE_INTERVAL, (msg_id, -1.0))
         if problems:
             raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, "; ".join(problems))
+        # Position at the loop rate: the loop steps on every new pair of positions. Confirmed, with retries:
+        # a request lost on a lossy link left that vehicle at PX4's default rate (30 Hz), below what the law
+        # needs, and the loop stepping on the other's positions alone.
+        try:
+            self.fleet.command_all(self.vehicles, px4.Cmd.SET_MESSAGE_INTERVAL,
+                                   (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e6 / m.rate_hz),
+                                   label=f"LOCAL_POSITION_NED at {m.rate_hz:g} Hz")  # fmt: skip
+        except CommandError as exc:
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, str(exc)) from None
+        if m.quiet_streams:  # best effort: a stream left on costs CPU, not control
+            for v in self.vehicles:
+                for msg_id in UNUSED_STREAMS:
+                    v.send_command(px4.Cmd.SET_MESSAGE_INTERVAL, (msg_id, -1.0))
         try:
             self.fleet.wait_until(lambda: all(v.cache.local_position is not None for v in self.vehicles), 3.0,
                                   "local position")  # fmt: skip
@@ -629,18 +639,18 @@ class Mission:
         t_stream = self.vehicle_now()
         self.fleet.wait_until(lambda: self.vehicle_now() - t_stream >= m.stream_before_offboard_s,
                               10 * m.stream_before_offboard_s + 5.0, "setpoint stream")  # fmt: skip
-        for v in () if self.resume else self.vehicles:  # resumed vehicles are armed (check_armed_state)
+        if not self.resume:  # resumed vehicles are armed (check_armed_state)
             try:
-                self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", done=partial(_shows, v))
+                self.fleet.command_all(self.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", done=_shows)
             except CommandError as exc:
                 raise MissionAbortError(MissionStatus.ARM_REJECTED, str(exc)) from None
         off = px4.Px4Mode.OFFBOARD
-        for v in self.vehicles:
-            try:
-                self.fleet.command(v, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, off.main, off.sub),
-                                   label="set mode OFFBOARD", done=partial(_shows, v, off))  # fmt: skip
-            except CommandError as exc:
-                raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, str(exc)) from None
+        try:
+            self.fleet.command_all(self.vehicles, px4.Cmd.DO_SET_MODE,
+                                   (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, off.main, off.sub), label="set mode OFFBOARD",
+                                   done=lambda v: _shows(v, off))  # fmt: skip
+        except CommandError as exc:
+            raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, str(exc)) from None
         # An ACK is not the state: believe the HEARTBEATs (PX4 sends one right after a mode change).
         try:
             self.fleet.wait_until(lambda: not self._not_flying(), 2.0, "both vehicles armed in OFFBOARD")

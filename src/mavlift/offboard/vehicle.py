@@ -114,6 +114,3 @@ class Vehicle:
 
         msg = mav.heartbeat_encode(m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
         return self.link.send(msg)
-
-    def request_interval(self, msg_id: int, rate_hz: float) -> bool:
-        return self.send_command(px4.Cmd.SET_MESSAGE_INTERVAL, (msg_id, 1e6 / rate_hz))
