@@ -374,7 +374,7 @@ class Mission:
         if snap is None:
             return
         out = step_vector(self._plan, snap).tolist()
-        if not math.isfinite(math.fsum(out[OUT.X : OUT.X + 14])):
+        if not math.isfinite(sum(out[OUT.X : OUT.X + 14])):  # sum, not fsum: fsum raises on overflow
             output_from_vector(np.array(out))  # raises ValueError naming the non-finite state
         self._last_vec = out
         self._last_out = None
@@ -842,7 +842,7 @@ class Mission:
             try:
                 self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (0.0,), label="disarm")
             except CommandError:
-                # Refused: it already left the ground (switches go one vehicle at a time). Land it, and wait.
+                # Refused: it already left the ground (in OFFBOARD before the other vehicle refused). Land it.
                 try:
                     self.fleet.command(v, px4.Cmd.NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan),
                                        label="land")  # fmt: skip
