@@ -97,7 +97,11 @@ class Vehicle:
 
         Thrust is always set: an attitude-only message keeps no PX4 in the air (px4-facts §8.3).
         """
-        qf: list[float] = q if type(q) is list else np.asarray(q, dtype=np.float64).ravel().tolist()
+        if type(q) is list:  # the loop's own floats (the step's output vector)
+            qf: list[float] = q
+        else:
+            qa = np.asarray(q, dtype=np.float64)
+            qf = qa.tolist() if qa.shape == (4,) else []
         if len(qf) != 4 or not all(map(math.isfinite, qf)) or not math.isfinite(thrust_norm):
             raise ValueError(f"{self.name}: refusing a non-finite setpoint q={q} thrust={thrust_norm}")
         s = _SET_ATTITUDE_TARGET
