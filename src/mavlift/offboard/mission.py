@@ -18,7 +18,6 @@ Safety rules every path keeps:
 
 from __future__ import annotations
 
-import array
 import collections
 import dataclasses
 import enum
@@ -27,7 +26,6 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from types import FrameType
@@ -42,6 +40,7 @@ from mavlift.control.laws import TERM_NAMES, Law, term_gains
 from mavlift.frames import PlaneMapping
 from mavlift.model.dynamics import storage_function
 from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
+from mavlift.offboard.latency import LatencyHistogram
 from mavlift.offboard.settings import MissionConfig
 from mavlift.offboard.step import (
     N_SNAPSHOT,
@@ -189,7 +188,7 @@ class Mission:
         self.failsafe_at: float | None = None
         self.metrics: Metrics | None = None
         self.killed = False
-        self.latencies_s = array.array("d")  # 8 bytes a step: a long hold must not grow the bridge
+        self.latency = LatencyHistogram()  # constant memory: a long hold must not grow the bridge
 
     @property
     def _last_step(self) -> StepOutput | None:
@@ -353,7 +352,7 @@ class Mission:
             self.step(ages)
             if self._streaming:
                 # Telemetry taken off the socket -> both setpoints sent (logging comes after the send).
-                self.latencies_s.append(self._last_send - t_rx)
+                self.latency.add(self._last_send - t_rx)
         elif (self._streaming and self._last_vec is not None and self._partial_since is None
               and now - self._last_send > 2.0 / self.cfg.mission.rate_hz):  # fmt: skip
             # No new telemetry this period: repeat the last setpoint so the OFFBOARD stream stays alive
@@ -910,7 +909,7 @@ class Mission:
             "resent_setpoints": self.resends,
             "partial_steps": self.partial_steps,
             "clipped_steps": self.clip_steps,
-            "loop_latency_ms": _percentiles(self.latencies_s),
+            "loop_latency_ms": self.latency.summary_ms(),
             "wall_time_s": wall_s,
             "failsafe_at_s": None if self.failsafe_at is None or self._t0_vehicle is None
             else self.failsafe_at - self._t0_vehicle,
@@ -949,14 +948,6 @@ def _shows(v: Vehicle, mode: px4.Px4Mode | None = None, *, armed: bool | None = 
     if hb is None or (armed is not None and hb.value.armed != armed):
         return False
     return mode is None or hb.value.mode is mode
-
-
-def _percentiles(xs_s: Sequence[float]) -> dict[str, float] | None:
-    if not xs_s:
-        return None
-    a = np.array(xs_s) * 1e3
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max()),
-            "n": float(a.size)}  # fmt: skip
 
 
 def _resolved(cfg: MissionConfig) -> dict[str, Any]:
