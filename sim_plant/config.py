@@ -14,8 +14,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
-from mavlift.config import ConfigError, Table, read_toml
-from mavlift.link.signing import SigningKeyError, read_key_file
+from mavlift.config import ConfigError, Table, key_file, read_toml
 from mavlift.px4 import SWING_COMPONENT_ID
 from sim_plant.plant import GustConfig, PlantConfig, VehicleModel
 
@@ -398,13 +397,9 @@ def _signing(t: Table | None, base: Path) -> SigningConfig:
             files.append(None)
             keys.append(None)
             continue
-        path = Path(n).expanduser()
-        path = path if path.is_absolute() else base / path
-        try:
-            keys.append(read_key_file(path))
-        except SigningKeyError as exc:
-            raise t.err("key_file", str(exc)) from None
-        files.append(str(path))
+        path, key = key_file(t, "key_file", n, base)
+        files.append(path)
+        keys.append(key)
     return SigningConfig(key_files=(files[0], files[1]), keys=(keys[0], keys[1]))
 
 

@@ -80,8 +80,9 @@ class FaultState:
 
     def deliveries(self, i: int, up: bool, t: float, queue: Hashable) -> tuple[float, ...]:
         """When one packet sent at emulator time ``t`` on vehicle i's link (uplink if ``up``) arrives: ``()``
-        if lost, two times if duplicated. ``queue`` names the in-order queue it travels in (one per link and
-        direction): latency and jitter never let a packet pass one sent before it on the same queue."""
+        if lost, two times if duplicated. ``queue`` names the in-order queue it travels in (downlink: one per
+        link; uplink: one per vehicle, shared by its links): latency and jitter never let a packet pass one sent
+        before it on the same queue."""
         k = i + 2 * up
         loss, lat, jit, dup, reo = self._params[k]
         rng = self._rngs[k]

@@ -9,7 +9,8 @@ a datagram arrives, then to that first peer. A payload-sensor component publishe
 One loop owns time: it steps the plant to the next instant anything is due (a stream, the autopilot's
 control update, a sensor sample, a delayed packet), answers what arrived meanwhile, and sends what is due,
 batching each link's messages of one instant into one datagram. The clock paces it (``sim_plant.clock``);
-in lockstep it also waits, at each telemetry instant, until every vehicle armed in OFFBOARD has answered
+in lockstep it also waits until every vehicle armed in OFFBOARD has answered each position estimate:
+before the physics passes that instant, or, pipelined (the default), one position-stream period after it
 (docs/emulator.md, "Lockstep").
 
 Bad input never reaches the physics: frames are checked and counted by ``sim_plant.wire``; setpoints and
@@ -121,7 +122,8 @@ STATE_STREAMS = frozenset({
 #: bridge, any offboard loop) steps on. Gating on every state stream made the emulator wait for answers to
 #: ATTITUDE_QUATERNION datagrams that no position loop gives, until the loop's repeat timer fired (~9 ms
 #: stalls on 17 % of steps, 3x the wall time of a lockstep mission).
-GATE_STREAMS = frozenset({"LOCAL_POSITION_NED"})
+GATE_STREAM = "LOCAL_POSITION_NED"
+GATE_STREAMS = frozenset({GATE_STREAM})
 
 # SYS_STATUS sensor bits: what a healthy PX4 multicopter reports present/enabled/healthy (RC absent).
 _SENSORS = (
@@ -720,8 +722,8 @@ class Server:
         self._next_ap = 0.0
         self._ap_period = 1.0 / cfg.autopilot.control_rate_hz
         # Received messages the physics sees later (uplink faults, pipelined answers): (vehicle, link, message,
-        # payload, whether its lockstep gate was already credited on arrival).
-        self._uplink: DelayLine[tuple[int, Link, Any, bytes, bool]] = DelayLine()
+        # payload); their lockstep gates were credited on arrival.
+        self._uplink: DelayLine[tuple[int, Link, Any, bytes]] = DelayLine()
         # Lockstep: per vehicle, the gates still waiting for an answer (state time delivered [ms], emulator
         # time the physics may not pass without the answer [s], wall time it began waiting [s]), and whether
         # the vehicle was released after a timeout. Without the pipeline a gate holds the physics at once.
@@ -874,7 +876,8 @@ class Server:
             self.emit(link, "HEARTBEAT", payload)
 
     def _flush(self, i: int) -> None:
-        """Send vehicle i's queued messages; a delivered state datagram on the API link opens a lockstep gate."""
+        """Send vehicle i's queued messages (the API link's stay queued while ``_holding``); a delivered state
+        datagram on the API link opens a lockstep gate."""
         t = self.t
         hold = self._holding(i)
         for link in self.links[i]:
@@ -887,12 +890,16 @@ class Server:
             if newest >= 0 and link.kind == "api":
                 self._open_gate(i, link, newest)
 
+    def _gate_due(self, i: int) -> bool:
+        """Vehicle i's oldest open gate must be answered before the physics passes now."""
+        gates = self.gates[i]
+        return bool(gates) and gates[0][1] <= self.t + _EPS_T
+
     def _holding(self, i: int) -> bool:
         """Pipelined lockstep: vehicle i's API link holds the state of now until the controller has answered
         the previous state (due now), so it sees one new state per answer, never two at once, whatever the
         relative speed of the two processes."""
-        gates = self.gates[i]
-        return bool(gates) and gates[0][1] <= self.t + _EPS_T and self.gated(i)
+        return self._gate_due(i) and self.gated(i)
 
     def _open_gate(self, i: int, link: Link, key_ms: int) -> None:
         """A state datagram reached vehicle i's API link: its answer is due before the physics passes
@@ -910,7 +917,7 @@ class Server:
             gates.clear()  # nothing waits while the vehicle runs free: keep only the newest
         delay = 0.0
         if self.clock.lockstep_pipeline:
-            st = link.streams.get("LOCAL_POSITION_NED")
+            st = link.streams.get(GATE_STREAM)
             delay = st.interval if st is not None and 0.0 < st.interval < 1.0 else 0.0
         gates.append([float(key_ms), self.t + delay, self._now()])
 
@@ -923,8 +930,7 @@ class Server:
     def tick(self) -> None:
         t = self.t
         self._pcache.clear()
-        for item in self._uplink.pop_due(t):
-            self._dispatch(*item)
+        self._deliver_uplink()
         if t >= self._next_ap - _EPS_T:
             self._next_ap += self._ap_period
             if self._next_ap <= t:
@@ -1084,7 +1090,7 @@ class Server:
             if sp is False:
                 continue
             for due in dues:
-                self._uplink.push(due, (i, link, msg, payload, True))
+                self._uplink.push(due, (i, link, msg, payload))
 
     def _log_drops(self, link: Link) -> None:
         now = self._now()
@@ -1095,6 +1101,11 @@ class Server:
                         link.vehicle, link.kind, st.dropped_frames, st.garbage_bytes, st.last_error)  # fmt: skip
             link.last_drop_log = now
             link.logged_drops = total
+
+    def _deliver_uplink(self) -> None:
+        """Hand over the held messages whose time has come (their lockstep gates were credited on arrival)."""
+        for item in self._uplink.pop_due(self.t):
+            self._dispatch(*item, late=True)
 
     def _dispatch(self, i: int, link: Link, msg: Any, payload: bytes, late: bool = False) -> None:
         name = msg.get_type()
@@ -1353,7 +1364,7 @@ class Server:
             due = self._credit_gate(i, msg.time_boot_ms)
             if due > self.t + _EPS_T:
                 # Pipelined lockstep: the answer to the state of instant t acts one stream period after t.
-                self._uplink.push(due, (i, link, msg, payload, True))
+                self._uplink.push(due, (i, link, msg, payload))
                 return
         ap = self.autopilots[i]
         if ap.accept_setpoint(sp, self.t):
@@ -1576,8 +1587,7 @@ class Server:
                 self._gated_prev = True
                 self.poll(0.0)
                 # Answers that take effect now (pipelined gates) act before the physics steps on.
-                for item in self._uplink.pop_due(self.t):
-                    self._dispatch(*item)
+                self._deliver_uplink()
             else:
                 self._was_gated = [False, False]
                 if self._gated_prev:
@@ -1603,7 +1613,6 @@ class Server:
         timeout = self.clock.lockstep_timeout_s
         while True:
             now = self._now()
-            t_limit = self.t + _EPS_T
             waiting = []
             for i in range(2):
                 g = self.gated(i)
@@ -1611,7 +1620,7 @@ class Server:
                     for gate in self.gates[i]:
                         gate[2] = now  # a gate opened before gating began waits from now
                 self._was_gated[i] = g
-                if g and self.gates[i] and self.gates[i][0][1] <= t_limit:
+                if g and self._gate_due(i):
                     waiting.append(i)
             if not waiting:
                 return

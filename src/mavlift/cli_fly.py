@@ -138,14 +138,15 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
         mission = Mission(cfg, fleet, run, out=sys.stderr, dry_run=args.dry_run, resume=args.resume)
         if emu is not None:
             proc = emu
-            next_check = [0.0]
+            next_check = 0.0
 
             def emulator_alive() -> None:
                 # Every 20 ms, not at every pass of the loop: a waitpid per control step was 3 % of the step.
+                nonlocal next_check
                 now = time.monotonic()
-                if now < next_check[0]:
+                if now < next_check:
                     return
-                next_check[0] = now + 0.02
+                next_check = now + 0.02
                 if proc.proc.poll() is not None:
                     code = proc.proc.returncode
                     raise MissionAbortError(

@@ -259,21 +259,27 @@ def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "s
     return scenario
 
 
-def _signing_key(t: Table, base: Path) -> tuple[str | None, bytes | None]:
-    """A vehicle's ``signing_key_file`` (relative to the config file's folder) and the key read from it."""
+def key_file(t: Table, field: str, name: str, base: Path) -> tuple[str, bytes]:
+    """A signing key file named in ``t[field]`` (``~`` expanded, relative to ``base``, the config file's folder):
+    its path and the key read from it; a bad file is the field's error."""
     from mavlift.link.signing import SigningKeyError, read_key_file
 
-    name = t.raw("signing_key_file", None)
-    if name is None:
-        return None, None
-    if not isinstance(name, str) or not name:
-        raise t.err("signing_key_file", f"must be the path of a key file (mavlift keygen), got {name!r}")
     p = Path(name).expanduser()
     p = p if p.is_absolute() else base / p
     try:
         return str(p), read_key_file(p)
     except SigningKeyError as exc:
-        raise t.err("signing_key_file", str(exc)) from None
+        raise t.err(field, str(exc)) from None
+
+
+def _signing_key(t: Table, base: Path) -> tuple[str | None, bytes | None]:
+    """A vehicle's ``signing_key_file`` (relative to the config file's folder) and the key read from it."""
+    name = t.raw("signing_key_file", None)
+    if name is None:
+        return None, None
+    if not isinstance(name, str) or not name:
+        raise t.err("signing_key_file", f"must be the path of a key file (mavlift keygen), got {name!r}")
+    return key_file(t, "signing_key_file", name, base)
 
 
 def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) -> MissionConfig:

@@ -184,10 +184,8 @@ def thrust_direction_ned(
     phi_rad: float, vehicle_index: int, m: PlaneMapping, lateral_tilt_rad: float = 0.0
 ) -> FloatArray:
     """Unit thrust direction in NED for paper attitude phi (and a tilt out of the plane, normally 0)."""
-    h = _paper_sign(vehicle_index) * math.sin(phi_rad)
-    up = math.cos(phi_rad)
-    t = h * m.y_unit_ned + up * math.tan(lateral_tilt_rad) * m.lateral_unit_ned
-    t[2] = -up
+    yn, ye, ln, le = m.kernel_row[:4]
+    t = np.array(plane_thrust_ned(phi_rad, _paper_sign(vehicle_index), lateral_tilt_rad, yn, ye, ln, le))
     return t / np.linalg.norm(t)
 
 

@@ -67,25 +67,22 @@ class ThrustAttitude:
     def clipped(self) -> bool:
         return self.clipped_f1 or self.clipped_f2 or self.clipped_tilt1 or self.clipped_tilt2
 
+    @classmethod
+    def from_kernel(cls, f1: float, f2: float, phi1: float, phi2: float, flags: float, a1: float,
+                    a2: float) -> ThrustAttitude:  # fmt: skip
+        """From ``remark1_kernel``'s tuple (f1, f2, phi1, phi2, clip flags, a1, a2)."""
+        b = int(flags)
+        return cls(f1_n=f1, f2_n=f2, phi1_rad=phi1, phi2_rad=phi2, clipped_f1=bool(b & CLIP_F1),
+                   clipped_f2=bool(b & CLIP_F2), clipped_tilt1=bool(b & CLIP_TILT1), clipped_tilt2=bool(b & CLIP_TILT2),
+                   a1_n=a1, a2_n=a2)  # fmt: skip
+
 
 def remark1(u: ForceCommand, p: PlantParams, limits: ActuatorLimits) -> ThrustAttitude:
     """Remark 1 with limits: f_i = |(u, u + (m_i + m3/2) g)|, phi1d = atan2(-u1, ...), phi2d = atan2(u3, ...)."""
-    f1, f2, phi1, phi2, flags, a1, a2 = remark1_kernel(
+    return ThrustAttitude.from_kernel(*remark1_kernel(
         u.u1, u.u2, u.u3, u.u4, p.m1, p.m2, p.m3, p.g,
         limits.f_min_n, limits.f_max_n[0], limits.f_max_n[1], limits.tilt_max_rad,
-    )  # fmt: skip
-    return ThrustAttitude(
-        f1_n=f1,
-        f2_n=f2,
-        phi1_rad=phi1,
-        phi2_rad=phi2,
-        clipped_f1=bool(flags & CLIP_F1),
-        clipped_f2=bool(flags & CLIP_F2),
-        clipped_tilt1=bool(flags & CLIP_TILT1),
-        clipped_tilt2=bool(flags & CLIP_TILT2),
-        a1_n=a1,
-        a2_n=a2,
-    )
+    ))  # fmt: skip
 
 
 @dataclass(frozen=True)

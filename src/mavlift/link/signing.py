@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mavlift.link.wire import HEADER_LEN_V1, HEADER_LEN_V2, IFLAG_SIGNED, MAGIC_V2, SIGNATURE_LEN, MessageSpec, crc16
+from mavlift.link.wire import frame as wire_frame
 
 KEY_LEN = 32
 #: 2015-01-01 00:00:00 UTC, the signing timestamp's epoch [unix s].
@@ -166,9 +167,6 @@ class Signing:
     def __repr__(self) -> str:  # never the key
         return f"Signing(link_id={self.link_id}, timestamp={self.timestamp}, streams={len(self.streams)})"
 
-    def same_key(self, key: bytes) -> bool:
-        return hmac.compare_digest(self._key, key)
-
     def next_timestamp(self) -> int:
         ts = max(self.timestamp + 1, self._clock())
         self.timestamp = ts
@@ -183,12 +181,10 @@ class Signing:
     def frame(self, s: MessageSpec, payload: bytes, seq: int, sysid: int, compid: int,
               link_id: int | None = None) -> bytes:  # fmt: skip
         """A signed MAVLink 2 frame of a payload packed by ``s.pack`` (``wire.frame`` with the flag and tail)."""
-        body = bytes((MAGIC_V2, len(payload), IFLAG_SIGNED, 0, seq & 0xFF, sysid, compid)) + s.id_bytes + payload
-        crc = crc16(body[1:] + bytes((s.crc_extra,)))
-        body += bytes((crc & 0xFF, crc >> 8))
+        body = wire_frame(s, payload, seq, sysid, compid, IFLAG_SIGNED)
         return body + self._tail(body, self.link_id if link_id is None else link_id)
 
-    def sign(self, frame: bytes, crc_extra: int, link_id: int | None = None) -> bytes:
+    def sign(self, frame: bytes, crc_extra: int) -> bytes:
         """Sign an unsigned MAVLink 2 frame (e.g. from pymavlink's ``msg.pack``): set the flag, redo the CRC."""
         if frame[0] != MAGIC_V2:
             raise ValueError("only MAVLink 2 frames can be signed")
@@ -198,7 +194,7 @@ class Signing:
         head[2] |= IFLAG_SIGNED
         crc = crc16(bytes(head[1:]) + bytes((crc_extra,)))
         body = bytes(head) + bytes((crc & 0xFF, crc >> 8))
-        return body + self._tail(body, self.link_id if link_id is None else link_id)
+        return body + self._tail(body, self.link_id)
 
     def check(self, data: bytes, p: int, end: int, incompat: int, msg_id: int, sysid: int, compid: int) -> str | None:
         """Judge the CRC-checked frame starting at ``data[p]`` whose CRC ends at ``data[end]``: None to accept

@@ -189,9 +189,10 @@ def spec(name: str) -> MessageSpec:
     return s
 
 
-def frame(s: MessageSpec, payload: bytes, seq: int, sysid: int, compid: int) -> bytes:
-    """A complete unsigned MAVLink 2 frame: header, payload, CRC (over header[1:] + payload + crc_extra)."""
-    head = bytes((MAGIC_V2, len(payload), 0, 0, seq & 0xFF, sysid, compid)) + s.id_bytes
+def frame(s: MessageSpec, payload: bytes, seq: int, sysid: int, compid: int, incompat: int = 0) -> bytes:
+    """A complete MAVLink 2 frame: header, payload, CRC (over header[1:] + payload + crc_extra). Unsigned, or
+    with ``incompat = IFLAG_SIGNED`` the part of a signed frame before its signature (``link.signing``)."""
+    head = bytes((MAGIC_V2, len(payload), incompat, 0, seq & 0xFF, sysid, compid)) + s.id_bytes
     body = head + payload
     crc = crc16(body[1:] + bytes((s.crc_extra,)))
     return body + bytes((crc & 0xFF, crc >> 8))
@@ -262,7 +263,8 @@ class Decoder:
 
     ``fast`` maps a message id to (crc_extra, decoder): MAVLink 2 frames of those ids are CRC-checked here and
     handed to the decoder; every other frame goes through pymavlink's ``MAVLink.decode``. ``signing``, when
-    set (``mavlift.link.signing``), judges every CRC-checked frame before it is decoded or returned.
+    set (``mavlift.link.signing``), judges every CRC-checked frame before it is returned (on the fast path,
+    before it is decoded).
     """
 
     def __init__(self, fast: Mapping[int, tuple[int, FastDecoder]] | None = None,

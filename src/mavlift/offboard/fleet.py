@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from mavlift import px4
 from mavlift.link.busy import wait_readable
 from mavlift.link.clock import Clock
-from mavlift.offboard.vehicle import Vehicle
+from mavlift.offboard.vehicle import Ack, Vehicle
 
 
 class CommandError(RuntimeError):
@@ -146,11 +146,13 @@ class Fleet:
             for v in pending:
                 v.send_command(cmd, params, confirmation=attempt)
 
-            def answered(v: Vehicle, sent_at: float = sent_at) -> bool:
+            def final_ack(v: Vehicle, sent_at: float = sent_at) -> Ack | None:
+                """This try's final answer (IN_PROGRESS is waited through), if it came."""
                 a = v.acks.get(int(cmd))
-                if a is not None and a.rx_s >= sent_at and a.result != px4.Result.IN_PROGRESS:
-                    return True
-                return done is not None and done(v)
+                return a if a is not None and a.rx_s >= sent_at and a.result != px4.Result.IN_PROGRESS else None
+
+            def answered(v: Vehicle) -> bool:
+                return final_ack(v) is not None or (done is not None and done(v))
 
             def all_answered(waiting: list[Vehicle] = pending) -> bool:
                 return all(answered(v) for v in waiting)
@@ -159,12 +161,11 @@ class Fleet:
                 self.wait_until(all_answered, timeout_s, name)
             still = []
             for v in pending:
-                if not answered(v):
-                    still.append(v)
-                    continue
-                a = v.acks.get(int(cmd))
-                if a is None or a.rx_s < sent_at or a.result == px4.Result.IN_PROGRESS:
-                    continue  # no ACK, but ``done``: the vehicle's state shows it took effect
+                a = final_ack(v)
+                if a is None:
+                    if not (done is not None and done(v)):
+                        still.append(v)
+                    continue  # else no ACK, but ``done``: the vehicle's state shows it took effect
                 if a.result != px4.Result.ACCEPTED:
                     failed[v.index] = CommandError(v, name, _result_name(a.result))
             pending = still

@@ -162,7 +162,7 @@ class Mission:
         self._last_safety = -math.inf  # bridge clock of the last safety check
         self._partial_since: float | None = None  # when one vehicle's new position began waiting for the other's
         # The last step's kernel output vector (OUT layout) as a list: the loop reads it, and builds the
-        # StepOutput dataclasses only when something asks (``last_step``).
+        # StepOutput dataclasses only when something asks (``_last_step``).
         self._last_vec: list[float] | None = None
         self._last_out: StepOutput | None = None
         self._last_send = -math.inf
@@ -486,9 +486,12 @@ class Mission:
     @property
     def settled(self) -> bool:
         since = self._settled_since
-        if since is None or self.vehicle_now() - since < self.cfg.mission.settle_hold_s:
+        if since is None:
             return False
-        if self._offboard_t is None or self.vehicle_now() - self._offboard_t < self.cfg.mission.hold_s:
+        now = self.vehicle_now()
+        if now - since < self.cfg.mission.settle_hold_s:
+            return False
+        if self._offboard_t is None or now - self._offboard_t < self.cfg.mission.hold_s:
             return False
         # A scenario with scheduled disturbances (the emulator applies them in its own time, which its
         # timestamps carry) is only done once the last one is over and the payload has settled again.

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mavlift._jit import njit
-from mavlift.control.kernels import CLIP_F1, CLIP_F2, CLIP_TILT1, CLIP_TILT2, law_kernel, remark1_kernel
+from mavlift.control.kernels import law_kernel, remark1_kernel
 from mavlift.control.laws import Law, Target
 from mavlift.control.remarks import ActuatorLimits, ForceCommand, ThrustAttitude
 from mavlift.frames import (
@@ -242,7 +242,7 @@ def pack_snapshot(vehicles: tuple[VehicleSnapshot, VehicleSnapshot], swing: Swin
 def step_vector(plan: StepPlan, snap: FloatArray) -> FloatArray:
     """One step of ``plan`` on snapshot vector ``snap`` (``pack_snapshot``), as the kernel's output vector
     (N_STEP_OUT,; layout in ``OUT``). The flight loop reads it directly: building ``StepOutput``'s dataclasses
-    costs about as much as the kernel itself. Not checked for finiteness (``StepOutput.from_vector`` is)."""
+    costs about as much as the kernel itself. Not checked for finiteness (``output_from_vector`` is)."""
     out = np.empty(N_STEP_OUT)
     step_kernel(snap, plan.maps, plan.law_id, plan.gains, plan.target, plan.prm, plan.lim, plan.hold,
                 plan.max_thrust_n, out)  # fmt: skip
@@ -254,13 +254,7 @@ def output_from_vector(out: FloatArray) -> StepOutput:
     state."""
     v = out.tolist()
     state = State(q=out[_X : _X + 7], q_dot=out[_X + 7 : _X + 14])
-    flags = int(v[_TA + 4])
-    ta = ThrustAttitude(
-        f1_n=v[_TA], f2_n=v[_TA + 1], phi1_rad=v[_TA + 2], phi2_rad=v[_TA + 3],
-        clipped_f1=bool(flags & CLIP_F1), clipped_f2=bool(flags & CLIP_F2),
-        clipped_tilt1=bool(flags & CLIP_TILT1), clipped_tilt2=bool(flags & CLIP_TILT2),
-        a1_n=v[_TA + 5], a2_n=v[_TA + 6],
-    )  # fmt: skip
+    ta = ThrustAttitude.from_kernel(*v[_TA : _TA + 7])
     sps = (
         Setpoint(q=out[_Q1 : _Q1 + 4], thrust_norm=v[_THR], phi_rad=v[_TA + 2], thrust_n=v[_F_SENT]),
         Setpoint(q=out[_Q2 : _Q2 + 4], thrust_norm=v[_THR + 1], phi_rad=v[_TA + 3], thrust_n=v[_F_SENT + 1]),

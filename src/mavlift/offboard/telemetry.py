@@ -129,9 +129,10 @@ class TelemetryCache:
             if not 0.5 < n < 1.5:
                 self.rejected += 1
                 return
-            if self._older(self.attitude_q, msg.time_boot_ms / 1e3):
+            tb = msg.time_boot_ms / 1e3
+            if self._older(self.attitude_q, tb):
                 return
-            self.attitude_q = Stamped(q / n, now_s, self._vt(msg.time_boot_ms / 1e3))
+            self.attitude_q = Stamped(q / n, now_s, self._vt(tb))
         elif t == "EXTENDED_SYS_STATE":
             self.landed_state = Stamped(int(msg.landed_state), now_s, None)
         elif t == px4.SWING_MESSAGE:

@@ -3,9 +3,9 @@
 
 Everything is written as it happens, in whole records: the CSV is written a batch of complete rows at a
 time and flushed after each batch (the mission runner hands over a batch every 0.1 s of flight and at
-every status line), and the tlog is flushed once per pass of the receive loop (``TlogWriter``), so a killed
-run leaves both valid up to their last complete record. ``summary.json`` is written to a temporary name
-and renamed, so it is either the previous complete version or the new one.
+every status line), and the tlog every ``Fleet.log_flush_s`` (50 ms) of the loop and at close
+(``TlogWriter``), so a killed run leaves both valid up to their last complete record. ``summary.json`` is
+written to a temporary name and renamed, so it is either the previous complete version or the new one.
 """
 
 from __future__ import annotations
