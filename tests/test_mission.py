@@ -273,6 +273,20 @@ def test_unreachable_vehicle_is_one_line_exit_2(tmp_path: Path) -> None:
     assert "CONNECT_FAILED" in r.stderr and "vehicle 1 (sysid 1" in r.stderr and "Traceback" not in r.stderr
 
 
+def test_vehicle_commands_take_more_urls_than_two_without_a_traceback() -> None:
+    """Three --url and no --config: each gets its own link (no signing key), and silence is one line, exit 2.
+    Regression: the keys list had two entries whatever the number of URLs (IndexError)."""
+    ports = []
+    for _ in range(3):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    urls = [a for p in ports for a in ("--url", f"udpin://127.0.0.1:{p}")]
+    r = run_cli("status", *urls, "--timeout", "0.5")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "no HEARTBEAT" in r.stderr
+
+
 def test_wrong_sysid_connects_nothing_and_arms_nothing(flight: Callable[..., Flight], tmp_path: Path) -> None:
     f = flight(CONFIGS / "paper_group1.toml", mission_toml="[mission]\nconnect_timeout_s = 3.0\n")
     f.fleet.vehicles[1].sysid = 7  # the config expects sysid 7 where the emulator's vehicle 2 is sysid 2

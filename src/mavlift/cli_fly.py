@@ -174,12 +174,14 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
 # --- per-vehicle commands ------------------------------------------------------------------------------------
 
 
-def _targets(args: argparse.Namespace) -> list[tuple[int, str, int]]:
-    """(index, url, sysid) of each vehicle the command is for; the index keeps its number in messages."""
+def _targets(args: argparse.Namespace) -> list[tuple[int, str, int, bytes | None]]:
+    """(index, url, sysid, signing key) of each vehicle the command is for; the index keeps its number in
+    messages. Keys come from ``--config`` only."""
+    keys: list[bytes | None] = []
     if args.config:
         cfg = load_mission(args.config)
         pairs = [(v.url.url, v.sysid) for v in cfg.vehicles]
-        args.signing_keys = [v.signing_key for v in cfg.vehicles]
+        keys = [v.signing_key for v in cfg.vehicles]
     else:
         urls = args.url or [default_url(0).url, default_url(1).url]
         sysids = args.sysid or list(range(1, len(urls) + 1))
@@ -188,7 +190,7 @@ def _targets(args: argparse.Namespace) -> list[tuple[int, str, int]]:
         for u in urls:
             parse_url(u)
         pairs = list(zip(urls, sysids, strict=True))
-    indexed = [(i, u, sid) for i, (u, sid) in enumerate(pairs)]
+    indexed = [(i, u, sid, keys[i] if i < len(keys) else None) for i, (u, sid) in enumerate(pairs)]
     if args.vehicle:
         if args.vehicle > len(pairs):
             raise FlyUsageError(f"--vehicle {args.vehicle}: only {len(pairs)} vehicle(s) configured")
@@ -205,9 +207,8 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     if not (math.isfinite(land_timeout) and land_timeout > 0):
         raise FlyUsageError(f"--land-timeout must be a positive number of seconds, got {land_timeout}")
     targets = _targets(args)
-    keys = getattr(args, "signing_keys", None) or [None, None]
-    links = [MavlinkLink(u, signing_key=keys[i], link_id=i) for i, u, _ in targets]
-    vehicles = [Vehicle(i, sid, link) for link, (i, _, sid) in zip(links, targets, strict=True)]
+    links = [MavlinkLink(u, signing_key=key, link_id=i) for i, u, _, key in targets]
+    vehicles = [Vehicle(i, sid, link) for link, (i, _, sid, _) in zip(links, targets, strict=True)]
     fleet = Fleet(vehicles, MonotonicClock())
     try:
         for v in vehicles:
