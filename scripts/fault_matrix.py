@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import sys
 import tempfile
 import time
@@ -93,10 +92,7 @@ def grid(quick: bool) -> list[Cell]:
 
 
 def _control(emu: EmulatorProcess, req: dict[str, Any]) -> dict[str, Any]:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(2.0)
-        s.sendto(json.dumps(req).encode(), ("127.0.0.1", emu.control_port))
-        reply: dict[str, Any] = json.loads(s.recv(65535).decode())
+    reply = emu.control(req)
     if not reply.get("ok"):
         raise RuntimeError(f"sim-control {req}: {reply}")
     return reply

@@ -68,12 +68,7 @@ COMMANDS = (400, 176, 22, 21, 511, 512, 520, 410, 12345)
 
 
 def control(emu: EmulatorProcess, **req: Any) -> dict[str, Any]:
-    import json
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(3.0)
-        s.sendto(json.dumps(req).encode(), ("127.0.0.1", emu.control_port))
-        return dict(json.loads(s.recv(1 << 20)))
+    return emu.control(req, timeout_s=3.0)
 
 
 # --- frames --------------------------------------------------------------------------------------------------

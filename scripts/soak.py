@@ -25,7 +25,6 @@ import csv
 import itertools
 import json
 import math
-import socket
 import statistics
 import subprocess
 import sys
@@ -33,7 +32,6 @@ import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
@@ -62,14 +60,6 @@ def rss_kb(pid: int) -> int:
     raise RuntimeError(f"no VmRSS for pid {pid}")
 
 
-def control(emu: EmulatorProcess, req: dict[str, Any]) -> dict[str, Any]:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(2.0)
-        s.sendto(json.dumps(req).encode(), ("127.0.0.1", emu.control_port))
-        reply: dict[str, Any] = json.loads(s.recv(1 << 20))
-    return reply
-
-
 def last_csv_t(path: Path) -> float | None:
     """The ``t`` of the last complete row (rows are written whole and flushed, so the tail is current)."""
     try:
@@ -93,7 +83,7 @@ def wait_ready(emu: EmulatorProcess, timeout_s: float = 60.0) -> None:
     while time.monotonic() < deadline:
         emu.check_alive()
         try:
-            control(emu, {"cmd": "ping"})
+            emu.control({"cmd": "ping"})
             return
         except TimeoutError:
             continue
@@ -111,8 +101,8 @@ def monitor(emu: EmulatorProcess, bridge: subprocess.Popen[bytes], csv_path: Pat
             break
         try:
             t_csv = last_csv_t(csv_path)
-            st = control(emu, {"cmd": "state"})
-            stats = control(emu, {"cmd": "stats"})
+            st = emu.control({"cmd": "state"})
+            stats = emu.control({"cmd": "stats"})
             modes = (st["vehicles"][0]["mode"], st["vehicles"][1]["mode"])
             offboard = all(m == "OFFBOARD" for m in modes)
             samples.append(Sample(
@@ -211,7 +201,7 @@ def main() -> int:
                 stdout=log, stderr=subprocess.STDOUT, cwd=ROOT,
             )  # fmt: skip
             samples = monitor(emu, bridge, run_dir / "control.csv", args.sample_s, wall_limit_s=hold_s * 2 + 600)
-        final_stats = control(emu, {"cmd": "stats"})
+        final_stats = emu.control({"cmd": "stats"})
     finally:
         emu.stop()
     wall_total = time.monotonic() - wall0

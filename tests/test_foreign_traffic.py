@@ -35,10 +35,7 @@ FOREIGN_SETPOINTS = 20
 
 
 def _control(emu: EmulatorProcess, **req: Any) -> dict[str, Any]:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(2.0)
-        s.sendto(json.dumps(req).encode(), ("127.0.0.1", emu.control_port))
-        return dict(json.loads(s.recv(1 << 20)))
+    return emu.control(req)
 
 
 def test_a_foreign_client_is_obeyed_and_its_kill_ends_the_mission_with_a_named_reason(tmp_path: Path) -> None:

@@ -38,10 +38,7 @@ CONFIGS = ROOT / "configs"
 
 
 def control(emu: EmulatorProcess, req: dict[str, Any]) -> dict[str, Any]:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(2.0)
-        s.sendto(json.dumps(req).encode(), ("127.0.0.1", emu.control_port))
-        reply: dict[str, Any] = json.loads(s.recv(65535).decode())
+    reply = emu.control(req)
     assert reply.get("ok"), reply
     return reply
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import json
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -41,10 +40,7 @@ class Rig:
         self.urls = ["--url", f"udpin://127.0.0.1:{port}", "--url", f"udpin://127.0.0.1:{port + 1}"]
 
     def control(self, **req: Any) -> dict[str, Any]:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.settimeout(2.0)
-            s.sendto(json.dumps(req).encode(), ("127.0.0.1", self.emu.control_port))
-            reply: dict[str, Any] = json.loads(s.recv(1 << 20))
+        reply = self.emu.control(req)
         assert reply.get("ok"), reply
         return reply
 

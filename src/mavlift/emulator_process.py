@@ -11,12 +11,14 @@ import contextlib
 import json
 import random
 import re
+import socket
 import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from mavlift.link.transport import LinkError, MavlinkLink
 from mavlift.runlog.tlog import TlogWriter
@@ -56,6 +58,15 @@ class EmulatorProcess:
     def check_alive(self) -> None:
         if self.proc.poll() is not None:
             raise EmulatorError(f"the emulator exited with code {self.proc.returncode}: {self.last_words()}")
+
+    def control(self, req: dict[str, Any], timeout_s: float = 2.0) -> dict[str, Any]:
+        """One sim-control request (JSON over UDP, docs/emulator.md) and its reply; raises OSError (a timeout
+        among them) when no reply comes."""
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(timeout_s)
+            s.sendto(json.dumps(req).encode(), ("127.0.0.1", self.control_port))
+            reply: dict[str, Any] = json.loads(s.recv(1 << 20))
+        return reply
 
     def api_port(self, i: int, timeout_s: float = 20.0) -> int:
         """The UDP port vehicle ``i``'s API link bound (from its ready line), e.g. for a second client."""
