@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import random
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from mavlift.link import wire
+
+mavlink = wire.DIALECT  # the decoder's dialect: what it knows is what counts as a known id
 
 #: Every way ``mutate`` breaks a frame.
 KINDS = ("bitflip", "truncate", "extend", "length", "msgid", "crc", "incompat", "noise")

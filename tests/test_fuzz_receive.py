@@ -123,7 +123,7 @@ def test_broken_frames_change_nothing_the_bridge_knows(
     rx: Rx, msg_id: int, payload: bytes, kinds: list[str], rng: random.Random
 ) -> None:
     before = _snapshot(rx)
-    bad0 = rx.link.stats.rx_bad
+    bad0 = rx.link.stats.rx_bad + rx.link.stats.rx_unknown
     # Each datagram comes from the vehicle's own address and system: only its validity stands between it
     # and the cache (the reply address is the test above's).
     fr = frame_of(msg_id, payload, seq=rng.randrange(256), sysid=1, compid=rng.choice([1, px4.SWING_COMPONENT_ID]))
@@ -131,7 +131,9 @@ def test_broken_frames_change_nothing_the_bridge_knows(
     got = rx.send(*datagrams)
     assert got == [], got  # no message taken (a CRC-16 collision would show here; none among these examples)
     assert _snapshot(rx) == before
-    assert rx.link.stats.rx_bad - bad0 >= len(kinds)
+    # A frame whose id was changed to one the dialect lacks, length intact, is indistinguishable from a newer
+    # message (its CRC cannot be checked without that id's CRC_EXTRA): it counts as unknown, not bad (issue 10.6).
+    assert rx.link.stats.rx_bad + rx.link.stats.rx_unknown - bad0 >= len(kinds)
 
 
 def test_a_junk_datagram_does_not_move_the_reply_address() -> None:

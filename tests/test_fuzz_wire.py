@@ -17,12 +17,12 @@ from typing import Any
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from mavlink_mutations import KINDS, KNOWN_IDS, frame_of, mutate, pymavlink_accepts
-from pymavlink.dialects.v20 import common as mavlink
 
 from mavlift.link import wire
 from mavlift.link.transport import FAST_MESSAGES
 from sim_plant import wire as sim_wire
 
+mavlink = wire.DIALECT  # pymavlink's reference decoder in the codec's own dialect
 FAST_IDS = tuple(wire.spec(n).msg_id for n in FAST_MESSAGES)
 _SAT_ID = mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
 #: 200 examples a test, or the profile's count when that is larger (HYPOTHESIS_PROFILE=thorough, conftest).

@@ -302,7 +302,10 @@ def _status(fleet: Fleet, *, watch: bool) -> int:
                 last[v.sysid] = (v.link.stats.rx_packets, now)
                 mode = hb.mode_label if hb else "?"
                 armed = "ARMED" if hb and hb.armed else "disarmed"
-                print(f"{v.name}: {mode} {armed} | {pos} | {batt} | link {rate:.0f} msg/s, {v.link.stats.rx_bad} bad")
+                # "unknown": valid frames of ids newer than the dialect (PX4 sends some), not corruption.
+                ls = v.link.stats
+                link = f"link {rate:.0f} msg/s, {ls.rx_bad} bad, {ls.rx_unknown} unknown"
+                print(f"{v.name}: {mode} {armed} | {pos} | {batt} | {link}")
             sys.stdout.flush()
             if not watch:
                 return 0

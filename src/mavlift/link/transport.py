@@ -27,12 +27,12 @@ import socket
 from dataclasses import dataclass, field
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink2
-
 from mavlift.link import wire
 from mavlift.link.signing import Signing
 from mavlift.link.urls import Endpoint, LinkUrlError, parse_url
 from mavlift.runlog.tlog import TlogWriter
+
+mavlink2 = wire.DIALECT  # the decoder's dialect for the parser too: one set of known messages per link
 
 #: The bridge's own identity: a companion computer (MAV_COMP_ID_ONBOARD_COMPUTER) on a GCS-range system id.
 DEFAULT_SOURCE_SYSTEM = 245
@@ -56,7 +56,8 @@ class LinkError(ConnectionError):
 @dataclass
 class LinkStats:
     rx_packets: int = 0
-    rx_bad: int = 0  # bytes that did not parse as MAVLink (bad CRC, truncated, unknown id)
+    rx_bad: int = 0  # corrupt input: broken frames (bad CRC, truncated, ...) + garbage bytes + signing refusals
+    rx_unknown: int = 0  # well-formed frames of ids the dialect lacks (e.g. PX4's newest messages): not bad
     tx_packets: int = 0
     tx_unsent: int = 0  # sends before a udpin peer was known
     by_type: dict[str, int] = field(default_factory=dict)
@@ -247,7 +248,10 @@ class MavlinkLink:
                 continue
             for m in msgs:
                 t = m.get_type()
-                if t == "BAD_DATA" or t.startswith("UNKNOWN_"):
+                if t.startswith("UNKNOWN_"):
+                    self.stats.rx_unknown += 1
+                    continue
+                if t == "BAD_DATA":
                     self.stats.rx_bad += 1
                     continue
                 if self.signing is not None and self.signing.check_frame(m.get_msgbuf()) is not None:
@@ -264,12 +268,14 @@ class MavlinkLink:
         io = self._io
         assert isinstance(io, _Udp)
         for chunk, addr in io.recv():
-            before = rx.dropped_frames + rx.garbage_bytes
+            before = rx.corrupt_frames + rx.signature_rejected + rx.garbage_bytes
+            unknown0 = rx.unknown_msgid
             msgs = self._decoder.datagram(chunk)
             for m, _payload in msgs:
                 self._took(m, m.get_type())
                 out.append(m)
-            self.stats.rx_bad += rx.dropped_frames + rx.garbage_bytes - before
+            self.stats.rx_bad += rx.corrupt_frames + rx.signature_rejected + rx.garbage_bytes - before
+            self.stats.rx_unknown += rx.unknown_msgid - unknown0
             if msgs:
                 # Only a datagram with a valid frame moves the reply address. Regression: one junk datagram
                 # from anyone once redirected every setpoint of a udpin link to its sender.

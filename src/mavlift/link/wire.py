@@ -13,9 +13,13 @@ framed for several links: only the sequence number differs. Equality with pymavl
 Incoming: every UDP datagram is framed on its own (a truncated frame cannot swallow the next datagram),
 frames are checked (magic, length, incompatibility flags, known id, CRC) and decoded either by a fast
 decoder registered for that message id or by pymavlink's ``MAVLink.decode``; everything dropped is counted
-by reason in ``RxStats``. ``MessageSpec.decode`` gives a ``FastMessage`` with the fields pymavlink would
-give (same names, same values and types) at a fraction of pymavlink's cost. With a signing key
-(``Decoder.signing``, ``mavlift.link.signing``) every frame is also judged by its signature before it is kept.
+by reason in ``RxStats``. A well-formed frame of an id the dialect lacks (PX4 streams messages newer than any
+dialect pymavlink ships, e.g. ids 8, 380, 411) is counted as one *unknown* frame and skipped whole, apart
+from corrupt input (``RxStats.corrupt_frames``): its CRC cannot be checked without its CRC_EXTRA, so its
+framing is trusted only where it holds up (``_frames_whole``). ``MessageSpec.decode`` gives a ``FastMessage``
+with the fields pymavlink would give (same names, same values and types) at a fraction of pymavlink's cost.
+With a signing key (``Decoder.signing``, ``mavlift.link.signing``) every frame is also judged by its signature
+before it is kept.
 """
 
 from __future__ import annotations
@@ -25,7 +29,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from pymavlink.dialects.v20 import common as mavlink
+# PX4 SITL speaks the "development" dialect (a superset of common.xml with the same CRC_EXTRA for every
+# common message). pymavlink 2.4.50's development.py knows 7 more messages than its common.py, of PX4's
+# newer ones CURRENT_MODE (436) but not 8, 380, 411 (measured: docs/conformance.md).
+from pymavlink.dialects.v20 import development as mavlink
 
 DIALECT = mavlink
 MAGIC_V2 = 0xFD
@@ -184,7 +191,7 @@ def spec(name: str) -> MessageSpec:
     if s is None:
         cls = getattr(mavlink, f"MAVLink_{name.lower()}_message", None)
         if cls is None:
-            raise KeyError(f"no MAVLink message {name!r} in pymavlink's common dialect")
+            raise KeyError(f"no MAVLink message {name!r} in pymavlink's {mavlink.__name__.rsplit('.', 1)[-1]} dialect")
         s = _SPECS[name] = MessageSpec(cls)
     return s
 
@@ -214,7 +221,8 @@ class RxStats:
     garbage_bytes: int = 0  # bytes outside any frame (no magic where a frame should start)
     truncated: int = 0  # a frame whose announced length runs past the end of its datagram
     bad_crc: int = 0
-    unknown_msgid: int = 0  # a frame with an id the dialect does not have (its CRC cannot be checked)
+    unknown_msgid: int = 0  # a well-formed frame of an id the dialect lacks (skipped whole; not corrupt)
+    unframed_msgid: int = 0  # an unknown id whose framing does not hold up (e.g. a corrupted id): corrupt
     bad_incompat: int = 0  # MAVLink 2 incompatibility flags other than "signed"
     invalid: int = 0  # pymavlink could not decode a frame that passed the checks above
     signed_unverified: int = 0  # signed frames accepted without a key (as PX4 without a signing key)
@@ -223,14 +231,19 @@ class RxStats:
 
     def add(self, other: RxStats) -> None:
         for name in ("datagrams", "bytes", "frames_ok", "garbage_bytes", "truncated", "bad_crc",
-                     "unknown_msgid", "bad_incompat", "invalid", "signed_unverified",
+                     "unknown_msgid", "unframed_msgid", "bad_incompat", "invalid", "signed_unverified",
                      "signature_rejected"):  # fmt: skip
             setattr(self, name, getattr(self, name) + getattr(other, name))
 
     @property
+    def corrupt_frames(self) -> int:
+        """Frames that are broken (bad CRC, truncated, bad flags, undecodable, unknown id that does not frame)."""
+        return self.truncated + self.bad_crc + self.unframed_msgid + self.bad_incompat + self.invalid
+
+    @property
     def dropped_frames(self) -> int:
-        bad = self.truncated + self.bad_crc + self.unknown_msgid + self.bad_incompat + self.invalid
-        return bad + self.signature_rejected
+        """Every frame not delivered: corrupt, of unknown id, or refused by signing."""
+        return self.corrupt_frames + self.unknown_msgid + self.signature_rejected
 
     def as_dict(self) -> dict[str, int | str]:
         return {
@@ -241,6 +254,7 @@ class RxStats:
             "truncated": self.truncated,
             "bad_crc": self.bad_crc,
             "unknown_msgid": self.unknown_msgid,
+            "unframed_msgid": self.unframed_msgid,
             "bad_incompat": self.bad_incompat,
             "invalid": self.invalid,
             "signed_unverified": self.signed_unverified,
@@ -256,6 +270,60 @@ def fast_decoders(names: tuple[str, ...] | list[str]) -> dict[int, tuple[int, Fa
         s = spec(name)
         out[s.msg_id] = (s.crc_extra, s.decode)
     return out
+
+
+def _frame_total(data: bytes, p: int, n: int) -> tuple[int, int] | None:
+    """(total length, msg id) of the frame whose header starts at ``p``, if it has a known MAVLink magic, fits
+    in the datagram and has no unknown incompatibility flag; else None."""
+    magic = data[p]
+    if magic == MAGIC_V2:
+        if n - p < HEADER_LEN_V2 or data[p + 2] & ~IFLAG_SIGNED:
+            return None
+        total = HEADER_LEN_V2 + data[p + 1] + 2 + (SIGNATURE_LEN if data[p + 2] & IFLAG_SIGNED else 0)
+        msg_id = data[p + 7] | (data[p + 8] << 8) | (data[p + 9] << 16)
+    elif magic == MAGIC_V1:
+        if n - p < HEADER_LEN_V1:
+            return None
+        total = HEADER_LEN_V1 + data[p + 1] + 2
+        msg_id = data[p + 5]
+    else:
+        return None
+    return (total, msg_id) if p + total <= n else None
+
+
+def _valid_known_frame(data: bytes, p: int, n: int) -> bool:
+    """Whether a frame of a known id with a correct CRC starts at ``p``."""
+    fr = _frame_total(data, p, n)
+    if fr is None:
+        return False
+    _, msg_id = fr
+    cls = mavlink.mavlink_map.get(msg_id)
+    if cls is None:
+        return False
+    hlen = HEADER_LEN_V2 if data[p] == MAGIC_V2 else HEADER_LEN_V1
+    end = p + hlen + data[p + 1]
+    return crc16(bytes(data[p + 1 : end]) + bytes((cls.crc_extra,))) == data[end] | (data[end + 1] << 8)
+
+
+def _frames_whole(data: bytes, p: int, end: int, n: int) -> bool:
+    """Whether the frame of unknown id at ``p`` (announced to end at ``end``) can be skipped whole.
+
+    Its CRC cannot be checked, so its length is trusted only if it frames: it ends at the end of the datagram
+    or where another frame begins (a magic byte), and no valid frame of a known id starts inside it (which a
+    wrong length would swallow). A PX4 datagram is frames back to back, so PX4's unknown messages pass; a
+    corrupted length or a stray magic byte in noise rarely does, and then costs no valid frame.
+    """
+    if end < n and data[end] not in (MAGIC_V2, MAGIC_V1):
+        return False
+    q = p + 1
+    while True:
+        k2, k1 = data.find(MAGIC_V2, q, end), data.find(MAGIC_V1, q, end)
+        k = k2 if k1 < 0 else k1 if k2 < 0 else min(k1, k2)
+        if k < 0:
+            return True
+        if _valid_known_frame(data, k, n):
+            return False
+        q = k + 1
 
 
 class Decoder:
@@ -332,10 +400,15 @@ class Decoder:
                 p += 1  # resynchronise on the next magic byte: this "frame" may be noise
                 continue
             if msg_id not in mavlink.mavlink_map:
-                st.unknown_msgid += 1
-                st.last_error = f"unknown message id {msg_id}"
-                # Its CRC cannot be checked, so its length cannot be trusted either: skipping what the header
-                # announced once hid the valid frames after a corrupted id, uncounted. Resynchronise instead.
+                if _frames_whole(data, p, p + total, n):
+                    st.unknown_msgid += 1
+                    st.last_error = f"unknown message id {msg_id}"
+                    p += total
+                    continue
+                # Its framing does not hold up: skipping what the header announced once hid the valid frames
+                # after a corrupted id, uncounted. Count it as corrupt and resynchronise instead.
+                st.unframed_msgid += 1
+                st.last_error = f"unknown message id {msg_id} in a broken frame"
                 p += 1
                 continue
             entry = fast.get(msg_id)
