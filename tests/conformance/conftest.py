@@ -1,0 +1,265 @@
+"""One conformance suite, two targets (issue 10.4): every check runs against the bundled emulator and against
+two real PX4 SITL instances (SIH), black-box over UDP, with the same assertions.
+
+Targets are module-scoped (one emulator, one PX4 pair per test module: PX4 boots in ~3-10 s and each instance
+costs a good part of a core). Both are reached the same way: a client binds any free port and sends to the
+vehicle's API port first; PX4 (``mavlink_receiver.cpp``: the first localhost sender becomes the link's
+partner) and the emulator (its links answer their first peer) then send to that client. That is also why
+each module opens exactly one client socket per vehicle (``conn``): a second socket would never hear back.
+It works for every PX4 instance number: instances above 9 send their API link to 14549, all of them
+(``px4-rc.mavlink``), so listening on 14540+i does not.
+
+The PX4 target is skipped with the reason when no PX4 build is found (``MAVLIFT_PX4_BUILD``, else
+``../shared/px4-sitl`` beside the repository). Free instance numbers are chosen at run time, within
+``MAVLIFT_PX4_INSTANCES`` ("LO-HI", default 0-39) when set. ``MAVLIFT_CONFORMANCE_OUT=path.json`` writes
+each check's measured numbers per target (``docs/conformance.md`` is made from them).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+from emulator_fixtures import Client, start_emulator
+from pymavlink.dialects.v20 import common as mavlink
+
+from mavlift import px4
+from mavlift.backends import px4_sitl
+
+TARGETS = ("emulator", "px4")
+
+
+def _instance_range() -> tuple[int, int]:
+    text = os.environ.get("MAVLIFT_PX4_INSTANCES", "")
+    if not text:
+        return 0, px4_sitl.MAX_INSTANCES
+    lo, _, hi = text.partition("-")
+    return int(lo), int(hi) + 1
+
+
+class ConfClient(Client):
+    """A client of one vehicle: sends first (to the vehicle's API port), keeps each message's arrival time."""
+
+    def __init__(self, addr: tuple[str, int], sysid: int, *, src_sysid: int = 245, src_compid: int = 190) -> None:
+        super().__init__(src_sysid, src_compid)
+        self.peer = addr
+        self.target = sysid
+        self.next_hb = 0.0
+
+    def pump(self, timeout: float = 0.0) -> int:
+        k = len(self.inbox)
+        n = super().pump(timeout)
+        now = time.monotonic()
+        for m in self.inbox[k:]:
+            m._rx = now
+        if now >= self.next_hb:  # a GCS-like 1 Hz heartbeat keeps the link's partner alive
+            self.next_hb = now + 1.0
+            self.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+        return n
+
+    def mine(self, kind: str, pred: Callable[[Any], bool] = lambda m: True) -> Callable[[Any], bool]:
+        return lambda m: m.get_srcSystem() == self.target and m.get_srcComponent() == 1 and pred(m)
+
+    def wait_for(self, kind: str, pred: Callable[[Any], bool] = lambda m: True, timeout: float = 3.0) -> Any | None:
+        return self.wait(kind, self.mine(kind, pred), timeout)
+
+    def heartbeat(self, timeout: float = 3.0) -> Any | None:
+        """The next HEARTBEAT from the autopilot (older ones are dropped)."""
+        self.take("HEARTBEAT")
+        return self.wait_for("HEARTBEAT", timeout=timeout)
+
+    def cmd(self, command: int, *params: float, target: int | None = None, timeout: float = 2.0) -> Any | None:
+        """COMMAND_LONG to the autopilot; its COMMAND_ACK (None if none within ``timeout``)."""
+        self.take("COMMAND_ACK")
+        p = [*params] + [0.0] * (7 - len(params))
+        tgt = self.target if target is None else target
+        self.send(mavlink.MAVLink_command_long_message(tgt, 1, command, 0, *p))
+        return self.wait("COMMAND_ACK", lambda m: m.command == command, timeout)
+
+    def set_mode(self, mode: px4.Px4Mode, timeout: float = 2.0) -> Any | None:
+        return self.cmd(px4.Cmd.DO_SET_MODE, px4.MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub, timeout=timeout)
+
+    def wait_heartbeat_until(self, pred: Callable[[Any], bool], timeout: float) -> Any | None:
+        return self.wait_for("HEARTBEAT", pred, timeout)
+
+
+@dataclass
+class Target:
+    """Two vehicles of one kind, reachable at ``api_addrs``, with system ids ``sysids``."""
+
+    name: str
+    sysids: tuple[int, int]
+    api_addrs: tuple[tuple[str, int], tuple[str, int]]
+    stop: Callable[[], None]
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def client(self, i: int, timeout: float = 15.0) -> ConfClient:
+        c = ConfClient(self.api_addrs[i], self.sysids[i])
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if c.wait_for("HEARTBEAT", timeout=0.5) is not None:
+                return c
+        c.close()
+        raise RuntimeError(f"{self.name}: no HEARTBEAT from sysid {self.sysids[i]} at {self.api_addrs[i]}")
+
+
+def _dead_port() -> int:
+    """A port nobody listens on: where the emulator sends until a client talks to it."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _start_emulator(tmp: Path) -> Target:
+    emu = start_emulator(tmp, clock="realtime", api_remote=(_dead_port(), _dead_port()))
+    for c in emu.clients:  # the fixture's own sockets: not used (the emulator answers whoever talks first)
+        c.close()
+
+    def stop() -> None:
+        code, _ = emu.stop()
+        assert code == 0, emu.stderr()
+
+    addrs = (("127.0.0.1", emu.api_ports[0]), ("127.0.0.1", emu.api_ports[1]))
+    return Target("emulator", (1, 2), addrs, stop, {"emu": emu})
+
+
+def _start_px4(tmp: Path) -> Target:
+    build = px4_sitl.find_px4_build()
+    if build is None:
+        pytest.skip(px4_sitl.why_no_px4_build())
+    lo, hi = _instance_range()
+    sitl = px4_sitl.start_free(build, tmp / "px4", count=2, lo=lo, hi=hi)
+    try:
+        t0 = time.monotonic()
+        sitl.wait_ready(90.0, check_link=False)
+        boot_s = time.monotonic() - t0
+    except BaseException:
+        sitl.stop()
+        raise
+    k = sitl.first_instance
+    addrs = (("127.0.0.1", 14580 + k), ("127.0.0.1", 14581 + k))
+    return Target("px4", (k + 1, k + 2), addrs, sitl.stop, {"sitl": sitl, "boot_s": boot_s, "instances": (k, k + 1)})
+
+
+@pytest.fixture(scope="module", params=TARGETS, ids=TARGETS)
+def target(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Target]:
+    tmp = tmp_path_factory.mktemp(f"conf-{request.param}")
+    t = _start_emulator(tmp) if request.param == "emulator" else _start_px4(tmp)
+    try:
+        yield t
+    finally:
+        t.stop()
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    # The PX4 parameter of every check carries the px4 marker (deselect with -m "not px4").
+    for item in items:
+        cs = getattr(item, "callspec", None)
+        if cs is not None and cs.params.get("target") == "px4":
+            item.add_marker(pytest.mark.px4)
+        if cs is not None and "target" in cs.params:
+            item.add_marker(pytest.mark.integration)
+
+
+@pytest.fixture(scope="module")
+def conn(target: Target) -> Iterator[tuple[ConfClient, ConfClient]]:
+    cs = (target.client(0), target.client(1))
+    for c in cs:  # a PX4 just "Ready for takeoff" is still busy starting its logger and estimator
+        c.drain(2.0)
+    try:
+        yield cs
+    finally:
+        for c in cs:
+            with _Suppress():
+                # Leave no vehicle armed (safety first): a forced disarm, as a kill switch would.
+                c.cmd(px4.Cmd.COMPONENT_ARM_DISARM, 0.0, px4.FORCE_ARM_DISARM_MAGIC, timeout=0.5)
+            c.close()
+
+
+class _Suppress:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> bool:
+        return True
+
+
+# --- measured numbers, per check and target -----------------------------------------------------------------
+
+_RESULTS: dict[str, dict[str, Any]] = {}
+
+
+@pytest.fixture
+def record(request: pytest.FixtureRequest, target: Target) -> Callable[..., None]:
+    """``record(key=value, ...)``: numbers this check measured on this target (for docs/conformance.md)."""
+    check = request.node.originalname
+    t0 = time.monotonic()
+    entry = _RESULTS.setdefault(check, {}).setdefault(target.name, {})
+
+    def rec(**kv: Any) -> None:
+        entry.update({k: (round(v, 3) if isinstance(v, float) and math.isfinite(v) else v) for k, v in kv.items()})
+
+    yield rec  # type: ignore[misc]
+    entry["duration_s"] = round(time.monotonic() - t0, 2)
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if report.when != "call" and not (report.when == "setup" and report.outcome != "passed"):
+        return
+    name = report.nodeid.split("::")[-1]
+    check, _, param = name.partition("[")
+    param = param.rstrip("]")
+    if param in TARGETS:
+        _RESULTS.setdefault(check, {}).setdefault(param, {})["outcome"] = report.outcome
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    out = os.environ.get("MAVLIFT_CONFORMANCE_OUT")
+    if out and _RESULTS:
+        old: dict[str, Any] = {}
+        p = Path(out)
+        if p.exists():
+            old = json.loads(p.read_text())
+        for check, per in _RESULTS.items():
+            old.setdefault(check, {}).update(per)
+        p.write_text(json.dumps(old, indent=1, sort_keys=True) + "\n")
+
+
+# --- small helpers the checks share --------------------------------------------------------------------------
+
+
+def rate_wall(msgs: Iterable[Any]) -> float:
+    """Rate of messages by their arrival times [Hz of wall time]: (n - 1) over the span from first to last."""
+    ts = sorted(m._rx for m in msgs)
+    if len(ts) < 2 or ts[-1] <= ts[0]:
+        return 0.0
+    return (len(ts) - 1) / (ts[-1] - ts[0])
+
+
+def flush(c: ConfClient) -> None:
+    """Drop everything received so far, including what waits in the socket."""
+    while c.pump(0.0):
+        pass
+    c.take()
+
+
+def collect(c: ConfClient, seconds: float) -> list[Any]:
+    """Everything from the autopilot (component 1) of this client's vehicle in the next ``seconds``."""
+    flush(c)
+    return [m for m in c.drain(seconds) if m.get_srcSystem() == c.target and m.get_srcComponent() == 1]
+
+
+def rates(msgs: list[Any], seconds: float) -> dict[str, float]:
+    """Messages per second by type over a window of ``seconds``."""
+    out: dict[str, float] = {}
+    for m in msgs:
+        out[m.get_type()] = out.get(m.get_type(), 0.0) + 1.0 / seconds
+    return out
