@@ -204,8 +204,15 @@ def record(request: pytest.FixtureRequest, target: Target) -> Callable[..., None
     t0 = time.monotonic()
     entry = _RESULTS.setdefault(check, {}).setdefault(target.name, {})
 
+    def rnd(v: Any) -> Any:
+        if isinstance(v, float) and math.isfinite(v):
+            return round(v, 3)
+        if isinstance(v, list | tuple):
+            return [rnd(x) for x in v]
+        return v
+
     def rec(**kv: Any) -> None:
-        entry.update({k: (round(v, 3) if isinstance(v, float) and math.isfinite(v) else v) for k, v in kv.items()})
+        entry.update({k: rnd(v) for k, v in kv.items()})
 
     yield rec  # type: ignore[misc]
     entry["duration_s"] = round(time.monotonic() - t0, 2)

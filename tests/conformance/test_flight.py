@@ -1,0 +1,322 @@
+"""Conformance, the flight part: arming, OFFBOARD (refused without setpoints, entered with them), the
+offboard-loss failsafe and its timing, takeoff, land and auto-disarm, on the emulator and on PX4 SITL with the
+same assertions (measured on PX4 first: docs/conformance.md). Both vehicles fly together (the emulator's hang
+from one payload); every check ends with both disarmed on the ground."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+from conftest import ConfClient, Target, flush
+from pymavlink.dialects.v20 import common as mavlink
+
+from mavlift import px4
+
+Record = Callable[..., None]
+Pair = tuple[ConfClient, ConfClient]
+
+OFFBOARD = px4.Px4Mode.OFFBOARD.custom_mode
+LOITER = px4.Px4Mode.AUTO_LOITER.custom_mode
+POSCTL = px4.Px4Mode.POSCTL.custom_mode
+LAND = px4.Px4Mode.AUTO_LAND.custom_mode
+ARMED = px4.MODE_FLAG_SAFETY_ARMED
+ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+#: SET_POSITION_TARGET_LOCAL_NED type_mask: position and yaw only (velocity, acceleration, yaw rate ignored).
+POSITION_ONLY = 0x0DF8
+SETPOINT_PERIOD_S = 0.02  # 50 Hz, as an offboard loop streams
+
+
+class Fleet:
+    """Both vehicles: their clients, the newest of what they said, and setpoints streamed to them."""
+
+    def __init__(self, cs: Pair) -> None:
+        self.cs = cs
+        self.sp: dict[int, Callable[[ConfClient], Any] | None] = {c.target: None for c in cs}
+        self.hb: dict[int, Any] = {}
+        self.pos: dict[int, Any] = {}
+        self.landed: dict[int, int] = {}
+        self.texts: dict[int, list[tuple[float, str]]] = {c.target: [] for c in cs}
+        self.last_sp: dict[int, float] = {}
+        self._next_sp = 0.0
+
+    def step(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_sp:
+            self._next_sp = now + SETPOINT_PERIOD_S
+            for c in self.cs:
+                make = self.sp[c.target]
+                if make is not None:
+                    c.send(make(c))
+                    self.last_sp[c.target] = time.monotonic()
+        for c in self.cs:
+            c.pump(0.002)
+            for m in c.take(("HEARTBEAT", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE", "STATUSTEXT")):
+                if m.get_srcSystem() != c.target or m.get_srcComponent() != 1:
+                    continue
+                t = m.get_type()
+                if t == "HEARTBEAT":
+                    self.hb[c.target] = m
+                elif t == "LOCAL_POSITION_NED":
+                    self.pos[c.target] = m
+                elif t == "EXTENDED_SYS_STATE":
+                    self.landed[c.target] = m.landed_state
+                else:
+                    self.texts[c.target].append((m._rx, m.text))
+
+    def run(self, seconds: float, until: Callable[[], bool] | None = None) -> bool:
+        """Stream and listen for ``seconds`` or until ``until()``; whether ``until`` came true."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.step()
+            if until is not None and until():
+                return True
+        return until is None
+
+    def all_(self, pred: Callable[[ConfClient], bool]) -> Callable[[], bool]:
+        return lambda: all(pred(c) for c in self.cs)
+
+    def mode(self, c: ConfClient) -> int | None:
+        h = self.hb.get(c.target)
+        return None if h is None else h.custom_mode
+
+    def armed(self, c: ConfClient) -> bool:
+        h = self.hb.get(c.target)
+        return h is not None and bool(h.base_mode & ARMED)
+
+    def command(self, c: ConfClient, command: int, *params: float, timeout: float = 2.0) -> Any:
+        """COMMAND_LONG while streaming; its ACK."""
+        p = [*params] + [0.0] * (7 - len(params))
+        c.take("COMMAND_ACK")
+        c.send(mavlink.MAVLink_command_long_message(c.target, 1, command, 0, *p))
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self.step()
+            for k, m in enumerate(c.inbox):
+                if m.get_type() == "COMMAND_ACK" and m.command == command:
+                    del c.inbox[k]
+                    return m
+        return None
+
+    def set_mode(self, c: ConfClient, mode: px4.Px4Mode) -> Any:
+        return self.command(c, px4.Cmd.DO_SET_MODE, px4.MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub)
+
+    def land_and_disarm(self, timeout: float = 40.0) -> None:
+        """Make sure both end on the ground, disarmed (NAV_LAND, then a forced disarm if that fails)."""
+        for c in self.cs:
+            self.sp[c.target] = None
+            if self.armed(c):
+                self.command(c, px4.Cmd.NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+        ok = self.run(timeout, self.all_(lambda c: not self.armed(c)))
+        if not ok:
+            for c in self.cs:
+                self.command(c, px4.Cmd.COMPONENT_ARM_DISARM, 0.0, px4.FORCE_ARM_DISARM_MAGIC)
+        for c in self.cs:
+            self.set_mode(c, px4.Px4Mode.AUTO_LOITER)
+        assert ok, "a vehicle did not land and disarm"
+
+
+@pytest.fixture
+def fleet(conn: Pair) -> Fleet:
+    f = Fleet(conn)
+    for c in conn:
+        flush(c)
+    assert f.run(3.0, f.all_(lambda c: c.target in f.hb and c.target in f.pos))
+    assert not any(f.armed(c) for c in conn), "a vehicle is armed at the start of a check"
+    return f
+
+
+def attitude_sp(thrust: float) -> Callable[[ConfClient], Any]:
+    """Level attitude, yaw 0, this normalised thrust: what mavlift streams (attitude + thrust)."""
+    return lambda c: mavlink.MAVLink_set_attitude_target_message(
+        0, c.target, 1, px4.ATT_MASK_ATTITUDE_THRUST, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, thrust
+    )
+
+
+def position_sp(x: float, y: float, z: float) -> Callable[[ConfClient], Any]:
+    return lambda c: mavlink.MAVLink_set_position_target_local_ned_message(
+        0, c.target, 1, mavlink.MAV_FRAME_LOCAL_NED, POSITION_ONLY, x, y, z, 0, 0, 0, 0, 0, 0, 0.0, 0.0
+    )
+
+
+def test_arm_and_disarm(target: Target, fleet: Fleet, record: Record) -> None:
+    c = fleet.cs[0]
+    t0 = time.monotonic()
+    ack = fleet.command(c, px4.Cmd.COMPONENT_ARM_DISARM, 1.0)
+    t_ack = time.monotonic() - t0
+    assert ack is not None and ack.result == px4.Result.ACCEPTED
+    assert (ack.target_system, ack.target_component) == (245, 190)
+    assert fleet.run(1.5, lambda: fleet.armed(c)), "HEARTBEAT never showed armed"
+    t_hb = time.monotonic() - t0
+    h = fleet.hb[c.target]
+    assert (h.base_mode, h.custom_mode, h.system_status) == (29 | ARMED, LOITER, mavlink.MAV_STATE_ACTIVE)
+    t0 = time.monotonic()
+    ack = fleet.command(c, px4.Cmd.COMPONENT_ARM_DISARM, 0.0)
+    assert ack is not None and ack.result == px4.Result.ACCEPTED
+    assert fleet.run(1.5, lambda: not fleet.armed(c)), "HEARTBEAT never showed disarmed"
+    h = fleet.hb[c.target]
+    assert (h.base_mode, h.custom_mode, h.system_status) == (29, LOITER, mavlink.MAV_STATE_STANDBY)
+    record(arm_ack_s=t_ack, armed_heartbeat_s=t_hb, disarmed_heartbeat_s=time.monotonic() - t0)
+
+
+def test_offboard_is_refused_without_a_setpoint_stream(target: Target, fleet: Fleet, record: Record) -> None:
+    c = fleet.cs[0]
+    # Armed, no setpoint ever sent: PX4 ACKs the mode change ACCEPTED, then refuses it ("Switching to Offboard
+    # is currently not available") and stays in Hold.
+    ack = fleet.command(c, px4.Cmd.COMPONENT_ARM_DISARM, 1.0)
+    assert ack is not None and ack.result == px4.Result.ACCEPTED
+    assert fleet.run(1.5, lambda: fleet.armed(c))
+    ack = fleet.set_mode(c, px4.Px4Mode.OFFBOARD)
+    armed_result = None if ack is None else px4.Result(ack.result).name
+    seen: set[int] = set()
+    t_end = time.monotonic() + 2.2
+    while time.monotonic() < t_end:
+        fleet.step()
+        seen.add(fleet.mode(c) or 0)
+    texts = [t for _, t in fleet.texts[c.target]]
+    fleet.command(c, px4.Cmd.COMPONENT_ARM_DISARM, 0.0)
+    assert fleet.run(1.5, lambda: not fleet.armed(c))
+    assert ack is not None and ack.result == px4.Result.ACCEPTED, armed_result
+    assert seen == {LOITER}, seen
+    assert any("Offboard" in t or "OFFBOARD" in t for t in texts), texts
+    # Disarmed: the switch itself is accepted (UserModeIntention), and arming is what is refused.
+    ack = fleet.set_mode(c, px4.Px4Mode.OFFBOARD)
+    assert ack is not None and ack.result == px4.Result.ACCEPTED
+    assert fleet.run(1.5, lambda: fleet.mode(c) == OFFBOARD)
+    base_disarmed = fleet.hb[c.target].base_mode
+    ack = fleet.command(c, px4.Cmd.COMPONENT_ARM_DISARM, 1.0)
+    fleet.set_mode(c, px4.Px4Mode.AUTO_LOITER)
+    assert ack is not None and ack.result == px4.Result.TEMPORARILY_REJECTED
+    assert fleet.run(1.5, lambda: fleet.mode(c) == LOITER)
+    assert not fleet.armed(c)
+    record(
+        armed_ack=armed_result,
+        armed_texts=[t.strip() for t in texts if "ffboard" in t or "FFBOARD" in t],
+        disarmed_switch_base_mode=base_disarmed,
+        arm_in_offboard="TEMPORARILY_REJECTED",
+    )
+
+
+def test_offboard_entry_with_attitude_setpoints(target: Target, fleet: Fleet, record: Record) -> None:
+    for c in fleet.cs:
+        fleet.sp[c.target] = attitude_sp(0.2)  # below hover: both stay on the ground
+    try:
+        fleet.run(0.5)
+        for c in fleet.cs:
+            ack = fleet.command(c, px4.Cmd.COMPONENT_ARM_DISARM, 1.0)
+            assert ack is not None and ack.result == px4.Result.ACCEPTED
+        t0 = time.monotonic()
+        acks = [fleet.set_mode(c, px4.Px4Mode.OFFBOARD) for c in fleet.cs]
+        assert all(a is not None and a.result == px4.Result.ACCEPTED for a in acks), acks
+        assert fleet.run(2.5, fleet.all_(lambda c: fleet.mode(c) == OFFBOARD)), [fleet.mode(c) for c in fleet.cs]
+        t_mode = time.monotonic() - t0
+        # Attitude + thrust setpoints: CUSTOM | STABILIZE | ARMED (px4-facts 1.1).
+        assert all(fleet.hb[c.target].base_mode == 1 | 16 | ARMED for c in fleet.cs)
+        # It stays in OFFBOARD while the stream goes on.
+        fleet.run(1.5)
+        assert all(fleet.mode(c) == OFFBOARD and fleet.armed(c) for c in fleet.cs)
+        record(offboard_heartbeat_s=t_mode)
+    finally:
+        for c in fleet.cs:
+            fleet.set_mode(c, px4.Px4Mode.AUTO_LOITER)
+            fleet.sp[c.target] = None
+        fleet.land_and_disarm()
+
+
+def _climb_in_offboard(fleet: Fleet, climb_m: float = 2.5, timeout: float = 20.0) -> dict[int, float]:
+    """Arm both, OFFBOARD with a position setpoint ``climb_m`` above each, until both are 1.5 m up."""
+    z0 = {c.target: fleet.pos[c.target].z for c in fleet.cs}
+    for c in fleet.cs:
+        p = fleet.pos[c.target]
+        fleet.sp[c.target] = position_sp(p.x, p.y, p.z - climb_m)
+    fleet.run(0.5)
+    for c in fleet.cs:
+        ack = fleet.command(c, px4.Cmd.COMPONENT_ARM_DISARM, 1.0)
+        assert ack is not None and ack.result == px4.Result.ACCEPTED
+        ack = fleet.set_mode(c, px4.Px4Mode.OFFBOARD)
+        assert ack is not None and ack.result == px4.Result.ACCEPTED
+    up = fleet.run(timeout, fleet.all_(lambda c: fleet.pos[c.target].z < z0[c.target] - 1.5))
+    assert up, {c.target: (z0[c.target], fleet.pos[c.target].z, fleet.mode(c)) for c in fleet.cs}
+    assert all(fleet.mode(c) == OFFBOARD for c in fleet.cs)
+    return z0
+
+
+def test_offboard_loss_failsafe_and_its_timing(target: Target, fleet: Fleet, record: Record) -> None:
+    try:
+        _climb_in_offboard(fleet)
+        fleet.run(1.0)
+        for c in fleet.cs:
+            fleet.sp[c.target] = None  # the offboard loop dies
+            fleet.texts[c.target].clear()
+        t_stop = {c.target: fleet.last_sp[c.target] for c in fleet.cs}
+        t_mode: dict[int, float] = {}
+
+        def left_offboard() -> bool:
+            for c in fleet.cs:
+                if c.target not in t_mode and fleet.mode(c) not in (OFFBOARD, None):
+                    t_mode[c.target] = fleet.hb[c.target]._rx - t_stop[c.target]
+            return len(t_mode) == 2
+
+        assert fleet.run(5.0, left_offboard), "no failsafe within 5 s"
+        fleet.run(0.5)
+        text_s = {}
+        for c in fleet.cs:
+            h = fleet.hb[c.target]
+            # COM_OBL_RC_ACT 0 (Position), still armed and flying; system_status as PX4 reports it.
+            assert h.custom_mode == POSCTL and h.base_mode == 81 | ARMED, (h.custom_mode, h.base_mode)
+            fs = [t for t, text in fleet.texts[c.target] if "ailsafe" in text]
+            assert fs, fleet.texts[c.target]
+            text_s[c.target] = fs[0] - t_stop[c.target]
+            # COM_OF_LOSS_T = 1 s: the failsafe is announced between 1 s and 2 s after the last setpoint, and
+            # the next 1 Hz HEARTBEAT shows the fallback mode.
+            assert 0.9 <= text_s[c.target] <= 2.0, text_s
+            assert t_mode[c.target] <= text_s[c.target] + 1.3, (t_mode, text_s)
+        status = {c.target: fleet.hb[c.target].system_status for c in fleet.cs}
+        record(failsafe_text_s=list(text_s.values()), fallback_heartbeat_s=list(t_mode.values()),
+               texts=sorted({text.strip() for c in fleet.cs for _, text in fleet.texts[c.target]}),
+               system_status=list(status.values()))  # fmt: skip
+    finally:
+        fleet.land_and_disarm()
+
+
+def test_takeoff_land_and_auto_disarm(target: Target, fleet: Fleet, record: Record) -> None:
+    try:
+        z0 = {c.target: fleet.pos[c.target].z for c in fleet.cs}
+        for c in fleet.cs:
+            ack = fleet.command(c, px4.Cmd.COMPONENT_ARM_DISARM, 1.0)
+            assert ack is not None and ack.result == px4.Result.ACCEPTED
+            ack = fleet.command(c, px4.Cmd.NAV_TAKEOFF, -1, 0, 0, math.nan, math.nan, math.nan, math.nan)
+            assert ack is not None and ack.result == px4.Result.ACCEPTED
+        assert fleet.run(
+            20.0, fleet.all_(lambda c: fleet.pos[c.target].z < z0[c.target] - 2.0 and fleet.mode(c) == LOITER)
+        ), [fleet.mode(c) for c in fleet.cs]
+        t0 = time.monotonic()
+        for c in fleet.cs:
+            ack = fleet.command(c, px4.Cmd.NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+            assert ack is not None and ack.result == px4.Result.ACCEPTED
+        assert fleet.run(3.0, fleet.all_(lambda c: fleet.mode(c) == LAND))
+        t_landed: dict[int, float] = {}
+        t_disarmed: dict[int, float] = {}
+
+        def down() -> bool:
+            for c in fleet.cs:
+                if c.target not in t_landed and fleet.landed.get(c.target) == ON_GROUND:
+                    t_landed[c.target] = time.monotonic() - t0
+                if c.target not in t_disarmed and not fleet.armed(c):
+                    t_disarmed[c.target] = time.monotonic() - t0
+            return len(t_disarmed) == 2
+
+        assert fleet.run(40.0, down), (t_landed, t_disarmed)
+        for c in fleet.cs:
+            # Disarmed by itself after touchdown (COM_DISARM_LAND 2 s after the land detector says landed).
+            assert c.target in t_landed and t_landed[c.target] <= t_disarmed[c.target] + 0.3
+            assert t_disarmed[c.target] - t_landed[c.target] <= 4.0
+        fleet.run(0.5)
+        after = {c.target: fleet.mode(c) for c in fleet.cs}
+        record(landed_s=list(t_landed.values()), disarmed_s=list(t_disarmed.values()),
+               mode_after_disarm=list(after.values()))  # fmt: skip
+    finally:
+        fleet.land_and_disarm()
