@@ -163,6 +163,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     # The PX4 parameter of every check carries the px4 marker (deselect with -m "not px4").
     for item in items:
         cs = getattr(item, "callspec", None)
+        if cs is not None and "target" in cs.params:
+            _ITEMS[item.nodeid] = item
         if cs is not None and cs.params.get("target") == "px4":
             item.add_marker(pytest.mark.px4)
         if cs is not None and "target" in cs.params:
@@ -200,7 +202,7 @@ _RESULTS: dict[str, dict[str, Any]] = {}
 @pytest.fixture
 def record(request: pytest.FixtureRequest, target: Target) -> Callable[..., None]:
     """``record(key=value, ...)``: numbers this check measured on this target (for docs/conformance.md)."""
-    check = request.node.originalname
+    check = _check_name(request.node)
     t0 = time.monotonic()
     entry = _RESULTS.setdefault(check, {}).setdefault(target.name, {})
 
@@ -218,14 +220,22 @@ def record(request: pytest.FixtureRequest, target: Target) -> Callable[..., None
     entry["duration_s"] = round(time.monotonic() - t0, 2)
 
 
+def _check_name(item: Any) -> str:
+    """A check's name: the test's, with its parameters other than the target (e.g. ``...[mavlink1]``)."""
+    cs = getattr(item, "callspec", None)
+    ids = [] if cs is None else [p for p in cs.id.split("-") if p not in TARGETS]
+    return item.originalname + (f"[{'-'.join(ids)}]" if ids else "")
+
+
+_ITEMS: dict[str, Any] = {}
+
+
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
-    if report.when != "call" and not (report.when == "setup" and report.outcome != "passed"):
+    item = _ITEMS.get(report.nodeid)
+    if item is None or (report.when != "call" and not (report.when == "setup" and report.outcome != "passed")):
         return
-    name = report.nodeid.split("::")[-1]
-    check, _, param = name.partition("[")
-    param = param.rstrip("]")
-    if param in TARGETS:
-        _RESULTS.setdefault(check, {}).setdefault(param, {})["outcome"] = report.outcome
+    outcome = "xfailed" if hasattr(report, "wasxfail") else report.outcome
+    _RESULTS.setdefault(_check_name(item), {}).setdefault(item.callspec.params["target"], {})["outcome"] = outcome
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
