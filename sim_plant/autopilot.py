@@ -5,10 +5,12 @@ setpoints and the vehicle's kinematics and applies what it returns to the plant.
 What follows PX4 (sources in docs/emulator.md):
 
 * Mode changes (``Commander.cpp handle_command`` DO_SET_MODE, ``UserModeIntention.cpp``): always accepted
-  while disarmed; while armed only if the mode can run, else TEMPORARILY_REJECTED.
+  while disarmed; while armed a mode that cannot run is ACKed ACCEPTED and then not entered, with
+  "Switching to <mode> is currently not available" (measured on PX4 SITL for Manual, Stabilized, Altitude,
+  Position, Mission, Offboard and Acro: docs/conformance.md).
 * Mode requirements (``ModeUtil/mode_requirements.cpp``, ``checks/modeCheck.cpp``): OFFBOARD needs a live
-  offboard signal; MANUAL, STABILIZED, ALTCTL and ACRO need stick input (the emulator has none); Land and
-  Return prevent arming; Mission needs a mission (the emulator has none).
+  offboard signal; MANUAL, STABILIZED, ALTCTL, POSCTL and ACRO need stick input (the emulator has none);
+  Land and Return prevent arming; Mission needs a mission (the emulator has none).
 * Arming (``Commander::arm``): the checks run for every MAVLink request, forced (21196) or not. Disarming
   needs "landed" unless forced (kill). Auto-disarm after COM_DISARM_LAND once landed after a flight, or
   COM_DISARM_PRFLT after arming if the vehicle never took off. After a disarm the mode returns to the last
@@ -18,8 +20,8 @@ What follows PX4 (sources in docs/emulator.md):
   checkModeFallback``): the action of COM_OBL_RC_ACT, system_status CRITICAL while it lasts, cleared when
   the signal returns (the user's OFFBOARD intention is kept) or on a user mode change.
 
-Where it differs: stick modes need RC, which never exists here, except POSCTL, which holds position as with
-centred sticks (PX4 SITL without RC was seen to fall back to Position after an offboard loss); the land
+Where it differs: a failsafe may fly a stick mode (POSCTL holds position as with centred sticks: PX4 SITL
+without RC falls back to Position after an offboard loss, though a user cannot switch to it); the land
 detector is the plant's support contact (no 1-2 s land-detector hysteresis); Return flies to home at the
 current height and lands; Terminate disarms.
 """
@@ -35,7 +37,15 @@ from pymavlink.dialects.v20 import common as _mav
 
 from mavlift.control.remarks import ActuatorLimits
 from mavlift.model.params import PlantParams
-from mavlift.px4 import FORCE_ARM_DISARM_MAGIC, ParamType, Px4Mode, Result, base_mode_for
+from mavlift.px4 import (
+    FORCE_ARM_DISARM_MAGIC,
+    MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MODE_FLAG_SAFETY_ARMED,
+    ParamType,
+    Px4Mode,
+    Result,
+    base_mode_for,
+)
 from sim_plant.flight_control import (
     AutoSettings,
     PlaneKinematics,
@@ -74,8 +84,15 @@ class SystemStatus(IntEnum):
     FLIGHT_TERMINATION = _mav.MAV_STATE_FLIGHT_TERMINATION
 
 
-#: Modes that need stick input (mode_req_manual_control), except POSCTL (see the module docstring).
-NEEDS_STICKS = frozenset({Px4Mode.MANUAL, Px4Mode.STABILIZED, Px4Mode.ALTCTL, Px4Mode.ACRO})
+#: Modes that need stick input (mode_req_manual_control). PX4 SITL (no RC) refuses a switch to POSCTL too.
+NEEDS_STICKS = frozenset({Px4Mode.MANUAL, Px4Mode.STABILIZED, Px4Mode.ALTCTL, Px4Mode.POSCTL, Px4Mode.ACRO})
+#: PX4's user-facing mode names, as its "Switching to <name> is currently not available" says them.
+PX4_MODE_NAMES: dict[Px4Mode, str] = {
+    Px4Mode.MANUAL: "Manual", Px4Mode.STABILIZED: "Stabilized", Px4Mode.ALTCTL: "Altitude",
+    Px4Mode.POSCTL: "Position", Px4Mode.ACRO: "Acro", Px4Mode.OFFBOARD: "Offboard", Px4Mode.AUTO_MISSION: "Mission",
+    Px4Mode.AUTO_LOITER: "Hold", Px4Mode.AUTO_TAKEOFF: "Takeoff", Px4Mode.AUTO_LAND: "Land",
+    Px4Mode.AUTO_RTL: "Return", Px4Mode.AUTO_FOLLOW_TARGET: "Follow Target", Px4Mode.AUTO_PRECLAND: "Precision Land",
+}  # fmt: skip
 #: Modes that prevent arming (mode_req_prevent_arming).
 PREVENTS_ARMING = frozenset({Px4Mode.AUTO_LAND, Px4Mode.AUTO_RTL, Px4Mode.AUTO_FOLLOW_TARGET, Px4Mode.AUTO_PRECLAND})
 #: Modes the emulator cannot run at all (no mission, no follow target, no precision-landing beacon).
@@ -372,6 +389,11 @@ class Autopilot:
             status = SystemStatus.ACTIVE
         # TERMINATION reports as MANUAL (px4_custom_mode.h get_px4_custom_mode).
         shown = Px4Mode.MANUAL if self._terminated else mode
+        if shown is Px4Mode.OFFBOARD and self._setpoint is None:
+            # PX4 takes OFFBOARD's control flags from the newest setpoint's kind; before any, none are set
+            # (disarmed switch without a stream: base_mode 1, measured; docs/conformance.md).
+            base = MODE_FLAG_CUSTOM_MODE_ENABLED | (MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+            return base, shown.custom_mode, int(status)
         return base_mode_for(shown, self.armed), shown.custom_mode, int(status)
 
     def landed_state(self, view: VehicleView) -> LandedState:
@@ -471,15 +493,16 @@ class Autopilot:
         if mode is None:
             return Result.ACCEPTED  # no mode named: PX4 changes nothing and answers ACCEPTED
         if self._terminated:
-            self._event(SEV_CRITICAL, f"Switching to {mode.label} is currently not available")
+            self._event(SEV_CRITICAL, f"Switching to {PX4_MODE_NAMES.get(mode, mode.label)} is currently not available")
             return Result.TEMPORARILY_REJECTED
         if self.armed:
-            ok, why = self.can_run(mode, now)
+            ok, _why = self.can_run(mode, now)
             if not ok:
-                # PX4 says "Switching to <mode> is currently not available"; a STATUSTEXT holds 50 characters,
-                # so the reason goes first.
-                self._event(SEV_CRITICAL, f"{mode.label} rejected: {why}")
-                return Result.TEMPORARILY_REJECTED
+                # PX4 ACKs the request ACCEPTED and then does not switch (measured: docs/conformance.md); its
+                # text does not say why, a client sees the mode unchanged in the next HEARTBEAT.
+                name = PX4_MODE_NAMES.get(mode, mode.label)
+                self._event(SEV_CRITICAL, f"Switching to {name} is currently not available")
+                return Result.ACCEPTED
         if mode is not self.user_mode or self._failsafe is not None:
             self.changed = True
         self.user_mode = mode

@@ -74,13 +74,20 @@ def test_forced_arm_over_mavlink_still_runs_the_checks() -> None:
 def test_armed_switch_to_offboard_needs_a_live_setpoint_stream() -> None:
     ap = make()
     assert ap.arm(0.0, ON_SUPPORT) is Result.ACCEPTED
-    assert ap.set_mode(Px4Mode.OFFBOARD, 0.1) is Result.TEMPORARILY_REJECTED
-    assert "No offboard signal" in texts(ap) and ap.user_mode is Px4Mode.AUTO_LOITER
+    # PX4 SITL (measured, docs/conformance.md): ACCEPTED, then no switch, "... is currently not available".
+    assert ap.set_mode(Px4Mode.OFFBOARD, 0.1) is Result.ACCEPTED
+    assert "Switching to Offboard is currently not available" in texts(ap) and ap.user_mode is Px4Mode.AUTO_LOITER
     ap.accept_setpoint(SP, 0.2)
     assert ap.set_mode(Px4Mode.OFFBOARD, 1.19) is Result.ACCEPTED  # 0.99 s old: still live
+    assert ap.user_mode is Px4Mode.OFFBOARD
     ap.set_mode(Px4Mode.AUTO_LOITER, 1.19)
-    assert ap.set_mode(Px4Mode.OFFBOARD, 1.21) is Result.TEMPORARILY_REJECTED  # 1.01 s old: lost
-    assert ap.set_mode(Px4Mode.AUTO_MISSION, 1.3) is Result.TEMPORARILY_REJECTED  # no mission here
+    ap.set_mode(Px4Mode.OFFBOARD, 1.21)  # 1.01 s old: lost
+    assert ap.user_mode is Px4Mode.AUTO_LOITER and "Offboard is currently not available" in texts(ap)
+    assert ap.set_mode(Px4Mode.AUTO_MISSION, 1.3) is Result.ACCEPTED  # no mission here: not entered
+    assert ap.user_mode is Px4Mode.AUTO_LOITER and "Mission is currently not available" in texts(ap)
+    for stick_mode in (Px4Mode.MANUAL, Px4Mode.STABILIZED, Px4Mode.ALTCTL, Px4Mode.POSCTL, Px4Mode.ACRO):
+        ap.set_mode(stick_mode, 1.3)  # no RC in SITL: PX4 refuses every stick mode, Position too
+        assert ap.user_mode is Px4Mode.AUTO_LOITER
 
 
 def test_disarm_needs_landed_unless_forced() -> None:

@@ -277,8 +277,9 @@ def test_offboard_refused_while_armed_without_setpoints(fresh: Emulator) -> None
     assert _heartbeat(c, lambda m: m.base_mode & 128) is not None  # an extra HEARTBEAT shows it at once
     c.take()
     ack = c.command_ack(1, Cmd.DO_SET_MODE, 129, 6, 0)  # as MAVSDK's offboard.start() while armed
-    assert ack.result == Result.TEMPORARILY_REJECTED
-    why = c.wait("STATUSTEXT", lambda m: "offboard signal" in m.text)
+    # As PX4 SITL answers it (measured, docs/conformance.md): ACCEPTED, then not entered, with a text.
+    assert ack.result == Result.ACCEPTED
+    why = c.wait("STATUSTEXT", lambda m: "Switching to Offboard is currently not available" in m.text)
     assert why is not None and why.severity <= mavlink.MAV_SEVERITY_CRITICAL
     hb = _heartbeat(c)
     assert hb.custom_mode == Px4Mode.AUTO_LOITER.custom_mode

@@ -187,6 +187,8 @@ def test_offboard_is_refused_without_a_setpoint_stream(target: Target, fleet: Fl
     assert ack is not None and ack.result == px4.Result.ACCEPTED
     assert fleet.run(1.5, lambda: fleet.mode(c) == OFFBOARD)
     base_disarmed = fleet.hb[c.target].base_mode
+    # No setpoint has ever said which kind of control OFFBOARD runs: PX4 sets no control flag (1, not 17).
+    assert base_disarmed == px4.MODE_FLAG_CUSTOM_MODE_ENABLED
     ack = fleet.command(c, px4.Cmd.COMPONENT_ARM_DISARM, 1.0)
     fleet.set_mode(c, px4.Px4Mode.AUTO_LOITER)
     assert ack is not None and ack.result == px4.Result.TEMPORARILY_REJECTED

@@ -657,7 +657,11 @@ class Mission:
         try:
             self.fleet.wait_until(lambda: not self._not_flying(), 2.0, "both vehicles armed in OFFBOARD")
         except WaitTimeoutError:
-            raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, "; ".join(self._not_flying())) from None
+            # PX4 ACKs a switch it cannot make ACCEPTED and stays where it was (docs/conformance.md).
+            why = "; ".join(self._not_flying())
+            raise MissionAbortError(
+                MissionStatus.OFFBOARD_REJECTED, f"OFFBOARD not entered within 2 s: {why}"
+            ) from None
         self.phase = "fly"
         self._offboard_t = self.vehicle_now()
         self._corridor = self._flight_box()
