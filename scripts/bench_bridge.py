@@ -6,7 +6,11 @@
 2. **The same loop through MAVSDK** (the mavsdk 4.x native library), in the same run on a fresh emulator:
    ``Telemetry.subscribe_position_velocity_ned`` at 100 Hz on both vehicles -> the same control step ->
    ``Offboard.set_attitude``. Measured per callback: callback entry -> set_attitude returned.
-3. **Lockstep throughput**: group 1 in lockstep at the default 250 Hz, held for 100 s of flight: control
+3. **Against two PX4 SITL instances** (SIH, real time, started by ``mavlift.backends.px4_sitl`` on a free
+   instance block; skipped with the reason when no PX4 build is found): ``configs/px4_sitl.toml`` flown by
+   ``Mission`` (LOCAL_POSITION_NED at 100 Hz, the latency of part 1), then MAVSDK's loop of part 2 on a fresh
+   pair (a PX4 link answers its first partner only). Target: mavlift's p99 <= 1 ms.
+4. **Lockstep throughput**: group 1 in lockstep at the default 250 Hz, held for 100 s of flight: control
    steps per wall second and the mission's wall time (target: a 100 s mission in <= 5 s), with the
    emulator's pipelined lockstep (the default) against plain lockstep (``clock.lockstep_pipeline = false``)
    as the baseline of the same run, and against the pipeline with both ends sleeping in select between
@@ -17,7 +21,10 @@ The paper's gains need a loop above 100.6 Hz (docs/model.md); parts 1 and 2 fly 
 ``allow_low_rate`` because the issue's latency target is stated at 100 Hz: it measures the plumbing, not
 the control quality.
 
-Usage: python scripts/bench_bridge.py [--seconds 15]
+The machine's conditions (CPU count, load average before and after) are printed with the figures: the
+numbers are only comparable within one run.
+
+Usage: python scripts/bench_bridge.py [--seconds 15] [--px4-only] [--px4-instances LO-HI]
 """
 
 from __future__ import annotations
@@ -30,16 +37,19 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
+from mavlift.backends import px4_sitl  # noqa: E402
 from mavlift.config import load_mission  # noqa: E402
 from mavlift.emulator_process import open_link_pair, start_emulator  # noqa: E402
 from mavlift.frames import quaternion_to_euler  # noqa: E402
 from mavlift.link.clock import MonotonicClock  # noqa: E402
+from mavlift.link.transport import MavlinkLink  # noqa: E402
 from mavlift.offboard.fleet import Fleet  # noqa: E402
 from mavlift.offboard.mission import Mission  # noqa: E402
 from mavlift.offboard.step import ZERO_SWING, VehicleSnapshot, control_step  # noqa: E402
@@ -100,7 +110,9 @@ def fly_mavlift(tmp: Path, cfg_path: Path, *, lockstep: bool, speed: float | Non
         emu.stop()
 
 
-def fly_mavsdk(tmp: Path, cfg_path: Path, seconds: float) -> list[float]:
+def fly_mavsdk(tmp: Path, cfg_path: Path, seconds: float, px4_build: Path | None = None,
+               px4_range: tuple[int, int] = (0, px4_sitl.MAX_INSTANCES)) -> list[float]:  # fmt: skip
+    """MAVSDK's loop on a fresh emulator, or with ``px4_build`` on two fresh PX4 SITL instances."""
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.offboard import Attitude, Offboard
@@ -109,25 +121,33 @@ def fly_mavsdk(tmp: Path, cfg_path: Path, seconds: float) -> list[float]:
     cfg = load_mission(cfg_path)
     s = cfg.scenario
     law = s.law(cfg.mission.law)
-    l1, l2 = open_link_pair()
-    port = l1.endpoint.port
-    l1.close()
-    l2.close()
-    emu = start_emulator(cfg_path, port, lockstep=False, speed=1.0, log_dir=tmp)
+    stop: Any
+    if px4_build is None:
+        l1, l2 = open_link_pair()
+        port = l1.endpoint.port
+        l1.close()
+        l2.close()
+        emu = start_emulator(cfg_path, port, lockstep=False, speed=1.0, log_dir=tmp)
+        stop = emu.stop
+        urls = [f"udpin://127.0.0.1:{p}" for p in (port, port + 1)]
+    else:
+        sitl = start_px4(px4_build, tmp, px4_range)
+        stop = sitl.stop
+        urls = [f"udpout://127.0.0.1:{14580 + i}" for i in sitl.instance_numbers]
     sdks, systems = [], []
     latencies: list[float] = []
     lock = threading.Lock()
     latest: list[VehicleSnapshot | None] = [None, None]
     offs: list[Offboard] = []
     try:
-        for p in (port, port + 1):
+        for url in urls:
             sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-            if sdk.add_any_connection(f"udpin://127.0.0.1:{p}") != 0:
-                raise RuntimeError(f"MAVSDK could not listen on {p}")
-            system = sdk.first_autopilot(10.0)
-            if system is None:
-                raise RuntimeError(f"MAVSDK found no autopilot on {p}")
             sdks.append(sdk)
+            if sdk.add_any_connection(url) != 0:
+                raise RuntimeError(f"MAVSDK could not open {url}")
+            system = sdk.first_autopilot(15.0)
+            if system is None:
+                raise RuntimeError(f"MAVSDK found no autopilot on {url}")
             systems.append(system)
         tels = [Telemetry(x) for x in systems]
         offs = [Offboard(x) for x in systems]
@@ -169,32 +189,126 @@ def fly_mavsdk(tmp: Path, cfg_path: Path, seconds: float) -> list[float]:
         for off, act in zip(offs, acts, strict=True):
             off.stop()
             act.land()
+        if px4_build is not None:  # never stop a PX4 in the air: wait for the landing (auto-disarm)
+            deadline = time.monotonic() + 40.0
+            while any(t.armed() for t in tels) and time.monotonic() < deadline:
+                time.sleep(0.2)
     finally:
         for sdk in sdks:
             sdk.destroy()
-        emu.stop()
+        stop()
     return latencies
+
+
+def start_px4(build: Path, tmp: Path, px4_range: tuple[int, int]) -> px4_sitl.Px4Sitl:
+    """Two SIH instances on the first free block in ``px4_range``, ready for takeoff."""
+    sitl = px4_sitl.start_free(build, tmp / f"px4-{time.monotonic_ns()}", count=2, lo=px4_range[0],
+                               hi=px4_range[1])  # fmt: skip
+    try:
+        sitl.wait_ready(90.0, check_link=False)
+    except BaseException:
+        sitl.stop()
+        raise
+    return sitl
+
+
+def px4_config(tmp: Path, first: int, seconds: float) -> Path:
+    """configs/px4_sitl.toml for instances ``first`` and ``first + 1``: their sysids, and udpout to their API
+    ports (mavlift talks first, so PX4 answers it: instances above 9 all send to 14549 until a peer talks)."""
+    text = (ROOT / "configs/px4_sitl.toml").read_text()
+    for i in (0, 1):
+        text = text.replace(f'url = "udpin://0.0.0.0:{14540 + i}"\nsysid = {i + 1}',
+                            f'url = "udpout://127.0.0.1:{14580 + first + i}"\nsysid = {first + i + 1}')  # fmt: skip
+    text = text.replace("settle_hold_s = 2.0", f"settle_hold_s = {seconds}")
+    text = text.replace("timeout_s = 60.0", f"timeout_s = {seconds + 40.0}")
+    p = tmp / f"px4-{first}.toml"
+    p.write_text(text)
+    return p
+
+
+def fly_mavlift_px4(tmp: Path, build: Path, px4_range: tuple[int, int], seconds: float) -> dict:  # type: ignore[type-arg]
+    """``Mission`` on two fresh PX4 SITL instances, real time; PX4 always stopped afterwards."""
+    sitl = start_px4(build, tmp, px4_range)
+    try:
+        k = sitl.first_instance
+        cfg_path = px4_config(tmp, k, seconds)
+        cfg = load_mission(cfg_path)
+        run = RunFolder(tmp / f"run-px4-{time.monotonic_ns()}", config_file=cfg_path)
+        links = [MavlinkLink(v.url, tlog=run.tlog) for v in cfg.vehicles]
+        try:
+            fleet = Fleet([Vehicle(i, v.sysid, lk) for i, (v, lk) in enumerate(zip(cfg.vehicles, links,
+                                                                                   strict=True))],
+                          MonotonicClock())  # fmt: skip
+            mission = _TimedMission(cfg, fleet, run, out=open(os.devnull, "w"))  # noqa: SIM115
+            mission.emu_pid = sitl.instances[0].proc.pid  # type: ignore[union-attr]
+            res = mission.run()
+            rx = {v.name: {"rx": v.link.stats.rx_packets, "bad": v.link.stats.rx_bad,
+                           "unknown": v.link.stats.rx_unknown} for v in fleet.vehicles}  # fmt: skip
+            return {"status": res.status.name, **res.summary, "flight": getattr(mission, "flight", None),
+                    "instances": sitl.instance_numbers, "rx": rx}  # fmt: skip
+        finally:
+            for lk in links:
+                lk.close()
+    finally:
+        sitl.stop()
+
+
+def conditions() -> str:
+    la = os.getloadavg()
+    return f"{os.cpu_count()} CPUs, load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}"
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=15.0, help="real-time flight for the latency parts")
+    ap.add_argument("--px4-only", action="store_true", help="only the latency rows (emulator, PX4, MAVSDK)")
+    ap.add_argument("--px4-instances", default=f"0-{px4_sitl.MAX_INSTANCES - 1}", metavar="LO-HI",
+                    help="PX4 instance numbers to pick a free pair from (default: any)")  # fmt: skip
     args = ap.parse_args()
+    lo, _, hi = args.px4_instances.partition("-")
+    px4_range = (int(lo), int(hi) + 1)
     tmp = Path(tempfile.mkdtemp(prefix="mavlift-bench-"))
     rt = config(tmp, f"[mission]\nrate_hz = 100.0\nallow_low_rate = true\nsettle_hold_s = {args.seconds}\n")
-    print("# bench_bridge: group 1, two vehicles, emulator on loopback")
+    print("# bench_bridge: two vehicles on loopback (emulator: group 1; PX4 SITL: configs/px4_sitl.toml)")
+    print(f"machine: {conditions()}")
     a = fly_mavlift(tmp, rt, lockstep=False, speed=1.0)
     lat = a["loop_latency_ms"]
     print("\n## latency, telemetry received -> setpoints sent, 100 Hz, real time")
-    print(f"{'mavlift (both setpoints per step)':<40} p50 {lat['p50']:6.3f}  p99 {lat['p99']:6.3f}  "
+    print(f"{'mavlift on the emulator (both per step)':<44} p50 {lat['p50']:6.3f}  p99 {lat['p99']:6.3f}  "
           f"max {lat['max']:7.3f} ms  (n = {int(lat['n'])}; {a['status']})")  # fmt: skip
+    m_p99 = math.nan
     try:
         m = fly_mavsdk(tmp, rt, args.seconds)
-        print(f"{'MAVSDK subscribe -> set_attitude (each)':<40} {pct([x * 1e3 for x in m])}")
+        print(f"{'MAVSDK on the emulator, subscribe -> set_attitude':<44} {pct([x * 1e3 for x in m])}")
         m_p99 = float(np.percentile(np.array(m) * 1e3, 99))
-        print(f"mavlift p99 / MAVSDK p99 = {lat['p99'] / m_p99:.2f} (below 1: mavlift is faster)")
+        print(f"mavlift p99 / MAVSDK p99 (emulator) = {lat['p99'] / m_p99:.2f} (below 1: mavlift is faster)")
     except Exception as exc:
         print(f"MAVSDK baseline failed: {exc}")
+    build = px4_sitl.find_px4_build()
+    if build is None:
+        print(f"PX4 rows skipped: {px4_sitl.why_no_px4_build()}")
+    else:
+        try:
+            p = fly_mavlift_px4(tmp, build, px4_range, args.seconds)
+            pl = p["loop_latency_ms"]
+            print(f"{'mavlift on 2 PX4 SITL (both per step)':<44} p50 {pl['p50']:6.3f}  p99 {pl['p99']:6.3f}  "
+                  f"max {pl['max']:7.3f} ms  (n = {int(pl['n'])}; {p['status']}; instances {p['instances']}; "
+                  f"p99 target <= 1 ms: {'met' if pl['p99'] <= 1.0 else 'NOT met'})")  # fmt: skip
+            print(f"{'':<44} link: {p['rx']}")
+            print(f"mavlift p99 on PX4 / on the emulator = {pl['p99'] / lat['p99']:.2f}")
+        except Exception as exc:
+            print(f"mavlift on PX4 failed: {type(exc).__name__}: {exc}")
+        try:
+            pm = fly_mavsdk(tmp, ROOT / "configs/px4_sitl.toml", args.seconds, px4_build=build, px4_range=px4_range)
+            print(f"{'MAVSDK on 2 PX4 SITL, subscribe -> set_attitude':<44} {pct([x * 1e3 for x in pm])}")
+            pm_p99 = float(np.percentile(np.array(pm) * 1e3, 99))
+            if "pl" in locals():
+                print(f"mavlift p99 / MAVSDK p99 (PX4) = {pl['p99'] / pm_p99:.2f} (below 1: mavlift is faster)")
+        except Exception as exc:
+            print(f"MAVSDK on PX4 failed: {type(exc).__name__}: {exc}")
+    print(f"machine after the latency rows: {conditions()}")
+    if args.px4_only:
+        return 0
     hold = "[mission]\nsettle_hold_s = 100.0\ntimeout_s = 300.0\n"
     ls = config(tmp, hold)
     print("\n## lockstep throughput, 250 Hz, >= 100 s of flight (flight phase: OFFBOARD to settled)")
