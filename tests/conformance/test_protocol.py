@@ -70,7 +70,9 @@ def test_a_command_for_another_system_is_ignored(target: Target, conn: tuple[Con
 def test_request_message(target: Target, conn: tuple[ConfClient, ConfClient], record: Record) -> None:
     c = conn[0]
     got: dict[str, Any] = {}
-    for msg_id, name in ((148, "AUTOPILOT_VERSION"), (242, "HOME_POSITION"), (30, "ATTITUDE")):
+    # Not a streamed state message such as ATTITUDE: PX4 answers those ACCEPTED only if a new sample arrived
+    # since the stream last sent (MavlinkStream::request_message), else DENIED; both were seen.
+    for msg_id, name in ((148, "AUTOPILOT_VERSION"), (242, "HOME_POSITION")):
         flush(c)
         t0 = time.monotonic()
         ack = c.cmd(px4.Cmd.REQUEST_MESSAGE, msg_id)
