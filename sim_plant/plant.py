@@ -1,5 +1,6 @@
 """The emulator's physics: mavlift's 7-DOF model (paper eq. (1), regularised) with each vehicle's inner
 attitude loop, thrust map, ground support and disturbances, stepped at a fixed rate by one compiled kernel.
+The right-hand side and the RK4 stage are mavlift's own (``mavlift.sim.stepper``), the offline integrator's.
 
 What this module adds to the paper's model (docs/emulator_physics.md says why and how it was checked):
 
@@ -45,8 +46,9 @@ from mavlift.frames import (
 )
 from mavlift.model.dynamics import P_G, qddot_supported_kernel
 from mavlift.model.params import N_Q, N_X, FloatArray, PlantParams, State
-from mavlift.sim.disturbance import KIND_FORCE, KIND_KICK, pack_disturbances
+from mavlift.sim.disturbance import pack_disturbances
 from mavlift.sim.scenario import Scenario
+from mavlift.sim.stepper import E_GDUR, E_GPERIOD, E_GSTART, E_GUST, E_WIND, N_EXT, apply_kicks, plant_rhs, rk4_stage
 
 #: How far from 1 the norm of a commanded quaternion may be. MAVLink carries float32, whose rounding is
 #: ~1e-7; anything much further off is a client bug, and renormalising it would hide that.
@@ -58,9 +60,6 @@ STEP_NONFINITE = 1
 
 # Columns of the per-vehicle array the kernel reads.
 _V_TAU, _V_TILT, _V_ZSUP = range(3)
-# Layout of the external-force array: wind (4), gust force (4), gust start, period, duration.
-_E_WIND, _E_GUST, _E_GSTART, _E_GPERIOD, _E_GDUR = 0, 4, 8, 9, 10
-_N_EXT = 11
 
 
 class PlantError(RuntimeError):
@@ -228,30 +227,12 @@ def _lag(phi0: float, target: float, tau: float, s: float) -> float:
 def rhs_kernel(t: float, x: FloatArray, phi1: float, phi2: float, f1: float, f2: float, held: np.ndarray,
                prm: FloatArray, dist: FloatArray, ext: FloatArray, U: FloatArray, qdd: FloatArray,
                out: FloatArray) -> None:  # fmt: skip
-    """x_dot = [q_dot, q_ddot] for actual attitudes phi_i [rad] and thrusts f_i [N] at time t [s].
-
-    U = thrust_to_u (eq. (1)) + wind + active gust + active force rows of the scenario's disturbances
-    (the same test ``t0 <= t < t1`` as the offline integrator). Held vehicles do not accelerate. ``t`` only
-    gates the windows; the RK4 step passes its start time to all four stages, as the offline integrator
-    does, so pulses on the step grid are integrated to RK4's order.
-    """
-    thrust_to_u_kernel(f1, f2, phi1, phi2, prm[0], prm[1], prm[2], prm[6], U)
-    for i in range(4, 7):
-        U[i] = 0.0
-    for i in range(4):
-        U[i] += ext[_E_WIND + i]
-    g_rel = t - ext[_E_GSTART]
-    if g_rel >= 0.0 and g_rel - math.floor(g_rel / ext[_E_GPERIOD]) * ext[_E_GPERIOD] < ext[_E_GDUR]:
-        for i in range(4):
-            U[i] += ext[_E_GUST + i]
-    for r in range(dist.shape[0]):
-        if dist[r, 0] == KIND_FORCE and dist[r, 1] <= t < dist[r, 2]:
-            for i in range(7):
-                U[i] += dist[r, 3 + i]
-    qddot_supported_kernel(x, U, prm, held[0], held[1], qdd)
-    for i in range(7):
-        out[i] = x[7 + i]
-        out[7 + i] = qdd[i]
+    """x_dot = [q_dot, q_ddot] for actual attitudes phi_i [rad] and thrusts f_i [N] at time t [s]: the force
+    command of eq. (1) (``thrust_to_u_kernel``) into mavlift's one plant right-hand side, ``stepper.plant_rhs``
+    (wind, gust and force disturbances gated at ``t``, held vehicles not accelerating)."""
+    u = np.empty(4)
+    thrust_to_u_kernel(f1, f2, phi1, phi2, prm[0], prm[1], prm[2], prm[6], u)
+    plant_rhs(t, x, u, held, prm, dist, ext, U, qdd, out)
 
 
 @njit
@@ -307,10 +288,7 @@ def step_kernel(n: int, k0: int, dt: float, x: FloatArray, phi: FloatArray, held
     """
     U = np.zeros(7)
     qdd = np.zeros(7)
-    k1 = np.zeros(14)
-    k2 = np.zeros(14)
-    k3 = np.zeros(14)
-    k4 = np.zeros(14)
+    k = np.zeros((4, 14))
     xs = np.zeros(14)
     u = np.zeros(4)
     half = 0.5 * dt
@@ -320,10 +298,9 @@ def step_kernel(n: int, k0: int, dt: float, x: FloatArray, phi: FloatArray, held
     f2 = cmd[3]
     tau1 = veh[0, _V_TAU]
     tau2 = veh[1, _V_TAU]
-    _apply_kicks(k0 * dt, x, dist, kicked)
+    apply_kicks(k0 * dt, x, dist, kicked)
     for s in range(n):
-        k = k0 + s
-        t = k * dt
+        t = (k0 + s) * dt
         if tau1 <= 0.0:
             phi[0] = c1
         if tau2 <= 0.0:
@@ -336,25 +313,21 @@ def step_kernel(n: int, k0: int, dt: float, x: FloatArray, phi: FloatArray, held
                 if held[i] and u[2 * i + 1] > 0.0:
                     held[i] = False
                     events[i, 0] = t
+        # The attitudes the lag has reached at each RK4 stage's time (stepper.RK4_C: 0, dt/2, dt/2, dt).
         p1h = _lag(phi[0], c1, tau1, half)
         p2h = _lag(phi[1], c2, tau2, half)
         p1e = _lag(phi[0], c1, tau1, dt)
         p2e = _lag(phi[1], c2, tau2, dt)
-        rhs_kernel(t, x, phi[0], phi[1], f1, f2, held, prm, dist, ext, U, qdd, k1)
         for i in range(14):
-            xs[i] = x[i] + half * k1[i]
-        rhs_kernel(t, xs, p1h, p2h, f1, f2, held, prm, dist, ext, U, qdd, k2)
-        for i in range(14):
-            xs[i] = x[i] + half * k2[i]
-        rhs_kernel(t, xs, p1h, p2h, f1, f2, held, prm, dist, ext, U, qdd, k3)
-        for i in range(14):
-            xs[i] = x[i] + dt * k3[i]
-        rhs_kernel(t, xs, p1e, p2e, f1, f2, held, prm, dist, ext, U, qdd, k4)
-        for i in range(14):
-            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            xs[i] = x[i]
+        for j in range(4):
+            p1 = phi[0] if j == 0 else (p1h if j < 3 else p1e)
+            p2 = phi[1] if j == 0 else (p2h if j < 3 else p2e)
+            thrust_to_u_kernel(f1, f2, p1, p2, prm[0], prm[1], prm[2], prm[6], u)
+            rk4_stage(j, t, dt, x, xs, k, u, held, prm, dist, ext, U, qdd)
         phi[0] = p1e
         phi[1] = p2e
-        t = (k + 1) * dt
+        t = (k0 + s + 1) * dt
         # Touchdown: a free vehicle that reached its support height is stopped there and held.
         for i in range(2):
             if not held[i] and x[2 * i + 1] <= veh[i, _V_ZSUP] and x[7 + 2 * i + 1] < 0.0:
@@ -362,20 +335,11 @@ def step_kernel(n: int, k0: int, dt: float, x: FloatArray, phi: FloatArray, held
                 impact_kernel(x, i, held, prm)
                 held[i] = True
                 events[i, 1] = t
-        _apply_kicks(t, x, dist, kicked)
+        apply_kicks(t, x, dist, kicked)
         for i in range(14):
             if not math.isfinite(x[i]):
                 return STEP_NONFINITE, s + 1
     return STEP_OK, n
-
-
-@njit
-def _apply_kicks(t: float, x: FloatArray, dist: FloatArray, kicked: np.ndarray) -> None:
-    for r in range(dist.shape[0]):
-        if dist[r, 0] == KIND_KICK and not kicked[r] and t >= dist[r, 1] - 1e-12:
-            kicked[r] = True
-            for i in range(7):
-                x[i] += dist[r, 3 + i]
 
 
 # --- the plant -------------------------------------------------------------------------------------------
@@ -432,15 +396,15 @@ class Plant:
         self._dist = pack_disturbances(scenario.disturbances, self.params)
         self._kicked = np.zeros(self._dist.shape[0], dtype=np.bool_)
         gust = config.gust
-        ext = np.zeros(_N_EXT)
-        ext[_E_WIND : _E_WIND + 4] = config.wind_force_n
+        ext = np.zeros(N_EXT)
+        ext[E_WIND : E_WIND + 4] = config.wind_force_n
         if gust is None:
-            ext[_E_GPERIOD] = 1.0  # duration 0: never active
+            ext[E_GPERIOD] = 1.0  # duration 0: never active
         else:
-            ext[_E_GUST : _E_GUST + 4] = gust.force_n
-            ext[_E_GSTART] = gust.start_s
-            ext[_E_GPERIOD] = gust.period_s
-            ext[_E_GDUR] = gust.duration_s
+            ext[E_GUST : E_GUST + 4] = gust.force_n
+            ext[E_GSTART] = gust.start_s
+            ext[E_GPERIOD] = gust.period_s
+            ext[E_GDUR] = gust.duration_s
         self._ext = ext
         self._events = np.full((2, 2), np.nan)
         self._k = 0

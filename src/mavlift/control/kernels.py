@@ -7,6 +7,9 @@ Two shapes cover every law of the paper:
   kernel with K = 0 and k_y = k_z = 0, which is exactly (12).
 * ``LAW_LINEAR``: u_t = -K s with s = [e (4), e_dot (4), th (3), th_dot (3)] and K a 4x14 matrix: the PD
   baseline and the LQR baseline.
+
+``LAW_NONE`` is the id of a law that has no kernel (a plain-Python law, docs/laws.md): the kernel writes NaN
+for it, so a caller that forgot to run the law's own ``update`` sees it at once.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from numpy.typing import ArrayLike
 from mavlift._jit import njit
 from mavlift.model.params import FloatArray
 
+LAW_NONE = -1
 LAW_ENERGY = 0
 LAW_LINEAR = 1
 #: Length of the packed gain vector every law fills (a 4x14 linear gain is the largest).
@@ -60,7 +64,7 @@ def law_kernel(law_id: int, gains: FloatArray, x: FloatArray, target: FloatArray
         out[1] -= uc1
         out[2] -= uc2
         out[3] -= uc3
-    else:
+    elif law_id == LAW_LINEAR:
         for i in range(4):
             acc = 0.0
             for j in range(4):
@@ -70,6 +74,9 @@ def law_kernel(law_id: int, gains: FloatArray, x: FloatArray, target: FloatArray
                 acc += gains[i * 14 + 8 + j] * x[4 + j]
                 acc += gains[i * 14 + 11 + j] * x[11 + j]
             out[i] = -acc
+    else:  # LAW_NONE: no compiled law
+        for i in range(4):
+            out[i] = math.nan
 
 
 @njit

@@ -1,7 +1,10 @@
 """One contract for every law: ``update(state, target) -> ForceCommand`` (paper §3.1 and §4).
 
-Each law also exposes ``kernel_spec()``: the compiled kernel id and packed gains that the offline simulator
-runs, so the law a test checks is the law the simulator flies.
+That is all a law must have (``Law``): the offline simulator and the bridge run any such object, calling
+``update`` from Python. A law may also expose ``kernel_spec()`` (``CompiledLaw``): the compiled kernel id and
+packed gains, which the simulator and the bridge then run instead (the fast path of the four built-in laws),
+and its ``update`` runs that same kernel, so the law a test checks is the law the simulator flies.
+docs/laws.md shows how to add a law; ``mavlift.control.registry`` names them.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from typing import ClassVar, Protocol
 import numpy as np
 
 from mavlift.control.gains import EnergyGains, LQRGains, PDGains
-from mavlift.control.kernels import LAW_ENERGY, LAW_LINEAR, law_kernel, pack_energy, pack_linear
+from mavlift.control.kernels import LAW_ENERGY, LAW_LINEAR, LAW_NONE, N_GAINS, law_kernel, pack_energy, pack_linear
 from mavlift.control.lqr import linear_gain_matrix
 from mavlift.control.remarks import ForceCommand
 from mavlift.model.params import FloatArray, State
@@ -42,13 +45,29 @@ class KernelSpec:
 
 
 class Law(Protocol):
-    """A control law of the paper: a pure function of the state and the target."""
+    """A control law: a pure function of the state (paper coordinates, [m], [rad] and rates) and the target
+    [m], giving u_t = (u1, u2, u3, u4) [N] of eq. (1) (the thrusts' Y and Z parts minus (m_i + m3/2) g)."""
 
-    name: ClassVar[str]
+    @property
+    def name(self) -> str: ...
 
     def update(self, state: State, target: Target) -> ForceCommand: ...
 
+
+class CompiledLaw(Law, Protocol):
+    """A law that also names its compiled kernel: the simulator and the bridge run that instead of ``update``."""
+
     def kernel_spec(self) -> KernelSpec: ...
+
+
+#: The spec of a law without a kernel: LAW_NONE writes NaN, so no caller can mistake it for a command.
+NO_KERNEL = KernelSpec(LAW_NONE, np.zeros(N_GAINS))
+
+
+def compiled_spec(law: Law) -> KernelSpec | None:
+    """The law's ``kernel_spec()``, or None for a plain-Python law (which then runs through ``update``)."""
+    fn = getattr(law, "kernel_spec", None)
+    return None if fn is None else fn()
 
 
 #: The additive terms of every law, as slices of its packed gain vector: (energy kernel, linear kernel).
@@ -61,15 +80,16 @@ _LINEAR_COLS = {"position": range(0, 4), "velocity": range(4, 8), "swing": range
 
 def term_gains(law: Law) -> dict[str, FloatArray]:
     """Per term of ``TERM_NAMES``, the law's packed gains with every other term's gains zeroed: the law's own
-    kernel run with them gives that term alone (``law_terms``). Fixed for a law, so a loop builds them once."""
-    spec = law.kernel_spec()
+    kernel run with them gives that term alone (``law_terms``). Fixed for a law, so a loop builds them once.
+    A plain-Python law has no terms: its gains are zeros for ``LAW_NONE``, whose kernel gives NaN."""
+    spec = compiled_spec(law) or NO_KERNEL
     out: dict[str, FloatArray] = {}
     for name in TERM_NAMES:
         g = np.zeros_like(spec.gains)
         if spec.law_id == LAW_ENERGY:
             sl = _ENERGY_TERMS[name]
             g[sl] = spec.gains[sl]
-        else:
+        elif spec.law_id == LAW_LINEAR:
             K, Km = spec.gains.reshape(4, 14), g.reshape(4, 14)
             for c in _LINEAR_COLS[name]:
                 Km[:, c] = K[:, c]
@@ -80,8 +100,8 @@ def term_gains(law: Law) -> dict[str, FloatArray]:
 def law_terms(law: Law, state: State, target: Target) -> dict[str, FloatArray]:
     """u_t split into its terms (each (4,) [N], summing to ``law.update``): for (13) -K_p atan(e) (position),
     -K_d atan(e_dot) (velocity), -K atan(|th_dot|^2 e_dot) (swing) and -u_c (coordination); for PD and LQR
-    the parts acting on e, e_dot and the angles."""
-    law_id = law.kernel_spec().law_id
+    the parts acting on e, e_dot and the angles; NaN for a plain-Python law (no terms known)."""
+    law_id = (compiled_spec(law) or NO_KERNEL).law_id
     x, tgt = state.x, target.as_array()
     out: dict[str, FloatArray] = {}
     for name, g in term_gains(law).items():

@@ -1,5 +1,8 @@
 """The compiled closed-loop integrator: plant (1) + law + Remark 1 + limits, fixed-step RK4.
 
+The plant's right-hand side and the RK4 stage are ``sim.stepper``'s, the emulator's too; this module is the
+driver that gives every stage its command.
+
 Default step 4 ms (``Scenario.dt_s``). The improved law's coordination term puts a real closed-loop
 eigenvalue near -200 1/s (lambda dt = 0.8, well inside RK4's stability interval of 2.79) and the regularised
 angle block has internal modes of 17 rad/s (eps = 1e-2). Measured against DOP853 at rtol 1e-11, positions
@@ -19,9 +22,8 @@ import numpy as np
 
 from mavlift._jit import njit, njit_parallel, prange
 from mavlift.control.kernels import law_kernel, remark1_kernel, thrust_to_u_kernel
-from mavlift.model.dynamics import qddot_kernel
 from mavlift.model.params import FloatArray
-from mavlift.sim.disturbance import KIND_FORCE, KIND_KICK
+from mavlift.sim.stepper import E_GPERIOD, N_EXT, apply_kicks, rk4_stage
 
 STATUS_COMPLETE = 0
 STATUS_NAN_STATE = 1
@@ -32,20 +34,10 @@ N_CMD = 11
 
 
 @njit
-def command_kernel(
-    x: FloatArray,
-    law_id: int,
-    gains: FloatArray,
-    target: FloatArray,
-    prm: FloatArray,
-    ctrl: FloatArray,
-    lim: FloatArray,
-    u_applied: FloatArray,
-    rec: FloatArray,
-) -> None:
-    """Law -> Remark 1 (with the controller's nominal masses ``ctrl`` = [m1, m2, m3, g]) -> limits ->
-    the force the real plant (``prm``) then receives, written into ``u_applied`` (4,); ``rec`` (N_CMD,)."""
-    law_kernel(law_id, gains, x, target, rec)
+def actuate_kernel(prm: FloatArray, ctrl: FloatArray, lim: FloatArray, u_applied: FloatArray, rec: FloatArray) -> None:
+    """The law's u_t in ``rec[0:4]`` -> Remark 1 (with the controller's nominal masses ``ctrl`` = [m1, m2, m3,
+    g]) -> limits -> the force the real plant (``prm``) then receives, written into ``u_applied`` (4,); the
+    rest of the command record ``rec`` (N_CMD,) gets Remark 1's output."""
     f1, f2, phi1, phi2, flags, a1, a2 = remark1_kernel(
         rec[0], rec[1], rec[2], rec[3], ctrl[0], ctrl[1], ctrl[2], ctrl[3], lim[0], lim[1], lim[2], lim[3]
     )
@@ -60,27 +52,39 @@ def command_kernel(
 
 
 @njit
-def rhs_kernel(t_win: float, x: FloatArray, u4: FloatArray, dist: FloatArray, prm: FloatArray,
-               U: FloatArray, qdd: FloatArray, out: FloatArray) -> None:  # fmt: skip
-    """x_dot = [q_dot, q_ddot] with U = [u_t, 0, 0, 0] + the force disturbances active at ``t_win``.
+def command_kernel(
+    x: FloatArray,
+    law_id: int,
+    gains: FloatArray,
+    target: FloatArray,
+    prm: FloatArray,
+    ctrl: FloatArray,
+    lim: FloatArray,
+    u_applied: FloatArray,
+    rec: FloatArray,
+) -> None:
+    """The compiled law at x, then ``actuate_kernel``: ``u_applied`` (4,) and the command record ``rec``."""
+    law_kernel(law_id, gains, x, target, rec)
+    actuate_kernel(prm, ctrl, lim, u_applied, rec)
 
-    ``t_win`` only decides which disturbance windows are on. The RK4 loop passes the step's *start* time
-    for all four stages, so a pulse whose edges lie on the step grid is constant over each step and is
-    integrated to RK4's order. Checking each stage's own time instead delivers the pulse about dt/6
-    early, a first-order error.
-    """
-    for i in range(4):
-        U[i] = u4[i]
-    for i in range(4, 7):
-        U[i] = 0.0
-    for r in range(dist.shape[0]):
-        if dist[r, 0] == KIND_FORCE and dist[r, 1] <= t_win < dist[r, 2]:
-            for i in range(7):
-                U[i] += dist[r, 3 + i]
-    qddot_kernel(x, U, prm, qdd)
-    for i in range(7):
-        out[i] = x[7 + i]
-        out[7 + i] = qdd[i]
+
+@njit
+def record_and_check(k: int, t: float, x: FloatArray, rec: FloatArray, out_every: int, n_out: int,
+                     out_t: FloatArray, out_x: FloatArray, out_cmd: FloatArray) -> tuple[int, int]:  # fmt: skip
+    """Record sample ``n_out`` if step k is an output step, then judge x: (status, samples written)."""
+    if k % out_every == 0 and n_out < out_t.shape[0]:
+        out_t[n_out] = t
+        for i in range(14):
+            out_x[n_out, i] = x[i]
+        for i in range(N_CMD):
+            out_cmd[n_out, i] = rec[i]
+        n_out += 1
+    for i in range(14):
+        if not math.isfinite(x[i]):
+            return STATUS_NAN_STATE, n_out
+    if abs(x[4]) >= 0.5 * math.pi or abs(x[5]) >= 0.5 * math.pi or abs(x[6]) >= 0.5 * math.pi:
+        return STATUS_ANGLE_LIMIT, n_out
+    return STATUS_COMPLETE, n_out
 
 
 @njit
@@ -109,65 +113,32 @@ def run_kernel(
     x = x0.copy()
     U = np.zeros(7)
     qdd = np.zeros(7)
-    k1 = np.zeros(14)
-    k2 = np.zeros(14)
-    k3 = np.zeros(14)
-    k4 = np.zeros(14)
+    k4 = np.zeros((4, 14))
     xs = np.zeros(14)
     u4 = np.zeros(4)
     rec = np.zeros(N_CMD)
+    held = np.zeros(2, dtype=np.bool_)
+    ext = np.zeros(N_EXT)
+    ext[E_GPERIOD] = 1.0  # no wind, no gust offline (stepper.no_external_forces)
     kicked = np.zeros(dist.shape[0], dtype=np.bool_)
     n_out = 0
     status = STATUS_COMPLETE
     continuous = ctrl_every <= 0
-    half = 0.5 * dt
     for k in range(n_steps + 1):
         t = k * dt
-        for r in range(dist.shape[0]):
-            if dist[r, 0] == KIND_KICK and not kicked[r] and t >= dist[r, 1] - 1e-12:
-                kicked[r] = True
-                for i in range(7):
-                    x[i] += dist[r, 3 + i]
+        apply_kicks(t, x, dist, kicked)
         if continuous or k % ctrl_every == 0:
             command_kernel(x, law_id, gains, target, prm, ctrl, lim, u4, rec)
-        if k % out_every == 0 and n_out < out_t.shape[0]:
-            out_t[n_out] = t
-            for i in range(14):
-                out_x[n_out, i] = x[i]
-            for i in range(N_CMD):
-                out_cmd[n_out, i] = rec[i]
-            n_out += 1
-        bad = False
-        for i in range(14):
-            if not math.isfinite(x[i]):
-                bad = True
-        if bad:
-            status = STATUS_NAN_STATE
-            break
-        if abs(x[4]) >= 0.5 * math.pi or abs(x[5]) >= 0.5 * math.pi or abs(x[6]) >= 0.5 * math.pi:
-            status = STATUS_ANGLE_LIMIT
-            break
-        if k == n_steps:
+        status, n_out = record_and_check(k, t, x, rec, out_every, n_out, out_t, out_x, out_cmd)
+        if status != STATUS_COMPLETE or k == n_steps:
             break
         # RK4; with a continuous law every stage re-evaluates the command at its own state.
-        rhs_kernel(t, x, u4, dist, prm, U, qdd, k1)
         for i in range(14):
-            xs[i] = x[i] + half * k1[i]
-        if continuous:
-            command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
-        rhs_kernel(t, xs, u4, dist, prm, U, qdd, k2)
-        for i in range(14):
-            xs[i] = x[i] + half * k2[i]
-        if continuous:
-            command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
-        rhs_kernel(t, xs, u4, dist, prm, U, qdd, k3)
-        for i in range(14):
-            xs[i] = x[i] + dt * k3[i]
-        if continuous:
-            command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
-        rhs_kernel(t, xs, u4, dist, prm, U, qdd, k4)
-        for i in range(14):
-            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            xs[i] = x[i]
+        for s in range(4):
+            if continuous and s > 0:
+                command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
+            rk4_stage(s, t, dt, x, xs, k4, u4, held, prm, dist, ext, U, qdd)
     return status, n_out
 
 

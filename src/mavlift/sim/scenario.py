@@ -9,8 +9,9 @@ from typing import Literal
 import numpy as np
 
 from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
-from mavlift.control.laws import LAW_NAMES, BasicEnergyLaw, EnergyLaw, Law, LQRLaw, PDLaw, Target
+from mavlift.control.laws import Law, Target
 from mavlift.control.lqr import design_lqr
+from mavlift.control.registry import build_law
 from mavlift.control.remarks import ActuatorLimits
 from mavlift.model.params import FloatArray, PlantParams, State
 from mavlift.sim.disturbance import Disturbance
@@ -100,16 +101,9 @@ class Scenario:
         return design_lqr(self.controller_params, self.gains.lqr_weights)
 
     def law(self, name: str) -> Law:
-        """The named law with this scenario's gains (``energy``, ``energy-basic``, ``pd``, ``lqr``)."""
-        if name == "energy":
-            return EnergyLaw(self.gains.energy)
-        if name == "energy-basic":
-            return BasicEnergyLaw(self.gains.energy)
-        if name == "pd":
-            return PDLaw(self.gains.pd)
-        if name == "lqr":
-            return LQRLaw(self.lqr_gains())
-        raise ValueError(f"unknown law {name!r}: choose one of {', '.join(LAW_NAMES)}")
+        """The named law with this scenario's gains: ``energy``, ``energy-basic``, ``pd``, ``lqr``, a name
+        registered with ``control.registry.register_law``, or ``module:Class`` (docs/laws.md)."""
+        return build_law(name, self)
 
     def with_(self, **changes: object) -> Scenario:
         """A copy with some fields replaced (validated again)."""

@@ -1,6 +1,7 @@
 """Offline closed-loop simulation: one scenario, or a batch of many at once.
 
-``simulate`` runs the compiled fixed-step RK4 (``integrate.py``) by default; ``method`` may name a scipy
+``simulate`` runs the compiled fixed-step RK4 (``integrate.py``) by default, or, for a plain-Python law
+(no ``kernel_spec``, docs/laws.md), the same loop driven from Python (``pylaw.py``); ``method`` may name a scipy
 ``solve_ivp`` integrator ("DOP853", "Radau", ...) for reference runs, driven by the same compiled
 right-hand side and law. ``simulate_batch`` runs N scenarios in one parallel compiled call per chunk and
 gives the same answer as N single runs.
@@ -15,13 +16,16 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from mavlift.control.laws import Law
+from mavlift.control.laws import Law, compiled_spec
+from mavlift.control.registry import law_label
 from mavlift.model.dynamics import storage_function
 from mavlift.model.params import N_X, FloatArray
 from mavlift.sim.disturbance import DIST_COLS, KIND_KICK, pack_disturbances
-from mavlift.sim.integrate import N_CMD, command_kernel, rhs_kernel, run_batch_kernel, run_kernel
+from mavlift.sim.integrate import N_CMD, actuate_kernel, command_kernel, run_batch_kernel, run_kernel
+from mavlift.sim.pylaw import law_command, run_python_law
 from mavlift.sim.result import ExitStatus, Result
 from mavlift.sim.scenario import Scenario
+from mavlift.sim.stepper import no_external_forces, not_held, plant_rhs
 
 ProgressFn = Callable[[int, int], None]
 
@@ -68,7 +72,13 @@ def simulate(scenario: Scenario, law: Law | str, *, method: str = "rk4", rtol: f
     if method != "rk4":
         return _simulate_ivp(scenario, law, method, rtol, atol)
     s = scenario
-    spec = law.kernel_spec()
+    spec = compiled_spec(law)
+    if spec is None:
+        status, t, x, cmd = run_python_law(
+            law, s.start.x, s.params.as_array(), _ctrl_array(s), s.target, _lim_array(s),
+            pack_disturbances(s.disturbances, s.params), s.dt_s, s.n_steps, s.out_every, s.ctrl_every,
+        )  # fmt: skip
+        return _make_result(s, law_label(law), t, x, cmd, status)
     n_out = _n_out(s)
     out_t = np.zeros(n_out)
     out_x = np.zeros((n_out, N_X))
@@ -78,23 +88,31 @@ def simulate(scenario: Scenario, law: Law | str, *, method: str = "rk4", rtol: f
         _lim_array(s), pack_disturbances(s.disturbances, s.params), s.dt_s, s.n_steps, s.out_every,
         s.ctrl_every, out_t, out_x, out_cmd,
     )  # fmt: skip
-    return _make_result(s, law.name, out_t[:n], out_x[:n], out_cmd[:n], status)
+    return _make_result(s, law_label(law), out_t[:n], out_x[:n], out_cmd[:n], status)
 
 
 def _simulate_ivp(s: Scenario, law: Law, method: str, rtol: float, atol: float) -> Result:
     """Reference integration with scipy, split at every disturbance edge (the right-hand side jumps there)."""
     if s.control_rate_hz is not None:
         raise ValueError("a sampled (control_rate_hz) law needs method='rk4'")
-    spec = law.kernel_spec()
+    spec = compiled_spec(law)
     prm, ctrl, lim, tgt = s.params.as_array(), _ctrl_array(s), _lim_array(s), s.target_state()
     dist = pack_disturbances(s.disturbances, s.params)
     U, qdd, u4, rec, dx = np.zeros(7), np.zeros(7), np.zeros(4), np.zeros(N_CMD), np.zeros(N_X)
+    held, ext = not_held(), no_external_forces()
+
+    def command(x: FloatArray, rec: FloatArray) -> None:
+        if spec is None:
+            law_command(law, x, s.target, rec)
+            actuate_kernel(prm, ctrl, lim, u4, rec)
+        else:
+            command_kernel(x, spec.law_id, spec.gains, tgt, prm, ctrl, lim, u4, rec)
 
     t_win = [0.0]  # the segment's midpoint: which disturbance windows are on is constant per segment
 
     def f(_t: float, x: FloatArray) -> FloatArray:
-        command_kernel(x, spec.law_id, spec.gains, tgt, prm, ctrl, lim, u4, rec)
-        rhs_kernel(t_win[0], x, u4, dist, prm, U, qdd, dx)
+        command(x, rec)
+        plant_rhs(t_win[0], x, u4, held, prm, dist, ext, U, qdd, dx)
         return dx.copy()
 
     t_eval = np.arange(_n_out(s)) * s.output_dt_s
@@ -118,9 +136,9 @@ def _simulate_ivp(s: Scenario, law: Law, method: str, rtol: float, atol: float) 
     X = np.concatenate(xs) if xs else np.zeros((0, N_X))
     cmd = np.zeros((t.size, N_CMD))
     for i in range(t.size):
-        command_kernel(X[i], spec.law_id, spec.gains, tgt, prm, ctrl, lim, u4, cmd[i])
+        command(X[i], cmd[i])
     status = ExitStatus.COMPLETE.value if t.size == t_eval.size else ExitStatus.NAN_STATE.value
-    return _make_result(s, law.name, t, X, cmd, status)
+    return _make_result(s, law_label(law), t, X, cmd, status)
 
 
 def _advance(f: Callable[[float, FloatArray], FloatArray], a: float, b: float, x: FloatArray, method: str,
@@ -157,6 +175,15 @@ def simulate_batch(
     if len(law_list) != n:
         raise ValueError(f"simulate_batch: {len(law_list)} laws for {n} scenarios")
     resolved = [sc.law(lw) if isinstance(lw, str) else lw for sc, lw in zip(scenarios, law_list, strict=True)]
+    if any(compiled_spec(lw) is None for lw in resolved):
+        # A plain-Python law cannot enter the parallel compiled call: one run after the other, same answers.
+        report_py: ProgressFn | None = _stderr_progress if progress is True else (progress or None)
+        out_py = []
+        for i, (sc, lw) in enumerate(zip(scenarios, resolved, strict=True)):
+            out_py.append(simulate(sc, lw))
+            if report_py is not None and ((i + 1) % chunk == 0 or i + 1 == n):
+                report_py(i + 1, n)
+        return out_py
     ref = scenarios[0]
     for sc in scenarios[1:]:
         if (sc.n_steps, sc.dt_s, sc.out_every, sc.ctrl_every) != (
@@ -178,7 +205,7 @@ def simulate_batch(
         for j, i in enumerate(part):
             d = pack_disturbances(scenarios[i].disturbances, scenarios[i].params)
             dist[j, : d.shape[0]] = d
-        specs = [resolved[i].kernel_spec() for i in part]
+        specs = [compiled_spec(resolved[i]) for i in part]
         out_t = np.zeros((m, n_out))
         out_x = np.zeros((m, n_out, N_X))
         out_cmd = np.zeros((m, n_out, N_CMD))
@@ -189,15 +216,17 @@ def simulate_batch(
             np.stack([scenarios[i].params.as_array() for i in part]),
             np.stack([_ctrl_array(scenarios[i]) for i in part]),
             np.stack([scenarios[i].target_state() for i in part]),
-            np.array([sp.law_id for sp in specs], dtype=np.int64),
-            np.stack([sp.gains for sp in specs]),
+            np.array([sp.law_id for sp in specs], dtype=np.int64),  # type: ignore[union-attr]
+            np.stack([sp.gains for sp in specs]),  # type: ignore[union-attr]
             np.stack([_lim_array(scenarios[i]) for i in part]),
             dist, ref.dt_s, ref.n_steps, ref.out_every, ref.ctrl_every, out_t, out_x, out_cmd, status, written,
         )  # fmt: skip
         for j, i in enumerate(part):
             k = int(written[j])
             results.append(
-                _make_result(scenarios[i], resolved[i].name, out_t[j, :k], out_x[j, :k], out_cmd[j, :k], int(status[j]))
+                _make_result(
+                    scenarios[i], law_label(resolved[i]), out_t[j, :k], out_x[j, :k], out_cmd[j, :k], int(status[j])
+                )
             )
         if report is not None:
             report(len(results), n)
