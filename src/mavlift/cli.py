@@ -22,6 +22,7 @@ from mavlift import __version__
 from mavlift.cli_fly import FlyUsageError
 from mavlift.config import ConfigError, load_scenario
 from mavlift.control.laws import LAW_NAMES
+from mavlift.control.registry import LAW_HELP, law_argument
 from mavlift.control.remarks import remark2
 from mavlift.link.transport import LinkError
 from mavlift.link.urls import LinkUrlError
@@ -93,9 +94,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     results, metrics = {}, {}
     for law in laws:
         r = simulate(scenario, law, method=args.method)
-        r.write_csv(out / f"{law}.csv")
-        results[law] = r
-        metrics[law] = result_metrics(r, scenario)
+        r.write_csv(out / f"{r.law}.csv")  # r.law: the law's file-safe name (a law may be named path/file.py:Class)
+        results[r.law] = r
+        metrics[r.law] = result_metrics(r, scenario)
     (out / "metrics.json").write_text(
         json.dumps({law: m.as_dict() for law, m in metrics.items()}, indent=2, allow_nan=True) + "\n"
     )
@@ -268,7 +269,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="offline simulation of a scenario, laws side by side",
                        epilog=EPILOG_SIMULATE, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     s.add_argument("config", help="scenario TOML (e.g. configs/paper_group1.toml)")
-    s.add_argument("--law", default="all", choices=[*LAW_NAMES, "all"], help="law to fly (default: all)")
+    s.add_argument("--law", default="all", type=law_argument, metavar="LAW",
+                   help=f"law to fly: all (default; the four built-in laws), {LAW_HELP}")  # fmt: skip
     s.add_argument("--out", help="results folder (default: runs/<time>-<name>-sim)")
     s.add_argument("--method", default="rk4", choices=["rk4", "DOP853", "Radau", "RK45", "LSODA"],
                    help="integrator: compiled fixed-step rk4 (default) or a scipy reference")  # fmt: skip
@@ -291,7 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="known: the model-based terms (Remark 1) use the drawn plant, the gains stay the paper's "
         "(the paper's group-2 claim); nominal: the controller keeps the scenario's parameters",
     )
-    mc.add_argument("--law", default="energy", choices=[*LAW_NAMES, "all"])
+    mc.add_argument("--law", default="energy", type=law_argument, metavar="LAW",
+                    help=f"law to fly (default energy): all, {LAW_HELP}")  # fmt: skip
     mc.add_argument("--seed", type=int, default=0, help="the same seed draws the same plants for every law")
     mc.add_argument("--out", help="results folder (default: runs/<time>-<name>-montecarlo)")
     mc.add_argument("--no-plots", action="store_true")

@@ -15,7 +15,7 @@ from typing import Any
 
 from mavlift import px4
 from mavlift.config import load_mission
-from mavlift.control.laws import LAW_NAMES
+from mavlift.control.registry import LAW_HELP, law_argument
 from mavlift.link.clock import MonotonicClock
 from mavlift.link.transport import MavlinkLink
 from mavlift.link.urls import parse_url
@@ -42,6 +42,13 @@ class FlyUsageError(Exception):
     """Bad input: one line, exit 2."""
 
 
+def _one_law(value: str) -> str:
+    """``--law`` of a mission: one law (``all`` is for offline runs)."""
+    if value == "all":
+        raise argparse.ArgumentTypeError("a mission flies one law, not 'all'")
+    return law_argument(value)
+
+
 def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> None:
     fmt = argparse.RawDescriptionHelpFormatter
     m = sub.add_parser("mission", help="fly a mission on two vehicles (or the bundled emulator)")
@@ -51,7 +58,7 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
     r.add_argument("config", help="scenario TOML with optional [[vehicle]] and [mission] tables")
     r.add_argument("--emulator", action="store_true", help="start the bundled emulator (lockstep) and fly it")
     r.add_argument("--url", action="append", metavar="URL", help="vehicle URL (give twice: UAV 1, then UAV 2)")
-    r.add_argument("--law", choices=LAW_NAMES, help="override mission.law")
+    r.add_argument("--law", type=_one_law, metavar="LAW", help=f"override mission.law: {LAW_HELP}")
     r.add_argument("--out", help="run folder (default: runs/<time>-<config>)")
     r.add_argument("--dry-run", action="store_true", help="connect and print the setpoints it would send; arm nothing")
     r.add_argument("--resume", action="store_true",

@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 
 from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
-from mavlift.control.laws import LAW_NAMES, Target
+from mavlift.control.laws import Target
+from mavlift.control.registry import UnknownLawError, check_law_name
 from mavlift.control.remarks import ActuatorLimits, min_loop_rate_hz, remark2
 from mavlift.frames import PlaneMapping, ThrustMap
 from mavlift.link.urls import LinkUrlError, parse_url
@@ -354,7 +355,10 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
     if mt.has("saturation_share"):
         kw["saturation_share"] = mt.number("saturation_share", positive=True)
     if mt.has("law"):
-        kw["law"] = mt.string("law", LAW_NAMES)
+        try:  # the one check of a law name (control.registry): built-in, registered or module:Class
+            kw["law"] = check_law_name(mt.raw("law"))
+        except UnknownLawError as exc:
+            raise mt.err("law", str(exc)) from None
     for name in ("allow_low_rate", "quiet_streams"):
         if mt.has(name):
             kw[name] = mt.boolean(name)

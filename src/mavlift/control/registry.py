@@ -16,6 +16,7 @@ one (docs/laws.md):
 
 from __future__ import annotations
 
+import argparse
 import difflib
 import hashlib
 import importlib
@@ -158,6 +159,21 @@ def check_law_name(name: str) -> str:
     """``name`` if it names a law (importing a ``module:attr`` to see that it does), else UnknownLawError."""
     law_factory(name)
     return name
+
+
+def law_argument(value: str) -> str:
+    """An argparse ``type`` for ``--law``: ``all`` or a law name (``check_law_name``), else the parser's one-line
+    error and exit 2."""
+    if value == "all":
+        return value
+    try:
+        return check_law_name(value)
+    except UnknownLawError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+#: The help text of every ``--law`` option.
+LAW_HELP = "energy, energy-basic, pd, lqr, a registered name, or module:Class / file.py:Class (docs/laws.md)"
 
 
 def build_law(name: str, scenario: Scenario) -> Law:

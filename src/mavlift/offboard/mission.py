@@ -59,6 +59,7 @@ from mavlift.offboard.step import (
 from mavlift.offboard.vehicle import Vehicle
 from mavlift.runlog.run import RunFolder
 from mavlift.sim.metrics import Metrics, compute_metrics
+from mavlift.sim.pylaw import LawError
 from mavlift.sim.result import CSV_COLUMNS
 
 
@@ -72,6 +73,7 @@ class MissionStatus(enum.Enum):
     SWING_LIMIT = "swing limit"
     GEOFENCE = "geofence"
     SATURATED = "thrust or tilt saturated"
+    LAW_FAILED = "the law failed"
     OFFBOARD_REJECTED = "offboard rejected"
     OFFBOARD_LOST = "a vehicle left offboard"
     ARM_REJECTED = "arm rejected"
@@ -789,10 +791,12 @@ class Mission:
                 problems = self.land_all()
                 if problems:
                     status, reason = MissionStatus.TIMEOUT, "; ".join(problems)
-        except (MissionAbortError, WaitTimeoutError) as exc:
+        except (MissionAbortError, WaitTimeoutError, LawError) as exc:
             # A WaitTimeoutError is a wall-clock backstop running out (the vehicle-time checks should have
-            # fired first): it ends the mission like a timeout, never as a traceback with vehicles armed.
-            abort = exc if isinstance(exc, MissionAbortError) else MissionAbortError(MissionStatus.TIMEOUT, str(exc))
+            # fired first): it ends the mission like a timeout, never as a traceback with vehicles armed. A
+            # plain-Python law that raised (LawError) ends it as LAW_FAILED, the failsafe then flies.
+            abort = exc if isinstance(exc, MissionAbortError) else MissionAbortError(
+                MissionStatus.LAW_FAILED if isinstance(exc, LawError) else MissionStatus.TIMEOUT, str(exc))  # fmt: skip
             status, reason = abort.status, abort.reason
             self.failsafe_at = self.vehicle_now()
             self.out.write(f"mavlift: {status.name}: {reason}\n")

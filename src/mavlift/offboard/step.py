@@ -9,7 +9,8 @@ one compiled kernel, ``step_kernel``, over what ``plan_step`` packs once per mis
 limits, thrust maps); the kernel calls the very kernels the rest of mavlift uses (``law_kernel``,
 ``remark1_kernel``, ``frames.plane_thrust_ned``/``thrust_axis_quaternion``, ``lateral_tilt_kernel``,
 ``frames.thrust_to_normalised``), so no formula has a second copy. ``control_step`` is plan + run in one
-call, for tests and one-off use.
+call, for tests and one-off use. A plain-Python law (no kernel, docs/laws.md) runs between the kernel's two
+halves, ``plane_state_kernel`` and ``setpoint_kernel``, through its own ``update``.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from numpy.typing import ArrayLike
 
 from mavlift._jit import njit
 from mavlift.control.kernels import law_kernel, remark1_kernel
-from mavlift.control.laws import Law, Target
+from mavlift.control.laws import NO_KERNEL, Law, Target, compiled_spec
 from mavlift.control.remarks import ActuatorLimits, ForceCommand, ThrustAttitude
 from mavlift.frames import (
     PlaneMapping,
@@ -34,6 +35,7 @@ from mavlift.frames import (
     thrust_to_normalised,
 )
 from mavlift.model.params import FloatArray, PlantParams, State
+from mavlift.sim.pylaw import law_command
 
 
 @dataclass(frozen=True)
@@ -125,7 +127,8 @@ class StepPlan:
     ``maps`` (2, 7): ``PlaneMapping.kernel_row`` per vehicle; ``gains``, ``law_id``: the law's
     ``kernel_spec``; ``target`` (4,) [m]; ``prm``: m1, m2, m3 [kg], g [m/s^2]; ``lim``: f_min, f_max1,
     f_max2 [N] (each also capped by its thrust map), tilt_max [rad]; ``hold``: k_p [1/s^2], k_d [1/s],
-    tilt_max [rad], on (1) / off (0); ``max_thrust_n`` (2,): the thrust maps.
+    tilt_max [rad], on (1) / off (0); ``max_thrust_n`` (2,): the thrust maps. ``python_law``: a law without a
+    kernel (then ``law_id`` is LAW_NONE), run through its ``update`` with ``python_target``.
     """
 
     maps: FloatArray
@@ -136,6 +139,8 @@ class StepPlan:
     lim: FloatArray
     hold: FloatArray
     max_thrust_n: FloatArray
+    python_law: Law | None = None
+    python_target: Target | None = None
 
 
 def plan_step(
@@ -149,7 +154,7 @@ def plan_step(
 ) -> StepPlan:
     """Pack a mission's fixed inputs. The thrust map's ceiling also bounds the Remark-1 thrust (a vehicle cannot
     exceed it); ``lateral_hold`` adds the out-of-plane hold (None: the thrust stays in the plane)."""
-    spec = law.kernel_spec()
+    spec = compiled_spec(law)
     lim = ActuatorLimits(
         f_max_n=(
             min(limits.f_max_n[0], thrust_maps[0].max_thrust_n),
@@ -162,23 +167,22 @@ def plan_step(
         lateral_hold.k_p_1_s2, lateral_hold.k_d_1_s, lateral_hold.tilt_max_rad, 1.0)  # fmt: skip
     return StepPlan(
         maps=np.array([mappings[0].kernel_row, mappings[1].kernel_row], dtype=np.float64),
-        law_id=int(spec.law_id),
-        gains=np.ascontiguousarray(spec.gains, dtype=np.float64),
+        law_id=int((spec or NO_KERNEL).law_id),
+        gains=np.ascontiguousarray((spec or NO_KERNEL).gains, dtype=np.float64),
         target=target.as_array(),
         prm=np.array([nominal.m1, nominal.m2, nominal.m3, nominal.g]),
         lim=np.array([lim.f_min_n, lim.f_max_n[0], lim.f_max_n[1], lim.tilt_max_rad]),
         hold=np.array(hold, dtype=np.float64),
         max_thrust_n=np.array([thrust_maps[0].max_thrust_n, thrust_maps[1].max_thrust_n]),
+        python_law=law if spec is None else None,
+        python_target=target if spec is None else None,
     )
 
 
 @njit
-def step_kernel(snap: FloatArray, maps: FloatArray, law_id: int, gains: FloatArray, target: FloatArray,
-                prm: FloatArray, lim: FloatArray, hold: FloatArray, max_thrust_n: FloatArray,
-                out: FloatArray) -> None:  # fmt: skip
-    """The whole step into ``out`` (N_STEP_OUT,): x = [q, q_dot] in the paper's plane, u_t (law (12)-(14) or a
-    baseline), Remark 1 (f1, f2, phi1, phi2, clip flags, a1, a2), lateral position/velocity/tilt, both
-    quaternions [w, x, y, z] (NED -> FRD), normalised thrusts and the thrusts sent [N]."""
+def plane_state_kernel(snap: FloatArray, maps: FloatArray, out: FloatArray) -> None:
+    """The first part of the step: the snapshot in the paper's plane, x = [q, q_dot] and the lateral position
+    and velocity of each vehicle, into ``out``."""
     for i in range(2):
         yn, ye, ln, le, oy, oz = maps[i, 0], maps[i, 1], maps[i, 2], maps[i, 3], maps[i, 4], maps[i, 5]
         n, e, d = snap[6 * i], snap[6 * i + 1], snap[6 * i + 2]
@@ -190,7 +194,13 @@ def step_kernel(snap: FloatArray, maps: FloatArray, law_id: int, gains: FloatArr
     for k in range(3):
         out[_X + 4 + k] = snap[12 + k]
         out[_X + 11 + k] = snap[15 + k]
-    law_kernel(law_id, gains, out[_X : _X + 14], target, out[_U : _U + 4])
+
+
+@njit
+def setpoint_kernel(maps: FloatArray, prm: FloatArray, lim: FloatArray, hold: FloatArray, max_thrust_n: FloatArray,
+                    out: FloatArray) -> None:  # fmt: skip
+    """The last part of the step, from the law's u_t in ``out``: Remark 1 with limits, the lateral hold, both
+    quaternions and the thrusts sent."""
     f1, f2, phi1, phi2, flags, a1, a2 = remark1_kernel(
         out[_U], out[_U + 1], out[_U + 2], out[_U + 3], prm[0], prm[1], prm[2], prm[3], lim[0], lim[1], lim[2], lim[3]
     )
@@ -214,6 +224,18 @@ def step_kernel(snap: FloatArray, maps: FloatArray, law_id: int, gains: FloatArr
         out[_TILT + i] = tilt
         out[_F_SENT + i] = f_sent
         out[_THR + i] = thrust_to_normalised(f_sent, max_thrust_n[i])
+
+
+@njit
+def step_kernel(snap: FloatArray, maps: FloatArray, law_id: int, gains: FloatArray, target: FloatArray,
+                prm: FloatArray, lim: FloatArray, hold: FloatArray, max_thrust_n: FloatArray,
+                out: FloatArray) -> None:  # fmt: skip
+    """The whole step into ``out`` (N_STEP_OUT,): x = [q, q_dot] in the paper's plane, u_t (law (12)-(14) or a
+    baseline), Remark 1 (f1, f2, phi1, phi2, clip flags, a1, a2), lateral position/velocity/tilt, both
+    quaternions [w, x, y, z] (NED -> FRD), normalised thrusts and the thrusts sent [N]."""
+    plane_state_kernel(snap, maps, out)
+    law_kernel(law_id, gains, out[_X : _X + 14], target, out[_U : _U + 4])
+    setpoint_kernel(maps, prm, lim, hold, max_thrust_n, out)
 
 
 def snapshot_vector(
@@ -244,8 +266,14 @@ def step_vector(plan: StepPlan, snap: FloatArray) -> FloatArray:
     (N_STEP_OUT,; layout in ``OUT``). The flight loop reads it directly: building ``StepOutput``'s dataclasses
     costs about as much as the kernel itself. Not checked for finiteness (``output_from_vector`` is)."""
     out = np.empty(N_STEP_OUT)
-    step_kernel(snap, plan.maps, plan.law_id, plan.gains, plan.target, plan.prm, plan.lim, plan.hold,
-                plan.max_thrust_n, out)  # fmt: skip
+    if plan.python_law is None:
+        step_kernel(snap, plan.maps, plan.law_id, plan.gains, plan.target, plan.prm, plan.lim, plan.hold,
+                    plan.max_thrust_n, out)  # fmt: skip
+    else:
+        # A plain-Python law (docs/laws.md): the step's two compiled halves around the law's own update().
+        plane_state_kernel(snap, plan.maps, out)
+        law_command(plan.python_law, out[_X : _X + 14], plan.python_target, out[_U : _U + 4])
+        setpoint_kernel(plan.maps, plan.prm, plan.lim, plan.hold, plan.max_thrust_n, out)
     return out
 
 

@@ -20,8 +20,17 @@ from mavlift.sim.integrate import N_CMD, STATUS_COMPLETE, actuate_kernel, record
 from mavlift.sim.stepper import apply_kicks, no_external_forces, not_held, rk4_stage
 
 
-class LawOutputError(MavliftError, ValueError):
+class LawError(MavliftError, RuntimeError):
+    """A plain-Python law failed: its ``update`` raised, or returned no usable command."""
+
+
+class LawOutputError(LawError, ValueError):
     """A law's ``update`` returned something that is not four finite numbers."""
+
+
+def _law_name(law: Law) -> str:
+    name = getattr(law, "name", None)
+    return name if isinstance(name, str) else type(law).__name__
 
 
 def law_command(law: Law, x: FloatArray, target: Target, out: FloatArray) -> None:
@@ -31,16 +40,17 @@ def law_command(law: Law, x: FloatArray, target: Target, out: FloatArray) -> Non
     if not np.isfinite(x).all():
         out[0:4] = math.nan
         return
-    u = law.update(State.from_x(x), target)
+    try:
+        u = law.update(State.from_x(x), target)
+    except Exception as exc:  # the law's own bug: one line naming it, so the bridge can abort and land
+        raise LawError(f"law {_law_name(law)!r}: update() raised {type(exc).__name__}: {exc}") from exc
     try:
         u1, u2, u3, u4 = u.as_tuple() if hasattr(u, "as_tuple") else u  # a ForceCommand, or any 4 numbers
         out[0], out[1], out[2], out[3] = float(u1), float(u2), float(u3), float(u4)
     except (TypeError, ValueError):
-        raise LawOutputError(f"law {getattr(law, 'name', type(law).__name__)!r}: update() returned {u!r}, "
-                             "not a ForceCommand") from None  # fmt: skip
+        raise LawOutputError(f"law {_law_name(law)!r}: update() returned {u!r}, not a ForceCommand") from None
     if not (math.isfinite(out[0]) and math.isfinite(out[1]) and math.isfinite(out[2]) and math.isfinite(out[3])):
-        raise LawOutputError(f"law {getattr(law, 'name', type(law).__name__)!r}: update() returned a non-finite "
-                             f"command {u!r}")  # fmt: skip
+        raise LawOutputError(f"law {_law_name(law)!r}: update() returned a non-finite command {u!r}")
 
 
 @njit
