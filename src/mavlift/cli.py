@@ -14,7 +14,7 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
 
 import numpy as np
 
@@ -104,7 +104,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if not args.no_plots:
         if plots_available():
             runs = {law: _columns(r) for law, r in results.items()}
-            plot_runs(runs, out, title=scenario.name)
+            tg = scenario.target
+            plot_runs(runs, out, title=scenario.name, targets={"y1": tg.y1d, "z1": tg.z1d, "y2": tg.y2d, "z2": tg.z2d})
         else:
             sys.stderr.write(
                 "mavlift: note: plots skipped, matplotlib is not installed (pip install 'mavlift[plots]')\n"
@@ -123,7 +124,8 @@ def _columns(r: Result) -> dict[str, np.ndarray]:
 def cmd_montecarlo(args: argparse.Namespace) -> int:
     import csv
 
-    from mavlift.plots import plots_available
+    from mavlift.plotdata import montecarlo_samples
+    from mavlift.plots import plot_montecarlo, plots_available
     from mavlift.sim.montecarlo import parse_spread, run_montecarlo, summarise
 
     if args.n < 1:
@@ -168,32 +170,9 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
               f"{f(row['peak_theta3_deg_p90'], '.3f'):>11}{f(row['peak_theta3_deg_max'], '.3f'):>11}")  # fmt: skip
     print(f"{args.n * len(laws)} runs of {scenario.duration_s:g} s in {wall:.1f} s")
     if not args.no_plots and plots_available():
-        _montecarlo_plots(by_law, out, scenario.name)
+        plot_montecarlo(montecarlo_samples(out), out, scenario.name)  # from samples.csv, as `mavlift plot` draws it
     print(f"results in {out}")
     return 0
-
-
-def _montecarlo_plots(by_law: dict[str, list[Any]], out: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for law, samples in by_law.items():
-        settle = [x.settling_5cm_s for x in samples if x.settling_5cm_s is not None]
-        axes[0].hist(settle, bins=30, alpha=0.5, label=law)
-        axes[1].hist([x.peak_theta3_deg for x in samples], bins=30, alpha=0.5, label=law)
-    axes[0].set_xlabel("settling time, 5 cm band [s]")
-    axes[1].set_xlabel("peak |θ3| [deg]")
-    for ax in axes:
-        ax.set_ylabel("runs")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"{title}: Monte Carlo over plant parameters (gains unchanged)")
-    fig.tight_layout()
-    fig.savefig(out / "distributions.png", dpi=110)
-    plt.close(fig)
 
 
 def cmd_gains(args: argparse.Namespace) -> int:
@@ -225,18 +204,14 @@ def cmd_gains(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from mavlift.plots import plot_runs, plots_available, read_csv_columns
+    from mavlift.plotdata import folder_kind
+    from mavlift.plots import plot_folder, plots_available
 
     run = Path(args.run_dir)
-    if not run.is_dir():
-        raise UsageError(f"{run}: not a directory")
-    csvs = sorted(p for p in run.glob("*.csv"))
-    if not csvs:
-        raise UsageError(f"{run}: no CSV files to plot")
+    folder_kind(run)  # PlotFolderError (a ValueError): one line naming what the folder lacks, exit 2
     if not plots_available():
         raise UsageError("matplotlib is not installed (pip install 'mavlift[plots]')")
-    runs = {p.stem: read_csv_columns(p) for p in csvs}
-    for path in plot_runs(runs, Path(args.out) if args.out else run, title=run.name):
+    for path in plot_folder(run, Path(args.out) if args.out else None):
         print(path)
     return 0
 
@@ -305,9 +280,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("config")
     g.set_defaults(fn=cmd_gains)
 
-    pl = sub.add_parser("plot", help="figures from a run folder's CSV files",
+    pl = sub.add_parser("plot", help="figures of a run folder (mission, simulate or montecarlo)",
                         epilog=EPILOG_PLOT, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    pl.add_argument("run_dir")
+    pl.add_argument("run_dir", help="a folder written by mission run, simulate or montecarlo")
     pl.add_argument("--out", help="where to write the PNGs (default: the run folder)")
     pl.set_defaults(fn=cmd_plot)
 

@@ -20,11 +20,12 @@ from mavlift.sim.integrate import N_CMD, STATUS_COMPLETE, actuate_kernel, record
 from mavlift.sim.stepper import apply_kicks, no_external_forces, not_held, rk4_stage
 
 
-class LawError(MavliftError, RuntimeError):
-    """A plain-Python law failed: its ``update`` raised, or returned no usable command."""
+class LawError(MavliftError, ValueError):
+    """A plain-Python law failed: its ``update`` raised, or returned no usable command (the law is the user's
+    input: one line, exit 2 offline; LAW_FAILED in flight)."""
 
 
-class LawOutputError(LawError, ValueError):
+class LawOutputError(LawError):
     """A law's ``update`` returned something that is not four finite numbers."""
 
 
