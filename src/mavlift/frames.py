@@ -24,7 +24,13 @@ from typing import Literal
 import numpy as np
 
 from mavlift._jit import njit
+from mavlift.layout import Layout
 from mavlift.model.params import FloatArray
+
+#: ``PlaneMapping.kernel_row``: paper +Y and the lateral axis as NED (north, east) unit vectors, the
+#: origin in the paper's plane [m] and the yaw [rad].
+MAP_ROW = Layout("map", ("Y_UNIT", ("YN", "YE")), ("LAT_UNIT", ("LN", "LE")), ("ORIGIN", ("ORIGIN_Y", "ORIGIN_Z")),
+                 ("YAW", 1))  # fmt: skip
 
 Quaternion = FloatArray  # [w, x, y, z], body FRD relative to NED
 
@@ -47,10 +53,13 @@ class PlaneMapping:
 
     @functools.cached_property
     def kernel_row(self) -> tuple[float, float, float, float, float, float, float]:
-        """(y_n, y_e, lat_n, lat_e, origin_y_m, origin_z_m, yaw_rad): the mapping as compiled kernels take it
-        (computed once: conversions run for every message)."""
+        """(y_n, y_e, lat_n, lat_e, origin_y_m, origin_z_m, yaw_rad), laid out as ``MAP_ROW``: the mapping as
+        compiled kernels take it (computed once: conversions run for every message)."""
         (yn, ye, _), (ln, le, _) = self.y_unit_ned, self.lateral_unit_ned
-        return (float(yn), float(ye), float(ln), float(le), self.origin_y_m, self.origin_z_m, self.yaw_rad)
+        row = [0.0] * MAP_ROW.SIZE
+        row[MAP_ROW.YN], row[MAP_ROW.YE], row[MAP_ROW.LN], row[MAP_ROW.LE] = float(yn), float(ye), float(ln), float(le)
+        row[MAP_ROW.ORIGIN_Y], row[MAP_ROW.ORIGIN_Z], row[MAP_ROW.YAW] = self.origin_y_m, self.origin_z_m, self.yaw_rad
+        return tuple(row)  # type: ignore[return-value]
 
     @functools.cached_property
     def y_unit_ned(self) -> FloatArray:

@@ -7,7 +7,11 @@ from dataclasses import dataclass
 
 from mavlift.control.gains import EnergyGains
 from mavlift.control.kernels import CLIP_F1, CLIP_F2, CLIP_TILT1, CLIP_TILT2, remark1_kernel
-from mavlift.model.params import PlantParams
+from mavlift.layout import Layout
+from mavlift.model.params import FloatArray, PlantParams
+
+#: ``ActuatorLimits.as_array``: Remark 1's limits as the compiled kernels take them, thrust [N], tilt [rad].
+LIMITS = Layout("limits", ("F_MIN", 1), ("F_MAX", ("F_MAX1", "F_MAX2")), ("TILT_MAX", 1))
 
 
 @dataclass(frozen=True)
@@ -29,6 +33,10 @@ class ActuatorLimits:
             )
         if not (math.isfinite(self.f_min_n) and 0.0 <= self.f_min_n < min(f)):
             raise ValueError(f"limits.f_min_n: must be in [0, f_max), got {self.f_min_n!r}")
+
+    def as_array(self) -> FloatArray:
+        """Pack as float64 ``LIMITS`` (f_min, f_max1, f_max2, tilt_max)."""
+        return LIMITS.pack(F_MIN=self.f_min_n, F_MAX=self.f_max_n, TILT_MAX=self.tilt_max_rad)
 
 
 @dataclass(frozen=True)

@@ -22,10 +22,11 @@ import math
 import numpy as np
 
 from mavlift._jit import njit
-from mavlift.model.params import N_Q, N_X, FloatArray, PlantParams
+from mavlift.model.params import N_Q, N_X, PARAMS, FloatArray, PlantParams
 
-# Layout of the packed parameter array (PlantParams.as_array).
-P_M1, P_M2, P_M3, P_L1, P_L2, P_L3, P_G, P_EPS = range(8)
+# Offsets of the packed parameter array (PlantParams.as_array), from its table; numba compiles them in.
+P_M1, P_M2, P_M3, P_L1, P_L2, P_L3, P_G, P_EPS = (PARAMS.M1, PARAMS.M2, PARAMS.M3, PARAMS.L1, PARAMS.L2, PARAMS.L3,
+                                                  PARAMS.G, PARAMS.EPS)  # fmt: skip
 
 
 @njit
@@ -47,14 +48,14 @@ def qddot_supported_kernel(x: FloatArray, U: FloatArray, prm: FloatArray, held1:
     do not accelerate, whatever U says, while the payload still swings below it. The support's reaction
     is whatever force that takes; it is not computed.
     """
-    m1 = prm[0]
-    m2 = prm[1]
-    m3 = prm[2]
-    l1 = prm[3]
-    l2 = prm[4]
-    l3 = prm[5]
-    g = prm[6]
-    eps = prm[7]
+    m1 = prm[P_M1]
+    m2 = prm[P_M2]
+    m3 = prm[P_M3]
+    l1 = prm[P_L1]
+    l2 = prm[P_L2]
+    l3 = prm[P_L3]
+    g = prm[P_G]
+    eps = prm[P_EPS]
     th1 = x[4]
     th2 = x[5]
     th3 = x[6]

@@ -12,12 +12,20 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from mavlift.layout import Layout
+
 FloatArray = NDArray[np.float64]
 
 #: Index of each generalised coordinate in q = [y1 z1 y2 z2 th1 th2 th3] (paper eq. (1)).
 Q_NAMES: tuple[str, ...] = ("y1", "z1", "y2", "z2", "theta1", "theta2", "theta3")
-N_Q = 7
-N_X = 2 * N_Q
+#: The state vector x = [q, q_dot] (14,), named from ``Q_NAMES``: ``STATE.Y1``, ``STATE.THETA1_DOT``, ...
+STATE = Layout("x", ("Q", tuple(n.upper() for n in Q_NAMES)), ("Q_DOT", tuple(f"{n.upper()}_DOT" for n in Q_NAMES)))
+N_Q = STATE.Q_END
+N_X = STATE.SIZE
+#: ``PlantParams.as_array``: the plant as the compiled model takes it.
+PARAMS = Layout("params", ("M1", 1), ("M2", 1), ("M3", 1), ("L1", 1), ("L2", 1), ("L3", 1), ("G", 1), ("EPS", 1))
+#: ``PlantParams.nominal_array``: what a controller uses of a plant (Remark 1, the lateral hold): masses, g.
+NOMINAL = Layout("nominal", ("M", ("M1", "M2", "M3")), ("G", 1))
 
 
 def _require_positive(owner: str, name: str, value: float) -> None:
@@ -58,8 +66,13 @@ class PlantParams:
             _require_positive("params", name, getattr(self, name))
 
     def as_array(self) -> FloatArray:
-        """Pack as float64 [m1, m2, m3, l1, l2, l3, g, eps] for the compiled kernels."""
-        return np.array([self.m1, self.m2, self.m3, self.l1, self.l2, self.l3, self.g, self.eps])
+        """Pack as float64 ``PARAMS`` (m1, m2, m3, l1, l2, l3, g, eps) for the compiled kernels."""
+        return PARAMS.pack(M1=self.m1, M2=self.m2, M3=self.m3, L1=self.l1, L2=self.l2, L3=self.l3, G=self.g,
+                           EPS=self.eps)  # fmt: skip
+
+    def nominal_array(self) -> FloatArray:
+        """Pack as float64 ``NOMINAL`` (m1, m2, m3, g): the controller's view of this plant."""
+        return NOMINAL.pack(M=(self.m1, self.m2, self.m3), G=self.g)
 
     @property
     def hover_thrust_n(self) -> tuple[float, float]:

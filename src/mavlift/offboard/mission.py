@@ -375,7 +375,7 @@ class Mission:
         if snap is None:
             return
         out = step_vector(self._plan, snap).tolist()
-        if not math.isfinite(sum(out[OUT.X : OUT.X + 14])):  # sum, not fsum: fsum raises on overflow
+        if not math.isfinite(sum(out[OUT.X : OUT.X_END])):  # sum, not fsum: fsum raises on overflow
             output_from_vector(np.array(out))  # raises ValueError naming the non-finite state
         self._last_vec = out
         self._last_out = None
@@ -416,8 +416,8 @@ class Mission:
         answer that never came, and held the ACKs of the abort's mode commands with it."""
         tb = round(max(v.cache.vehicle_time_s or 0.0 for v in self.vehicles) * 1e3)
         v1, v2 = self.vehicles
-        v1.send_attitude_target(out[OUT.Q1 : OUT.Q1 + 4], out[OUT.THR], tb)
-        v2.send_attitude_target(out[OUT.Q2 : OUT.Q2 + 4], out[OUT.THR + 1], tb)
+        v1.send_attitude_target(out[OUT.Q1 : OUT.Q1_END], out[OUT.THR1], tb)
+        v2.send_attitude_target(out[OUT.Q2 : OUT.Q2_END], out[OUT.THR2], tb)
         self._last_send = self.fleet.clock.now()
 
     def log(self, out: list[float], ages: tuple[float, float, float] | None = None) -> None:
@@ -443,18 +443,18 @@ class Mission:
         block = np.array([o for _, o, _, _ in pend])
         # Contiguous, as the kernel was loaded for in __init__: a strided slice is another numba signature,
         # compiled at its first use (a 0.45 s stall of the setpoint stream after every install or edit).
-        x = np.ascontiguousarray(block[:, OUT.X : OUT.X + 14])
+        x = np.ascontiguousarray(block[:, OUT.X : OUT.X_END])
         q, q_dot = x[:, :7], x[:, 7:]
         V = np.atleast_1d(storage_function(q, q_dot, q[:, :4] - self._target_q, self._k_p, self.cfg.scenario.params))
         self._last_V = float(V[-1])
         flags = block[:, OUT.FLAGS]
         self.clip_steps += int(np.count_nonzero(flags))
-        a1, a2 = block[:, OUT.TA + 5].min(), block[:, OUT.TA + 6].min()  # Remark 1's margins
+        a1, a2 = block[:, OUT.A1].min(), block[:, OUT.A2].min()  # Remark 1's margins
         self.min_margin = [min(self.min_margin[0], float(a1)), min(self.min_margin[1], float(a2))]
         # The simulator's columns: t, x, u_t, then Remark 1 (f1, f2, phi1, phi2, flags, a1, a2) as the output
         # vector lays them out after x and u_t, and V.
         t = np.array([r[0] for r in pend])
-        sim = np.column_stack((t, block[:, : OUT.TA + 7], V))
+        sim = np.column_stack((t, block[:, : OUT.TA_END], V))
         if self.run_folder is None:  # with a run folder the history stays on disk (control.csv), not in memory
             self.rows.extend(sim.tolist())
             self.row_phase.extend(r[3] for r in pend)
@@ -462,8 +462,8 @@ class Mission:
             terms = np.empty((len(pend), 4 * len(self._term_gains)))
             law_kernel_rows(self._plan.law_id, self._term_gains, x, self._target_q, terms)
             extra = np.column_stack((
-                np.broadcast_to(self._target_q, (len(pend), 4)), block[:, OUT.THR : OUT.THR + 2],
-                block[:, OUT.Q1 : OUT.Q1 + 4], block[:, OUT.Q2 : OUT.Q2 + 4], block[:, OUT.LAT : OUT.LAT + 2],
+                np.broadcast_to(self._target_q, (len(pend), 4)), block[:, OUT.THR : OUT.THR_END],
+                block[:, OUT.Q1 : OUT.Q1_END], block[:, OUT.Q2 : OUT.Q2_END], block[:, OUT.LAT : OUT.LAT_END],
                 np.array([r[2] for r in pend]), terms,
             ))  # fmt: skip
             rows = np.hstack((sim, extra)).tolist()

@@ -24,8 +24,9 @@ from numpy.typing import ArrayLike
 from mavlift._jit import njit
 from mavlift.control.kernels import law_kernel, remark1_kernel
 from mavlift.control.laws import NO_KERNEL, Law, Target, compiled_spec
-from mavlift.control.remarks import ActuatorLimits, ForceCommand, ThrustAttitude
+from mavlift.control.remarks import LIMITS, ActuatorLimits, ForceCommand, ThrustAttitude
 from mavlift.frames import (
+    MAP_ROW,
     PlaneMapping,
     Quaternion,
     ThrustMap,
@@ -34,7 +35,8 @@ from mavlift.frames import (
     thrust_axis_quaternion,
     thrust_to_normalised,
 )
-from mavlift.model.params import FloatArray, PlantParams, State
+from mavlift.layout import Layout
+from mavlift.model.params import NOMINAL, STATE, FloatArray, PlantParams, State
 from mavlift.sim.pylaw import law_command
 
 
@@ -102,32 +104,57 @@ class StepOutput:
     lateral_tilt_rad: tuple[float, float] = (0.0, 0.0)  # the out-of-plane hold's tilt, per vehicle
 
 
-# Layout of the snapshot vector the kernel reads: per vehicle (NED position [m], NED velocity [m/s]), then
-# th1..th3 [rad] and their rates [rad/s].
-N_SNAPSHOT = 18
-# Layout of the kernel's output vector.
-_X, _U, _TA, _LAT, _LAT_DOT, _TILT, _Q1, _Q2, _THR, _F_SENT = 0, 14, 18, 25, 27, 29, 31, 35, 39, 41
-N_STEP_OUT = 43
+#: The snapshot vector the kernel reads: per vehicle its NED position [m] and velocity [m/s], then th1..th3
+#: [rad] and their rates [rad/s].
+SNAPSHOT = Layout(
+    "snapshot",
+    ("POS1", ("N1", "E1", "D1")), ("VEL1", ("VN1", "VE1", "VD1")),
+    ("POS2", ("N2", "E2", "D2")), ("VEL2", ("VN2", "VE2", "VD2")),
+    ("THETA", 3), ("THETA_DOT", 3),
+)  # fmt: skip
+N_SNAPSHOT = SNAPSHOT.SIZE
 
+#: The kernel's output vector (``step_vector``), for readers of the raw vector: x = [q, q_dot]
+#: (``model.params.STATE``), u_t, Remark 1 (thrusts [N], attitudes [rad], clip flags, vertical thrusts a1, a2
+#: [N]), each vehicle's lateral position [m], velocity [m/s] and tilt [rad], both quaternions [w, x, y, z]
+#: (NED -> FRD), normalised thrusts and the thrusts sent [N].
+OUT = Layout(
+    "step output",
+    ("X", STATE.SIZE), ("U", ("U1", "U2", "U3", "U4")),
+    ("TA", ("F1", "F2", "PHI1", "PHI2", "FLAGS", "A1", "A2")),
+    ("LAT", ("LAT1", "LAT2")), ("LAT_DOT", ("LAT_DOT1", "LAT_DOT2")), ("TILT", ("TILT1", "TILT2")),
+    ("Q1", 4), ("Q2", 4), ("THR", ("THR1", "THR2")), ("F_SENT", ("F_SENT1", "F_SENT2")),
+)  # fmt: skip
+N_STEP_OUT = OUT.SIZE
 
-class OUT:
-    """Where each quantity sits in the kernel's output vector (``step_vector``), for readers of the raw vector:
-    x = [q (7), q_dot (7)], u_t (4), Remark 1 (f1, f2, phi1, phi2, clip flags, a1, a2), lateral position (2),
-    lateral velocity (2), lateral tilt (2), q1 and q2 [w, x, y, z] (4 each), thrust_norm (2), thrust sent [N] (2).
-    """
+#: ``StepPlan.hold``: the lateral hold's gains [1/s^2, 1/s], tilt limit [rad] and switch (1 on, 0 off).
+HOLD_ROW = Layout("hold", ("K_P", 1), ("K_D", 1), ("TILT_MAX", 1), ("ON", 1))
 
-    X, U, TA, LAT, LAT_DOT, TILT, Q1, Q2, THR, F_SENT = _X, _U, _TA, _LAT, _LAT_DOT, _TILT, _Q1, _Q2, _THR, _F_SENT
-    FLAGS = _TA + 4
+# Module-level ints from the tables, which numba compiles in as constants.
+_X, _X_END, _U, _U_END = OUT.X, OUT.X_END, OUT.U, OUT.U_END
+_F1, _F2, _PHI1, _PHI2, _FLAGS, _A1, _A2 = OUT.F1, OUT.F2, OUT.PHI1, OUT.PHI2, OUT.FLAGS, OUT.A1, OUT.A2
+_LAT, _LAT_DOT, _TILT, _THR, _F_SENT = OUT.LAT, OUT.LAT_DOT, OUT.TILT, OUT.THR, OUT.F_SENT
+_Q_OUT = (OUT.Q1, OUT.Q2)
+_POS, _VEL = (SNAPSHOT.POS1, SNAPSHOT.POS2), (SNAPSHOT.VEL1, SNAPSHOT.VEL2)
+_THETA, _THETA_DOT = SNAPSHOT.THETA, SNAPSHOT.THETA_DOT
+_Y, _Z = (STATE.Y1, STATE.Y2), (STATE.Z1, STATE.Z2)
+_Y_DOT, _Z_DOT = (STATE.Y1_DOT, STATE.Y2_DOT), (STATE.Z1_DOT, STATE.Z2_DOT)
+_TH, _TH_DOT = STATE.THETA1, STATE.THETA1_DOT
+_YN, _YE, _LN, _LE, _OY, _OZ, _YAW = MAP_ROW.YN, MAP_ROW.YE, MAP_ROW.LN, MAP_ROW.LE, MAP_ROW.ORIGIN_Y, \
+    MAP_ROW.ORIGIN_Z, MAP_ROW.YAW  # fmt: skip
+_M1, _M2, _M3, _G = NOMINAL.M1, NOMINAL.M2, NOMINAL.M3, NOMINAL.G
+_F_MIN, _F_MAX1, _F_MAX2, _TILT_MAX = LIMITS.F_MIN, LIMITS.F_MAX1, LIMITS.F_MAX2, LIMITS.TILT_MAX
+_H_KP, _H_KD, _H_TILT, _H_ON = HOLD_ROW.K_P, HOLD_ROW.K_D, HOLD_ROW.TILT_MAX, HOLD_ROW.ON
 
 
 @dataclass(frozen=True)
 class StepPlan:
     """What a control step needs besides the snapshot, packed once for ``step_kernel``.
 
-    ``maps`` (2, 7): ``PlaneMapping.kernel_row`` per vehicle; ``gains``, ``law_id``: the law's
-    ``kernel_spec``; ``target`` (4,) [m]; ``prm``: m1, m2, m3 [kg], g [m/s^2]; ``lim``: f_min, f_max1,
-    f_max2 [N] (each also capped by its thrust map), tilt_max [rad]; ``hold``: k_p [1/s^2], k_d [1/s],
-    tilt_max [rad], on (1) / off (0); ``max_thrust_n`` (2,): the thrust maps. ``python_law``: a law without a
+    ``maps`` (2, MAP_ROW.SIZE): ``PlaneMapping.kernel_row`` per vehicle; ``gains``, ``law_id``: the law's
+    ``kernel_spec``; ``target`` (4,) [m]; ``prm``: ``model.params.NOMINAL`` (the controller's masses and g,
+    not the plant's ``PARAMS``); ``lim``: ``control.remarks.LIMITS`` (each f_max also capped by its thrust
+    map); ``hold``: ``HOLD_ROW``; ``max_thrust_n`` (2,): the thrust maps. ``python_law``: a law without a
     kernel (then ``law_id`` is LAW_NONE), run through its ``update`` with ``python_target``.
     """
 
@@ -163,16 +190,16 @@ def plan_step(
         tilt_max_rad=limits.tilt_max_rad,
         f_min_n=limits.f_min_n,
     )  # validates the combination
-    hold = (0.0, 0.0, 0.0, 0.0) if lateral_hold is None else (
-        lateral_hold.k_p_1_s2, lateral_hold.k_d_1_s, lateral_hold.tilt_max_rad, 1.0)  # fmt: skip
+    h = lateral_hold if lateral_hold is not None else LateralHold(0.0, 0.0, 0.0)
+    hold = HOLD_ROW.pack(K_P=h.k_p_1_s2, K_D=h.k_d_1_s, TILT_MAX=h.tilt_max_rad, ON=float(lateral_hold is not None))
     return StepPlan(
         maps=np.array([mappings[0].kernel_row, mappings[1].kernel_row], dtype=np.float64),
         law_id=int((spec or NO_KERNEL).law_id),
         gains=np.ascontiguousarray((spec or NO_KERNEL).gains, dtype=np.float64),
         target=target.as_array(),
-        prm=np.array([nominal.m1, nominal.m2, nominal.m3, nominal.g]),
-        lim=np.array([lim.f_min_n, lim.f_max_n[0], lim.f_max_n[1], lim.tilt_max_rad]),
-        hold=np.array(hold, dtype=np.float64),
+        prm=nominal.nominal_array(),
+        lim=lim.as_array(),
+        hold=hold,
         max_thrust_n=np.array([thrust_maps[0].max_thrust_n, thrust_maps[1].max_thrust_n]),
         python_law=law if spec is None else None,
         python_target=target if spec is None else None,
@@ -184,16 +211,15 @@ def plane_state_kernel(snap: FloatArray, maps: FloatArray, out: FloatArray) -> N
     """The first part of the step: the snapshot in the paper's plane, x = [q, q_dot] and the lateral position
     and velocity of each vehicle, into ``out``."""
     for i in range(2):
-        yn, ye, ln, le, oy, oz = maps[i, 0], maps[i, 1], maps[i, 2], maps[i, 3], maps[i, 4], maps[i, 5]
-        n, e, d = snap[6 * i], snap[6 * i + 1], snap[6 * i + 2]
-        vn, ve, vd = snap[6 * i + 3], snap[6 * i + 4], snap[6 * i + 5]
-        y, z, lat = ned_to_paper_kernel(n, e, d, yn, ye, ln, le, oy, oz)
-        yd, zd, lat_dot = ned_to_paper_kernel(vn, ve, vd, yn, ye, ln, le, 0.0, 0.0)
-        out[_X + 2 * i], out[_X + 2 * i + 1], out[_LAT + i] = y, z, lat
-        out[_X + 7 + 2 * i], out[_X + 8 + 2 * i], out[_LAT_DOT + i] = yd, zd, lat_dot
+        yn, ye, ln, le = maps[i, _YN], maps[i, _YE], maps[i, _LN], maps[i, _LE]
+        p, v = _POS[i], _VEL[i]
+        y, z, lat = ned_to_paper_kernel(snap[p], snap[p + 1], snap[p + 2], yn, ye, ln, le, maps[i, _OY], maps[i, _OZ])
+        yd, zd, lat_dot = ned_to_paper_kernel(snap[v], snap[v + 1], snap[v + 2], yn, ye, ln, le, 0.0, 0.0)
+        out[_X + _Y[i]], out[_X + _Z[i]], out[_LAT + i] = y, z, lat
+        out[_X + _Y_DOT[i]], out[_X + _Z_DOT[i]], out[_LAT_DOT + i] = yd, zd, lat_dot
     for k in range(3):
-        out[_X + 4 + k] = snap[12 + k]
-        out[_X + 11 + k] = snap[15 + k]
+        out[_X + _TH + k] = snap[_THETA + k]
+        out[_X + _TH_DOT + k] = snap[_THETA_DOT + k]
 
 
 @njit
@@ -202,20 +228,22 @@ def setpoint_kernel(maps: FloatArray, prm: FloatArray, lim: FloatArray, hold: Fl
     """The last part of the step, from the law's u_t in ``out``: Remark 1 with limits, the lateral hold, both
     quaternions and the thrusts sent."""
     f1, f2, phi1, phi2, flags, a1, a2 = remark1_kernel(
-        out[_U], out[_U + 1], out[_U + 2], out[_U + 3], prm[0], prm[1], prm[2], prm[3], lim[0], lim[1], lim[2], lim[3]
-    )
-    out[_TA], out[_TA + 1], out[_TA + 2], out[_TA + 3] = f1, f2, phi1, phi2
-    out[_TA + 4], out[_TA + 5], out[_TA + 6] = flags, a1, a2
+        out[_U], out[_U + 1], out[_U + 2], out[_U + 3], prm[_M1], prm[_M2], prm[_M3], prm[_G],
+        lim[_F_MIN], lim[_F_MAX1], lim[_F_MAX2], lim[_TILT_MAX],
+    )  # fmt: skip
+    out[_F1], out[_F2], out[_PHI1], out[_PHI2] = f1, f2, phi1, phi2
+    out[_FLAGS], out[_A1], out[_A2] = flags, a1, a2
     for i in range(2):
         phi = phi1 if i == 0 else phi2
         f = f1 if i == 0 else f2
         tilt = 0.0
-        if hold[3] > 0.0:
-            tilt = lateral_tilt_kernel(hold[0], hold[1], hold[2], out[_LAT + i], out[_LAT_DOT + i], prm[3])
+        if hold[_H_ON] > 0.0:
+            tilt = lateral_tilt_kernel(hold[_H_KP], hold[_H_KD], hold[_H_TILT], out[_LAT + i], out[_LAT_DOT + i],
+                                       prm[_G])  # fmt: skip
         sign = -1.0 if i == 0 else 1.0  # eq. (1): UAV 1's horizontal thrust is -f1 sin phi1
-        tn, te, td = plane_thrust_ned(phi, sign, tilt, maps[i, 0], maps[i, 1], maps[i, 2], maps[i, 3])
-        w, x, y, z = thrust_axis_quaternion(tn, te, td, maps[i, 6])
-        base = _Q1 if i == 0 else _Q2
+        tn, te, td = plane_thrust_ned(phi, sign, tilt, maps[i, _YN], maps[i, _YE], maps[i, _LN], maps[i, _LE])
+        w, x, y, z = thrust_axis_quaternion(tn, te, td, maps[i, _YAW])
+        base = _Q_OUT[i]
         out[base], out[base + 1], out[base + 2], out[base + 3] = w, x, y, z
         # The thrust axis now has an out-of-plane part up*tan(lat) besides its unit in-plane part (sin, cos
         # phi): scale the thrust so the in-plane force is still Remark 1's.
@@ -234,7 +262,7 @@ def step_kernel(snap: FloatArray, maps: FloatArray, law_id: int, gains: FloatArr
     baseline), Remark 1 (f1, f2, phi1, phi2, clip flags, a1, a2), lateral position/velocity/tilt, both
     quaternions [w, x, y, z] (NED -> FRD), normalised thrusts and the thrusts sent [N]."""
     plane_state_kernel(snap, maps, out)
-    law_kernel(law_id, gains, out[_X : _X + 14], target, out[_U : _U + 4])
+    law_kernel(law_id, gains, out[_X:_X_END], target, out[_U:_U_END])
     setpoint_kernel(maps, prm, lim, hold, max_thrust_n, out)
 
 
@@ -247,7 +275,7 @@ def snapshot_vector(
     theta_dot_rad_s: ArrayLike,
 ) -> FloatArray:
     """The kernel's snapshot vector (N_SNAPSHOT,): each vehicle's NED position and velocity, then th1..th3 and
-    their rates (the one definition of the layout ``step_kernel`` reads)."""
+    their rates, in ``SNAPSHOT``'s order (the one place that builds the vector ``step_kernel`` reads)."""
     # One array from the unpacked values: the loop passes the messages' tuples, and np.concatenate of six
     # small sequences costs three times as much.
     return np.array([*position1_ned_m, *velocity1_ned_m_s, *position2_ned_m, *velocity2_ned_m_s,  # type: ignore[misc]
@@ -272,7 +300,7 @@ def step_vector(plan: StepPlan, snap: FloatArray) -> FloatArray:
     else:
         # A plain-Python law (docs/laws.md): the step's two compiled halves around the law's own update().
         plane_state_kernel(snap, plan.maps, out)
-        law_command(plan.python_law, out[_X : _X + 14], plan.python_target, out[_U : _U + 4])
+        law_command(plan.python_law, out[_X:_X_END], plan.python_target, out[_U:_U_END])
         setpoint_kernel(plan.maps, plan.prm, plan.lim, plan.hold, plan.max_thrust_n, out)
     return out
 
@@ -281,14 +309,14 @@ def output_from_vector(out: FloatArray) -> StepOutput:
     """``StepOutput`` from a kernel output vector. Raises ValueError (through ``State``) for a non-finite
     state."""
     v = out.tolist()
-    state = State(q=out[_X : _X + 7], q_dot=out[_X + 7 : _X + 14])
-    ta = ThrustAttitude.from_kernel(*v[_TA : _TA + 7])
+    state = State.from_x(out[OUT.X : OUT.X_END])
+    ta = ThrustAttitude.from_kernel(*v[OUT.TA : OUT.TA_END])
     sps = (
-        Setpoint(q=out[_Q1 : _Q1 + 4], thrust_norm=v[_THR], phi_rad=v[_TA + 2], thrust_n=v[_F_SENT]),
-        Setpoint(q=out[_Q2 : _Q2 + 4], thrust_norm=v[_THR + 1], phi_rad=v[_TA + 3], thrust_n=v[_F_SENT + 1]),
+        Setpoint(q=out[OUT.Q1 : OUT.Q1_END], thrust_norm=v[OUT.THR1], phi_rad=v[OUT.PHI1], thrust_n=v[OUT.F_SENT1]),
+        Setpoint(q=out[OUT.Q2 : OUT.Q2_END], thrust_norm=v[OUT.THR2], phi_rad=v[OUT.PHI2], thrust_n=v[OUT.F_SENT2]),
     )
-    u = ForceCommand(v[_U], v[_U + 1], v[_U + 2], v[_U + 3])
-    return StepOutput(state, u, ta, sps, (v[_LAT], v[_LAT + 1]), (v[_TILT], v[_TILT + 1]))
+    u = ForceCommand(*v[OUT.U : OUT.U_END])
+    return StepOutput(state, u, ta, sps, (v[OUT.LAT1], v[OUT.LAT2]), (v[OUT.TILT1], v[OUT.TILT2]))
 
 
 def run_step(plan: StepPlan, snap: FloatArray) -> StepOutput:

@@ -22,8 +22,14 @@ import numpy as np
 
 from mavlift._jit import njit, njit_parallel, prange
 from mavlift.control.kernels import law_kernel, remark1_kernel, thrust_to_u_kernel
-from mavlift.model.params import FloatArray
+from mavlift.control.remarks import LIMITS
+from mavlift.model.dynamics import P_G, P_M1, P_M2, P_M3
+from mavlift.model.params import NOMINAL, FloatArray
 from mavlift.sim.stepper import E_GPERIOD, N_EXT, apply_kicks, rk4_stage
+
+# Offsets of ``ctrl`` (PlantParams.nominal_array) and ``lim`` (ActuatorLimits.as_array), from their tables.
+_C_M1, _C_M2, _C_M3, _C_G = NOMINAL.M1, NOMINAL.M2, NOMINAL.M3, NOMINAL.G
+_F_MIN, _F_MAX1, _F_MAX2, _TILT_MAX = LIMITS.F_MIN, LIMITS.F_MAX1, LIMITS.F_MAX2, LIMITS.TILT_MAX
 
 STATUS_COMPLETE = 0
 STATUS_NAN_STATE = 1
@@ -39,8 +45,9 @@ def actuate_kernel(prm: FloatArray, ctrl: FloatArray, lim: FloatArray, u_applied
     g]) -> limits -> the force the real plant (``prm``) then receives, written into ``u_applied`` (4,); the
     rest of the command record ``rec`` (N_CMD,) gets Remark 1's output."""
     f1, f2, phi1, phi2, flags, a1, a2 = remark1_kernel(
-        rec[0], rec[1], rec[2], rec[3], ctrl[0], ctrl[1], ctrl[2], ctrl[3], lim[0], lim[1], lim[2], lim[3]
-    )
+        rec[0], rec[1], rec[2], rec[3], ctrl[_C_M1], ctrl[_C_M2], ctrl[_C_M3], ctrl[_C_G],
+        lim[_F_MIN], lim[_F_MAX1], lim[_F_MAX2], lim[_TILT_MAX],
+    )  # fmt: skip
     rec[4] = f1
     rec[5] = f2
     rec[6] = phi1
@@ -48,7 +55,7 @@ def actuate_kernel(prm: FloatArray, ctrl: FloatArray, lim: FloatArray, u_applied
     rec[8] = flags
     rec[9] = a1
     rec[10] = a2
-    thrust_to_u_kernel(f1, f2, phi1, phi2, prm[0], prm[1], prm[2], prm[6], u_applied)
+    thrust_to_u_kernel(f1, f2, phi1, phi2, prm[P_M1], prm[P_M2], prm[P_M3], prm[P_G], u_applied)
 
 
 @njit

@@ -31,13 +31,11 @@ ProgressFn = Callable[[int, int], None]
 
 
 def _ctrl_array(s: Scenario) -> FloatArray:
-    c = s.controller_params
-    return np.array([c.m1, c.m2, c.m3, c.g])
+    return s.controller_params.nominal_array()
 
 
 def _lim_array(s: Scenario) -> FloatArray:
-    lim = s.limits
-    return np.array([lim.f_min_n, lim.f_max_n[0], lim.f_max_n[1], lim.tilt_max_rad])
+    return s.limits.as_array()
 
 
 def _make_result(s: Scenario, law_name: str, t: FloatArray, x: FloatArray, cmd: FloatArray, status: int) -> Result:
