@@ -33,7 +33,9 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as _mav
 
+from mavlift.configfile import did_you_mean
 from mavlift.control.remarks import ActuatorLimits
+from mavlift.errors import FieldError
 from mavlift.model.params import PlantParams
 from mavlift.px4 import FORCE_ARM_DISARM_MAGIC, ParamType, Px4Mode, Result, base_mode_for
 from sim_plant.flight_control import (
@@ -177,10 +179,12 @@ class Params:
         for name, value in (overrides or {}).items():
             d = self.defs.get(name)
             if d is None:
-                raise ValueError(f"autopilot.params: unknown parameter {name!r}")
+                hint = did_you_mean(name, self.defs)
+                near = f" (did you mean {hint}?)" if hint else ""
+                raise FieldError("autopilot.params", name, f"unknown parameter{near}")
             err = self._check(d, value)
             if err:
-                raise ValueError(f"autopilot.params.{name}: {err}")
+                raise FieldError("autopilot.params", name, err)
             self._values[name] = self._typed(d, value)
 
     @staticmethod

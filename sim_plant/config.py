@@ -14,7 +14,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
-from mavlift.config import ConfigError, Table, key_file, read_toml
+from mavlift.configfile import ConfigError, Table, build, defaults_of, key_file, read_toml
+from mavlift.errors import FieldError
 from mavlift.px4 import SWING_COMPONENT_ID
 from sim_plant.plant import GustConfig, PlantConfig, VehicleModel
 
@@ -35,9 +36,9 @@ __all__ = [
 ]
 
 
-def _port(v: int, what: str) -> None:
+def _port(v: int, owner: str, key: str) -> None:
     if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 65535):
-        raise ValueError(f"{what}: must be a port number 0..65535, got {v!r}")
+        raise FieldError(owner, key, f"must be a port number 0..65535, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -69,11 +70,11 @@ class NetworkConfig:
                 v = tuple(v)
                 object.__setattr__(self, name, v)
             for p in v if isinstance(v, tuple) else (v,):
-                _port(p, f"network.{name}")
+                _port(p, "network", name)
             if isinstance(v, tuple) and len(v) != 2:
-                raise ValueError(f"network.{name}: must be a port or a list of two ports, got {v!r}")
+                raise FieldError("network", name, f"must be a port or a list of two ports, got {v!r}")
         if self.control_port != -1:
-            _port(self.control_port, "network.control_port")
+            _port(self.control_port, "network", "control_port")
 
     @staticmethod
     def _pick(v: int | tuple[int, int], i: int, shared: bool = False) -> int:
@@ -106,11 +107,11 @@ class HomeConfig:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.lat_deg) and -89.0 < self.lat_deg < 89.0):
-            raise ValueError(f"home.lat_deg: must be in (-89, 89), got {self.lat_deg!r}")
+            raise FieldError("home", "lat_deg", f"must be in (-89, 89), got {self.lat_deg!r}")
         if not (math.isfinite(self.lon_deg) and -180.0 <= self.lon_deg <= 180.0):
-            raise ValueError(f"home.lon_deg: must be in [-180, 180], got {self.lon_deg!r}")
+            raise FieldError("home", "lon_deg", f"must be in [-180, 180], got {self.lon_deg!r}")
         if not math.isfinite(self.alt_m):
-            raise ValueError(f"home.alt_m: must be finite, got {self.alt_m!r}")
+            raise FieldError("home", "alt_m", f"must be finite, got {self.alt_m!r}")
 
 
 @dataclass(frozen=True)
@@ -135,10 +136,10 @@ class ClockConfig:
         for name in ("free_speed", "lockstep_timeout_s", "max_lag_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"clock.{name}: must be a positive number, got {v!r}")
+                raise FieldError("clock", name, f"must be a positive number, got {v!r}")
         bp = self.lockstep_busy_poll_us
         if not (math.isfinite(bp) and 0.0 <= bp <= 10000.0):
-            raise ValueError(f"clock.lockstep_busy_poll_us: must be in [0, 10000], got {bp!r}")
+            raise FieldError("clock", "lockstep_busy_poll_us", f"must be in [0, 10000], got {bp!r}")
 
 
 @dataclass(frozen=True)
@@ -155,7 +156,7 @@ class AutopilotConfig:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.control_rate_hz) and 1.0 <= self.control_rate_hz <= 1000.0):
-            raise ValueError(f"autopilot.control_rate_hz: must be in [1, 1000], got {self.control_rate_hz!r}")
+            raise FieldError("autopilot", "control_rate_hz", f"must be in [1, 1000], got {self.control_rate_hz!r}")
 
 
 @dataclass(frozen=True)
@@ -190,19 +191,19 @@ class SwingSensorConfig:
 
     def __post_init__(self) -> None:
         if self.vehicle not in (0, 1):
-            raise ValueError(f"swing_sensor.vehicle: must be 0 or 1, got {self.vehicle!r}")
+            raise FieldError("swing_sensor", "vehicle", f"must be 0 or 1, got {self.vehicle!r}")
         if not (isinstance(self.component_id, int) and 2 <= self.component_id <= 255):
-            raise ValueError(f"swing_sensor.component_id: must be in 2..255, got {self.component_id!r}")
+            raise FieldError("swing_sensor", "component_id", f"must be in 2..255, got {self.component_id!r}")
         if not self.links or any(k not in ("api", "gcs") for k in self.links):
-            raise ValueError(f"swing_sensor.links: must name 'api' and/or 'gcs', got {self.links!r}")
+            raise FieldError("swing_sensor", "links", f"must name 'api' and/or 'gcs', got {self.links!r}")
         if not (math.isfinite(self.rate_hz) and 0 < self.rate_hz <= 1000):
-            raise ValueError(f"swing_sensor.rate_hz: must be in (0, 1000], got {self.rate_hz!r}")
+            raise FieldError("swing_sensor", "rate_hz", f"must be in (0, 1000], got {self.rate_hz!r}")
         for name in ("noise_deg", "noise_rate_deg_s", "delay_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0 <= v <= (10.0 if name == "delay_s" else 90.0)):
-                raise ValueError(f"swing_sensor.{name}: must be >= 0 (and reasonable), got {v!r}")
+                raise FieldError("swing_sensor", name, f"must be >= 0 (and reasonable), got {v!r}")
         if len(self.bias_deg) != 3 or not all(math.isfinite(b) and abs(b) < 90 for b in self.bias_deg):
-            raise ValueError(f"swing_sensor.bias_deg: must be 3 finite angles, got {self.bias_deg!r}")
+            raise FieldError("swing_sensor", "bias_deg", f"must be 3 finite angles, got {self.bias_deg!r}")
 
 
 @dataclass(frozen=True)
@@ -228,11 +229,11 @@ class LinkFault:
         for name in ("loss_down", "loss_up", "duplicate_down", "duplicate_up", "reorder_down", "reorder_up"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v <= 1.0):
-                raise ValueError(f"faults.{name}: must be a fraction in [0, 1], got {v!r}")
+                raise FieldError("faults", name, f"must be a fraction in [0, 1], got {v!r}")
         for name in ("latency_down_s", "latency_up_s", "jitter_down_s", "jitter_up_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v <= 10.0):
-                raise ValueError(f"faults.{name}: must be in [0, 10] s, got {v!r}")
+                raise FieldError("faults", name, f"must be in [0, 10] s, got {v!r}")
 
     def down(self) -> tuple[float, float, float, float, float]:
         """(loss, latency, jitter, duplicate, reorder) emulator -> client."""
@@ -266,13 +267,13 @@ class FaultConfig:
 
     def __post_init__(self) -> None:
         if self.freeze_mode not in ("stale", "silent"):
-            raise ValueError(f"faults.freeze_mode: must be 'stale' or 'silent', got {self.freeze_mode!r}")
+            raise FieldError("faults", "freeze_mode", f"must be 'stale' or 'silent', got {self.freeze_mode!r}")
         if self.jitter_dist not in ("uniform", "gauss"):
-            raise ValueError(f"faults.jitter_dist: must be 'uniform' or 'gauss', got {self.jitter_dist!r}")
+            raise FieldError("faults", "jitter_dist", f"must be 'uniform' or 'gauss', got {self.jitter_dist!r}")
         for name in ("reorder_delay_s", "duplicate_delay_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v <= 10.0):
-                raise ValueError(f"faults.{name}: must be in [0, 10] s, got {v!r}")
+                raise FieldError("faults", name, f"must be in [0, 10] s, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -285,9 +286,9 @@ class PlantSetup:
 
     def __post_init__(self) -> None:
         if self.y_axis not in ("north", "east"):
-            raise ValueError(f"plant.y_axis: must be 'north' or 'east', got {self.y_axis!r}")
+            raise FieldError("plant", "y_axis", f"must be 'north' or 'east', got {self.y_axis!r}")
         if not math.isfinite(self.yaw_deg):
-            raise ValueError(f"plant.yaw_deg: must be finite, got {self.yaw_deg!r}")
+            raise FieldError("plant", "yaw_deg", f"must be finite, got {self.yaw_deg!r}")
 
 
 @dataclass(frozen=True)
@@ -316,20 +317,44 @@ class EmulatorConfig:
 
 # --- loading ---------------------------------------------------------------------------------------------------
 
+# The keys of every table; their defaults are the dataclasses' (one place), a few keys renamed or in the
+# units a file gives them (plant.tilt_max_deg, plant.hover_thrust).
+ROOT_KEYS: dict[str, Any] = dict.fromkeys(
+    ("network", "home", "clock", "autopilot", "telemetry", "swing_sensor", "faults", "plant", "signing"), None
+)
+NETWORK_KEYS = defaults_of(NetworkConfig)
+HOME_KEYS = defaults_of(HomeConfig)
+CLOCK_KEYS = defaults_of(ClockConfig)
+AUTOPILOT_KEYS = defaults_of(AutopilotConfig)  # params: PX4 parameter names (checked by the autopilot)
+TELEMETRY_KEYS = defaults_of(TelemetryConfig)  # api, gcs: MAVLink message names -> rate [Hz]
+SWING_SENSOR_KEYS = {**defaults_of(SwingSensorConfig), "links": list(SwingSensorConfig.links)}
+_F = FaultConfig()
+FAULTS_KEYS: dict[str, Any] = {
+    **defaults_of(LinkFault),  # each a number for both vehicles or [vehicle 0, vehicle 1]
+    "freeze_vehicles": [],  # vehicle indices whose telemetry freezes from the start
+    **{k: v for k, v in defaults_of(FaultConfig).items() if k not in ("links", "freeze")},
+}
+_V = VehicleModel()
+_P = PlantConfig()
+PLANT_KEYS: dict[str, Any] = {
+    "tau_s": _V.tau_s,  # each vehicle key: a number for both vehicles or [vehicle 0, vehicle 1]
+    "tilt_max_deg": math.degrees(_V.tilt_max_rad),
+    "hover_thrust": _V.hover_thrust_norm,
+    "max_thrust_n": None,  # default: from hover_thrust and the scenario's masses
+    "physics_rate_hz": _P.physics_rate_hz,
+    "wind_force_n": list(_P.wind_force_n),
+    "gust": None,
+    "y_axis": PlantSetup.y_axis,
+    "yaw_deg": PlantSetup.yaw_deg,
+}
+GUST_KEYS = defaults_of(GustConfig)
+SIGNING_KEYS: dict[str, Any] = {"key_file": ""}  # a path, or [vehicle 0, vehicle 1]; "" = no key
 
-def _build(t: Table, fn: Any, **kw: Any) -> Any:
-    """Construct a validated dataclass; its ValueError becomes ``FILE: TABLE.KEY: problem``."""
-    try:
-        return fn(**kw)
-    except ValueError as exc:
-        msg = str(exc)
-        if ":" in msg:
-            where, problem = msg.split(":", 1)
-            raise t.err(where.split(".")[-1], problem.strip()) from None
-        raise ConfigError(f"{t.src}: {t.path}: {msg}") from None
+#: VehicleModel's fields -> the [plant] keys they are read from.
+_VEHICLE_MODEL_KEYS = {"tilt_max_rad": "tilt_max_deg", "hover_thrust_norm": "hover_thrust"}
 
 
-def _pair(t: Table, key: str, default: float, *, positive: bool = False) -> tuple[float, float]:
+def _pair(t: Table, key: str, default: Any = ..., *, positive: bool = False) -> tuple[float, float]:
     """A number for both vehicles, or a list of two (vehicle 0, vehicle 1)."""
     if t.has(key) and isinstance(t.data[key], list):
         a, b = t.numbers(key, 2)
@@ -342,28 +367,14 @@ def _pair(t: Table, key: str, default: float, *, positive: bool = False) -> tupl
     return vals
 
 
-def _int(t: Table, key: str, default: int) -> int:
-    v = t.raw(key, default)
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise t.err(key, f"must be an integer, got {v!r}")
-    return v
-
-
-def _ports(t: Table, key: str, default: Any) -> int | tuple[int, int]:
-    v = t.raw(key, default)
+def _ports(t: Table, key: str) -> int | tuple[int, int]:
+    v = t.raw(key)
     if isinstance(v, list):
         if len(v) != 2 or not all(isinstance(p, int) and not isinstance(p, bool) for p in v):
             raise t.err(key, f"must be a port or a list of two ports, got {v!r}")
         return (v[0], v[1])
     if isinstance(v, bool) or not isinstance(v, int):
         raise t.err(key, f"must be a port number or a list of two, got {v!r}")
-    return v
-
-
-def _str(t: Table, key: str, default: str) -> str:
-    v = t.raw(key, default)
-    if not isinstance(v, str) or not v:
-        raise t.err(key, f"must be a non-empty string, got {v!r}")
     return v
 
 
@@ -385,7 +396,7 @@ def _signing(t: Table | None, base: Path) -> SigningConfig:
     paths are taken from the config file's folder."""
     if t is None:
         return SigningConfig()
-    raw = t.raw("key_file", "")
+    raw = t.raw("key_file")
     t.done()
     names = raw if isinstance(raw, list) else [raw, raw]
     if len(names) != 2 or not all(isinstance(n, str) for n in names):
@@ -403,115 +414,125 @@ def _signing(t: Table | None, base: Path) -> SigningConfig:
     return SigningConfig(key_files=(files[0], files[1]), keys=(keys[0], keys[1]))
 
 
-def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
-    """Validate a parsed emulator TOML (``src`` names it in errors)."""
-    root = Table(data, "", src)
-
-    nt = root.sub("network", optional=True) or Table({}, "network", src)
-    d = NetworkConfig()
-    network = _build(
+def _network(root: Table) -> NetworkConfig:
+    nt = root.sub_or_empty("network", NETWORK_KEYS)
+    network = build(
         nt, NetworkConfig,
-        bind=_str(nt, "bind", d.bind), remote_host=_str(nt, "remote_host", d.remote_host),
-        api_bind_port=_ports(nt, "api_bind_port", d.api_bind_port),
-        api_remote_port=_ports(nt, "api_remote_port", d.api_remote_port),
-        gcs_enabled=nt.boolean("gcs_enabled", d.gcs_enabled),
-        gcs_bind_port=_ports(nt, "gcs_bind_port", d.gcs_bind_port),
-        gcs_remote_port=_ports(nt, "gcs_remote_port", d.gcs_remote_port),
-        control_port=_int(nt, "control_port", d.control_port),
-        batch=nt.boolean("batch", d.batch),
+        bind=nt.text("bind"), remote_host=nt.text("remote_host"),
+        api_bind_port=_ports(nt, "api_bind_port"), api_remote_port=_ports(nt, "api_remote_port"),
+        gcs_enabled=nt.boolean("gcs_enabled"),
+        gcs_bind_port=_ports(nt, "gcs_bind_port"), gcs_remote_port=_ports(nt, "gcs_remote_port"),
+        control_port=nt.integer("control_port"), batch=nt.boolean("batch"),
     )  # fmt: skip
     nt.done()
+    return network
 
-    ht = root.sub("home", optional=True) or Table({}, "home", src)
-    dh = HomeConfig()
-    home = _build(ht, HomeConfig, lat_deg=ht.number("lat_deg", dh.lat_deg), lon_deg=ht.number("lon_deg", dh.lon_deg),
-                  alt_m=ht.number("alt_m", dh.alt_m))  # fmt: skip
-    ht.done()
 
-    ct = root.sub("clock", optional=True) or Table({}, "clock", src)
-    dc = ClockConfig()
-    clock = _build(ct, ClockConfig, free_speed=ct.number("free_speed", dc.free_speed),
-                   lockstep_timeout_s=ct.number("lockstep_timeout_s", dc.lockstep_timeout_s),
-                   max_lag_s=ct.number("max_lag_s", dc.max_lag_s),
-                   lockstep_pipeline=ct.boolean("lockstep_pipeline", dc.lockstep_pipeline),
-                   lockstep_busy_poll_us=ct.number("lockstep_busy_poll_us", dc.lockstep_busy_poll_us))  # fmt: skip
-    ct.done()
-
-    at = root.sub("autopilot", optional=True) or Table({}, "autopilot", src)
+def _autopilot(root: Table) -> AutopilotConfig:
+    at = root.sub_or_empty("autopilot", AUTOPILOT_KEYS)
     pt = at.sub("params", optional=True)
     params: dict[str, tuple[float, float]] = {}
     if pt is not None:
         for key in list(pt.data):
-            params[key.upper()] = _pair(pt, key, 0.0)  # a number for both vehicles, or [vehicle 0, vehicle 1]
+            params[key.upper()] = _pair(pt, key)  # a number for both vehicles, or [vehicle 0, vehicle 1]
         pt.done()
-    autopilot = _build(at, AutopilotConfig, control_rate_hz=at.number("control_rate_hz", 100.0), params=params)
+    autopilot = build(at, AutopilotConfig, control_rate_hz=at.number("control_rate_hz"), params=params)
     at.done()
+    return autopilot
 
-    tt = root.sub("telemetry", optional=True) or Table({}, "telemetry", src)
-    telemetry = TelemetryConfig(api=_rates(tt.sub("api", optional=True)), gcs=_rates(tt.sub("gcs", optional=True)))
-    tt.done()
 
-    st = root.sub("swing_sensor", optional=True) or Table({}, "swing_sensor", src)
-    ds = SwingSensorConfig()
-    links = st.raw("links", list(ds.links))
+def _swing_sensor(root: Table) -> SwingSensorConfig:
+    st = root.sub_or_empty("swing_sensor", SWING_SENSOR_KEYS)
+    links = st.raw("links")
     if not isinstance(links, list) or not all(isinstance(x, str) for x in links):
         raise st.err("links", f"must be a list of link names ('api', 'gcs'), got {links!r}")
-    swing = _build(
+    swing = build(
         st, SwingSensorConfig,
-        enabled=st.boolean("enabled", ds.enabled), vehicle=_int(st, "vehicle", ds.vehicle),
-        component_id=_int(st, "component_id", ds.component_id), links=tuple(links),
-        rate_hz=st.number("rate_hz", ds.rate_hz), noise_deg=st.number("noise_deg", ds.noise_deg),
-        noise_rate_deg_s=st.number("noise_rate_deg_s", ds.noise_rate_deg_s),
-        bias_deg=tuple(st.numbers("bias_deg", 3, list(ds.bias_deg))), delay_s=st.number("delay_s", ds.delay_s),
-        seed=_int(st, "seed", ds.seed),
+        enabled=st.boolean("enabled"), vehicle=st.integer("vehicle"), component_id=st.integer("component_id"),
+        links=tuple(links), rate_hz=st.number("rate_hz"), noise_deg=st.number("noise_deg"),
+        noise_rate_deg_s=st.number("noise_rate_deg_s"), bias_deg=tuple(st.numbers("bias_deg", 3)),
+        delay_s=st.number("delay_s"), seed=st.integer("seed"),
     )  # fmt: skip
     st.done()
+    return swing
 
-    ft = root.sub("faults", optional=True) or Table({}, "faults", src)
-    pairs = {k: _pair(ft, k, 0.0) for k in LINK_FAULT_KEYS}
-    link_faults = tuple(_build(ft, LinkFault, **{k: v[i] for k, v in pairs.items()}) for i in range(2))
-    freeze_raw = ft.raw("freeze_vehicles", [])
+
+def _faults(root: Table) -> FaultConfig:
+    ft = root.sub_or_empty("faults", FAULTS_KEYS)
+    pairs = {k: _pair(ft, k) for k in LINK_FAULT_KEYS}
+    link_faults = tuple(build(ft, LinkFault, **{k: v[i] for k, v in pairs.items()}) for i in range(2))
+    freeze_raw = ft.raw("freeze_vehicles")
     if not isinstance(freeze_raw, list) or not all(v in (0, 1) and not isinstance(v, bool) for v in freeze_raw):
         raise ft.err("freeze_vehicles", f"must be a list of vehicle indices (0, 1), got {freeze_raw!r}")
-    faults = _build(
+    faults = build(
         ft, FaultConfig,
         links=link_faults, freeze=(0 in freeze_raw, 1 in freeze_raw),
-        freeze_mode=ft.string("freeze_mode", ("stale", "silent"), "stale"),
-        swing_sensor_stopped=ft.boolean("swing_sensor_stopped", False),
-        jitter_dist=ft.string("jitter_dist", ("uniform", "gauss"), "uniform"),
-        reorder_delay_s=ft.number("reorder_delay_s", 0.01), duplicate_delay_s=ft.number("duplicate_delay_s", 0.002),
-        seed=_int(ft, "seed", 0),
+        freeze_mode=ft.string("freeze_mode", ("stale", "silent")),
+        swing_sensor_stopped=ft.boolean("swing_sensor_stopped"),
+        jitter_dist=ft.string("jitter_dist", ("uniform", "gauss")),
+        reorder_delay_s=ft.number("reorder_delay_s"), duplicate_delay_s=ft.number("duplicate_delay_s"),
+        seed=ft.integer("seed"),
     )  # fmt: skip
     ft.done()
+    return faults
 
-    plt = root.sub("plant", optional=True) or Table({}, "plant", src)
-    dv = VehicleModel()
-    tau = _pair(plt, "tau_s", dv.tau_s)
-    tilt = _pair(plt, "tilt_max_deg", math.degrees(dv.tilt_max_rad), positive=True)
-    hover = _pair(plt, "hover_thrust", dv.hover_thrust_norm, positive=True)
+
+def _plant(root: Table) -> PlantSetup:
+    plt = root.sub_or_empty("plant", PLANT_KEYS)
+    tau = _pair(plt, "tau_s")
+    tilt = _pair(plt, "tilt_max_deg", positive=True)
+    if not all(v < 90 for v in tilt):
+        raise plt.err("tilt_max_deg", f"must be in (0, 90) degrees, got {plt.data.get('tilt_max_deg')!r}")
+    hover = _pair(plt, "hover_thrust", positive=True)
     max_thrust: tuple[float | None, float | None] = (None, None)
     if plt.has("max_thrust_n"):
-        max_thrust = _pair(plt, "max_thrust_n", 0.0, positive=True)
+        max_thrust = _pair(plt, "max_thrust_n", positive=True)
     vehicles = tuple(
-        _build(plt, VehicleModel, tau_s=tau[i], tilt_max_rad=math.radians(tilt[i]), hover_thrust_norm=hover[i],
-               max_thrust_n=max_thrust[i])
+        build(plt, VehicleModel, tau_s=tau[i], tilt_max_rad=math.radians(tilt[i]), hover_thrust_norm=hover[i],
+              max_thrust_n=max_thrust[i], rename=_VEHICLE_MODEL_KEYS)
         for i in range(2)
     )  # fmt: skip
     gust = None
-    gt = plt.sub("gust", optional=True)
+    gt = plt.sub("gust", GUST_KEYS, optional=True)
     if gt is not None:
-        gust = _build(gt, GustConfig, force_n=tuple(gt.numbers("force_n", 4)), period_s=gt.number("period_s"),
-                      duration_s=gt.number("duration_s"), start_s=gt.number("start_s", 0.0))  # fmt: skip
+        gust = build(gt, GustConfig, force_n=tuple(gt.numbers("force_n", 4)), period_s=gt.number("period_s"),
+                     duration_s=gt.number("duration_s"), start_s=gt.number("start_s"))  # fmt: skip
         gt.done()
-    plant_cfg = _build(
+    plant_cfg = build(
         plt, PlantConfig,
-        physics_rate_hz=plt.number("physics_rate_hz", 500.0, positive=True), vehicles=vehicles,
-        wind_force_n=tuple(plt.numbers("wind_force_n", 4, [0.0, 0.0, 0.0, 0.0])), gust=gust,
+        physics_rate_hz=plt.number("physics_rate_hz", positive=True), vehicles=vehicles,
+        wind_force_n=tuple(plt.numbers("wind_force_n", 4)), gust=gust,
     )  # fmt: skip
-    plant = _build(plt, PlantSetup, plant=plant_cfg, y_axis=plt.string("y_axis", ("north", "east"), "north"),
-                   yaw_deg=plt.number("yaw_deg", 0.0))  # fmt: skip
+    plant = build(plt, PlantSetup, plant=plant_cfg, y_axis=plt.string("y_axis", ("north", "east")),
+                  yaw_deg=plt.number("yaw_deg"))  # fmt: skip
     plt.done()
-    signing = _signing(root.sub("signing", optional=True), Path(src).parent)
+    return plant
+
+
+def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
+    """Validate a parsed emulator TOML (``src`` names it in errors)."""
+    root = Table(data, "", src, ROOT_KEYS)
+    network = _network(root)
+
+    ht = root.sub_or_empty("home", HOME_KEYS)
+    home = build(ht, HomeConfig, lat_deg=ht.number("lat_deg"), lon_deg=ht.number("lon_deg"), alt_m=ht.number("alt_m"))
+    ht.done()
+
+    ct = root.sub_or_empty("clock", CLOCK_KEYS)
+    clock = build(ct, ClockConfig, free_speed=ct.number("free_speed"),
+                  lockstep_timeout_s=ct.number("lockstep_timeout_s"), max_lag_s=ct.number("max_lag_s"),
+                  lockstep_pipeline=ct.boolean("lockstep_pipeline"),
+                  lockstep_busy_poll_us=ct.number("lockstep_busy_poll_us"))  # fmt: skip
+    ct.done()
+
+    autopilot = _autopilot(root)
+    tt = root.sub_or_empty("telemetry", TELEMETRY_KEYS)
+    telemetry = TelemetryConfig(api=_rates(tt.sub("api", optional=True)), gcs=_rates(tt.sub("gcs", optional=True)))
+    tt.done()
+    swing = _swing_sensor(root)
+    faults = _faults(root)
+    plant = _plant(root)
+    signing = _signing(root.sub("signing", SIGNING_KEYS, optional=True), Path(src).parent)
     root.done()
     return EmulatorConfig(network=network, home=home, clock=clock, autopilot=autopilot, telemetry=telemetry,
                           swing_sensor=swing, faults=faults, plant=plant, signing=signing)  # fmt: skip

@@ -33,6 +33,7 @@ import numpy as np
 from mavlift._jit import njit
 from mavlift.control.kernels import thrust_to_u_kernel
 from mavlift.control.remarks import ActuatorLimits
+from mavlift.errors import FieldError
 from mavlift.frames import (
     PlaneMapping,
     Quaternion,
@@ -72,7 +73,7 @@ class PlantError(RuntimeError):
 
 def _finite(owner: str, name: str, value: float) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ValueError(f"{owner}.{name}: must be a finite number, got {value!r}")
+        raise FieldError(owner, name, f"must be a finite number, got {value!r}")
     return float(value)
 
 
@@ -97,15 +98,15 @@ class VehicleModel:
     def __post_init__(self) -> None:
         tau = _finite("vehicle", "tau_s", self.tau_s)
         if tau < 0:
-            raise ValueError(f"vehicle.tau_s: must be >= 0, got {tau!r}")
+            raise FieldError("vehicle", "tau_s", f"must be >= 0, got {tau!r}")
         tilt = _finite("vehicle", "tilt_max_rad", self.tilt_max_rad)
         if not 0 < tilt < math.pi / 2:
-            raise ValueError(f"vehicle.tilt_max_rad: must be in (0, pi/2), got {tilt!r}")
+            raise FieldError("vehicle", "tilt_max_rad", f"must be in (0, pi/2), got {tilt!r}")
         hover = _finite("vehicle", "hover_thrust_norm", self.hover_thrust_norm)
         if not 0 < hover < 1:
-            raise ValueError(f"vehicle.hover_thrust_norm: must be in (0, 1), got {hover!r}")
+            raise FieldError("vehicle", "hover_thrust_norm", f"must be in (0, 1), got {hover!r}")
         if self.max_thrust_n is not None and not _finite("vehicle", "max_thrust_n", self.max_thrust_n) > 0:
-            raise ValueError(f"vehicle.max_thrust_n: must be positive, got {self.max_thrust_n!r}")
+            raise FieldError("vehicle", "max_thrust_n", f"must be positive, got {self.max_thrust_n!r}")
 
     def thrust_map(self, params: PlantParams, i: int) -> ThrustMap:
         """The normalised <-> newton map of vehicle ``i`` (0 or 1) carrying its share of ``params``' payload."""
@@ -127,14 +128,14 @@ class GustConfig:
     def __post_init__(self) -> None:
         f = tuple(_finite("gust", "force_n", v) for v in self.force_n)
         if len(f) != 4:
-            raise ValueError(f"gust.force_n: must have 4 entries (y1, z1, y2, z2), got {self.force_n!r}")
+            raise FieldError("gust", "force_n", f"must have 4 entries (y1, z1, y2, z2), got {self.force_n!r}")
         object.__setattr__(self, "force_n", f)
         if not _finite("gust", "period_s", self.period_s) > 0:
-            raise ValueError(f"gust.period_s: must be positive, got {self.period_s!r}")
+            raise FieldError("gust", "period_s", f"must be positive, got {self.period_s!r}")
         if not 0 <= _finite("gust", "duration_s", self.duration_s) <= self.period_s:
-            raise ValueError(f"gust.duration_s: must be in [0, period_s], got {self.duration_s!r}")
+            raise FieldError("gust", "duration_s", f"must be in [0, period_s], got {self.duration_s!r}")
         if _finite("gust", "start_s", self.start_s) < 0:
-            raise ValueError(f"gust.start_s: must be >= 0, got {self.start_s!r}")
+            raise FieldError("gust", "start_s", f"must be >= 0, got {self.start_s!r}")
 
 
 @dataclass(frozen=True)
@@ -163,16 +164,18 @@ class PlantConfig:
     def __post_init__(self) -> None:
         rate = _finite("plant", "physics_rate_hz", self.physics_rate_hz)
         if rate <= 0:
-            raise ValueError(f"plant.physics_rate_hz: must be positive, got {rate!r}")
+            raise FieldError("plant", "physics_rate_hz", f"must be positive, got {rate!r}")
         if len(self.vehicles) != 2 or not all(isinstance(v, VehicleModel) for v in self.vehicles):
-            raise ValueError("plant.vehicles: must be two VehicleModel")
+            raise FieldError("plant", "vehicles", "must be two VehicleModel")
         if self.mappings is not None and (
             len(self.mappings) != 2 or not all(isinstance(m, PlaneMapping) for m in self.mappings)
         ):
-            raise ValueError("plant.mappings: must be None or two PlaneMapping")
+            raise FieldError("plant", "mappings", "must be None or two PlaneMapping")
         w = tuple(_finite("plant", "wind_force_n", v) for v in self.wind_force_n)
         if len(w) != 4:
-            raise ValueError(f"plant.wind_force_n: must have 4 entries (y1, z1, y2, z2), got {self.wind_force_n!r}")
+            raise FieldError(
+                "plant", "wind_force_n", f"must have 4 entries (y1, z1, y2, z2), got {self.wind_force_n!r}"
+            )
         object.__setattr__(self, "wind_force_n", w)
 
     @property

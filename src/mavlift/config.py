@@ -1,14 +1,17 @@
-"""Scenario files (TOML): loading and validation with one-line errors naming the file and the field.
+"""Scenario files (TOML): the paper's plant, start, targets, gains and limits, plus the flown mission's
+``[[vehicle]]`` and ``[mission]`` tables; loading and validation with one-line errors naming the file and the field.
 
-Every table is read through ``Table``, which knows the keys it consumed, so an unknown key (a typo) is an
-error and not silently ignored. Validation itself lives in the dataclasses (``PlantParams``,
-``EnergyGains``...); this module only says where in which file a bad value came from.
+Files are read through the shared reader (``mavlift.configfile``): every table's keys and defaults are
+declared below (units in the key names), so a typo or a renamed key is an error that names the key it was
+meant to be. Validation of values lives in the dataclasses (``PlantParams``, ``EnergyGains``,
+``MissionSettings``...); this module says where in which file a bad value came from. Every command reads a
+file through the same checks: a scenario with ``[mission]`` or ``[[vehicle]]`` tables has them validated by
+``load_scenario`` too, so ``simulate`` refuses what ``mission run`` refuses.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,9 +19,11 @@ from typing import Any
 
 import numpy as np
 
+from mavlift.configfile import REQUIRED, ConfigError, Table, build, defaults_of, key_file, read_toml
 from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
 from mavlift.control.laws import LAW_NAMES, Target
 from mavlift.control.remarks import ActuatorLimits, min_loop_rate_hz, remark2
+from mavlift.errors import FieldError
 from mavlift.frames import PlaneMapping, ThrustMap
 from mavlift.link.urls import LinkUrlError, parse_url
 from mavlift.model.params import PlantParams, State
@@ -26,255 +31,210 @@ from mavlift.offboard.settings import POSITIVE_SETTINGS, MissionConfig, MissionS
 from mavlift.sim.disturbance import Disturbance
 from mavlift.sim.scenario import GainSet, Scenario
 
+__all__ = ["ConfigError", "Table", "key_file", "load_mission", "load_scenario", "read_toml", "scenario_from_dict"]
 
-class ConfigError(ValueError):
-    """A bad scenario file; ``str()`` is one line: ``FILE: FIELD: problem``."""
+# --- the keys of every table and their defaults (REQUIRED: the file must give it) ---------------------------
 
-
-class Table:
-    """One TOML table read field by field; remembers what it consumed so ``done()`` can refuse typos."""
-
-    def __init__(self, data: Any, path: str, src: str) -> None:
-        if not isinstance(data, dict):
-            raise ConfigError(f"{src}: {path}: must be a table")
-        self.data = data
-        self.path = path
-        self.src = src
-        self.used: set[str] = set()
-
-    def _name(self, key: str) -> str:
-        return f"{self.path}.{key}" if self.path else key
-
-    def err(self, key: str, problem: str) -> ConfigError:
-        return ConfigError(f"{self.src}: {self._name(key)}: {problem}")
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def raw(self, key: str, default: Any = ...) -> Any:
-        self.used.add(key)
-        if key not in self.data:
-            if default is ...:
-                raise self.err(key, "missing")
-            return default
-        return self.data[key]
-
-    def number(self, key: str, default: Any = ..., *, positive: bool = False) -> float:
-        v = self.raw(key, default)
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise self.err(key, f"must be a number, got {v!r}")
-        v = float(v)
-        if not math.isfinite(v):
-            raise self.err(key, f"must be finite, got {v!r}")
-        if positive and v <= 0:
-            raise self.err(key, f"must be positive, got {v!r}")
-        return v
-
-    def numbers(self, key: str, n: int, default: Any = ...) -> list[float]:
-        v = self.raw(key, default)
-        if not isinstance(v, list) or len(v) != n:
-            raise self.err(key, f"must be a list of {n} numbers, got {v!r}")
-        out = []
-        for i, x in enumerate(v):
-            if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(float(x)):
-                raise ConfigError(f"{self.src}: {self._name(key)}[{i}]: must be a finite number, got {x!r}")
-            out.append(float(x))
-        return out
-
-    def boolean(self, key: str, default: Any = ...) -> bool:
-        v = self.raw(key, default)
-        if not isinstance(v, bool):
-            raise self.err(key, f"must be true or false, got {v!r}")
-        return v
-
-    def string(self, key: str, choices: tuple[str, ...], default: Any = ...) -> str:
-        v = self.raw(key, default)
-        if v not in choices:
-            raise self.err(key, f"must be one of {', '.join(repr(c) for c in choices)}, got {v!r}")
-        return str(v)
-
-    def sub(self, key: str, *, optional: bool = False) -> Table | None:
-        self.used.add(key)
-        if key not in self.data:
-            if optional:
-                return None
-            raise self.err(key, "missing table")
-        return Table(self.data[key], self._name(key), self.src)
-
-    def done(self) -> None:
-        extra = sorted(set(self.data) - self.used)
-        if extra:
-            raise self.err(extra[0], "unknown key (typo?)")
-
-
-def _build(t: Table, what: str, fn: Any, **kw: Any) -> Any:
-    """Construct a validated dataclass, re-raising its message with the file and table prefixed."""
-    try:
-        return fn(**kw)
-    except ValueError as exc:
-        msg = str(exc)
-        field = msg.split(":", 1)[0].split(".")[-1] if ":" in msg else what
-        problem = msg.split(":", 1)[1].strip() if ":" in msg else msg
-        raise t.err(field, problem) from None
-
-
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """A TOML file as a dict; ConfigError (one line, naming the file) if it is missing, unreadable or not TOML."""
-    src = str(path)
-    try:
-        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{src}: file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{src}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{src}: not valid TOML: {exc}") from None
+ROOT_KEYS: dict[str, Any] = {
+    "name": REQUIRED,  # default: the file's stem
+    **dict.fromkeys(("params", "start", "target", "gains", "limits"), REQUIRED),
+    **dict.fromkeys(("nominal", "sim", "mission", "vehicle"), None),
+    "disturbance": [],  # [[disturbance]] tables
+}
+PARAMS_KEYS: dict[str, Any] = {
+    **dict.fromkeys(("m1", "m2", "m3"), REQUIRED),  # UAV 1, UAV 2, payload masses [kg]
+    **dict.fromkeys(("l0", "l1", "l2", "l3"), REQUIRED),  # payload-end distance, cables, half thickness [m]
+    "g": 9.8,  # [m/s^2]
+    "eps": 1e-2,  # angle-inertia regularisation [-] (docs/model.md)
+}
+START_KEYS: dict[str, Any] = {
+    **dict.fromkeys(("y1", "z1", "y2", "z2"), REQUIRED),  # [m]
+    "theta_deg": [0.0, 0.0, 0.0],  # th1, th2, th3 [deg]
+    "velocity": [0.0, 0.0, 0.0, 0.0],  # y1, z1, y2, z2 rates [m/s]
+    "theta_dot_deg_s": [0.0, 0.0, 0.0],  # [deg/s]
+}
+TARGET_KEYS: dict[str, Any] = dict.fromkeys(("y1d", "z1d", "y2d", "z2d"), REQUIRED)  # [m]
+GAINS_KEYS: dict[str, Any] = dict.fromkeys(("energy", "pd", "lqr"), REQUIRED)
+ENERGY_KEYS: dict[str, Any] = {
+    **dict.fromkeys(("k_p", "k_d", "k"), REQUIRED),  # 4 entries each
+    **dict.fromkeys(("k_y", "k_y1", "k_y2", "k_z", "k_z1", "k_z2"), REQUIRED),
+    "acknowledge_remark2": False,
+}
+PD_KEYS: dict[str, Any] = dict.fromkeys(("k_p", "k_d"), REQUIRED)
+LQR_KEYS: dict[str, Any] = {"Q": REQUIRED, "R": REQUIRED, "printed_k1": None, "printed_k2": None, "source": "design"}
+LIMITS_KEYS: dict[str, Any] = {"f_max_n": REQUIRED, "tilt_max_deg": REQUIRED, "f_min_n": 0.0}
+SIM_KEYS: dict[str, Any] = {
+    k: v for k, v in defaults_of(Scenario).items() if k in ("duration_s", "dt_s", "output_dt_s", "control_rate_hz")
+}
+DISTURBANCE_KEYS: dict[str, Any] = {
+    "kind": REQUIRED,  # angle_kick, angle_torque, force
+    "amplitude_deg": REQUIRED,  # angle kinds: th1..th3 [deg] (angle_torque: [deg/s^2])
+    "force_n": REQUIRED,  # force: on y1, z1, y2, z2 [N]
+    "start_s": REQUIRED,
+    "end_s": REQUIRED,  # default: start_s
+}
+VEHICLE_KEYS: dict[str, Any] = {
+    "url": None,  # default: PX4 SITL's API port of instance i, udpin://0.0.0.0:14540+i
+    "sysid": REQUIRED,  # default: i + 1
+    "y_axis": "north",  # the local NED axis paper +Y runs along
+    "origin": "configured",  # or "home": from the vehicles' GPS_GLOBAL_ORIGIN
+    "origin_m": REQUIRED,  # paper (Y, Z) of the local NED origin [m]; default: the vehicle's start position
+    "yaw_deg": 0.0,
+    "max_thrust_n": None,  # or hover_thrust_norm
+    "hover_thrust_norm": 0.5,  # PX4 MPC_THR_HOVER
+    "signing_key_file": None,
+}
+MISSION_KEYS: dict[str, Any] = defaults_of(MissionSettings)  # the defaults live in MissionSettings
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML; raises ConfigError (one line) on any problem."""
-    return scenario_from_dict(read_toml(path), str(path), default_name=Path(path).stem)
+    """Read and validate a scenario TOML; raises ConfigError (one line) on any problem.
+
+    A file that also carries ``[mission]`` or ``[[vehicle]]`` tables has them validated as ``load_mission``
+    does (the same checks for every command), though only the scenario is returned."""
+    path = Path(path)
+    data = read_toml(path)
+    scenario = scenario_from_dict(data, str(path), default_name=path.stem)
+    if isinstance(data.get("mission"), dict) or "vehicle" in data:
+        mission_from_dict(data, str(path), scenario, path.parent)
+    return scenario
 
 
 def _params(t: Table) -> PlantParams:
-    kw = {k: t.number(k, positive=True) for k in ("m1", "m2", "m3", "l0", "l1", "l2", "l3")}
-    kw["g"] = t.number("g", 9.8, positive=True)
-    kw["eps"] = t.number("eps", 1e-2, positive=True)
+    kw = {k: t.number(k, positive=True) for k in PARAMS_KEYS}
     t.done()
-    return _build(t, "params", PlantParams, **kw)
+    return build(t, PlantParams, **kw)
 
 
-def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "scenario") -> Scenario:
-    root = Table(data, "", src)
-    name = root.raw("name", default_name)
-    if not isinstance(name, str) or not name:
-        raise root.err("name", f"must be a non-empty string, got {name!r}")
+def _sub(t: Table, key: str, keys: dict[str, Any]) -> Table:
+    sub = t.sub(key, keys)
+    assert sub is not None  # not optional: a missing table raised
+    return sub
 
-    pt = root.sub("params")
-    assert pt is not None
-    params = _params(pt)
-    nt = root.sub("nominal", optional=True)
-    nominal = _params(nt) if nt is not None else None
 
-    st = root.sub("start")
-    assert st is not None
-    q = [st.number("y1"), st.number("z1"), st.number("y2"), st.number("z2")]
-    th = st.numbers("theta_deg", 3, [0.0, 0.0, 0.0])
-    vel = st.numbers("velocity", 4, [0.0, 0.0, 0.0, 0.0])
-    th_dot = st.numbers("theta_dot_deg_s", 3, [0.0, 0.0, 0.0])
+def _start(root: Table) -> State:
+    st = _sub(root, "start", START_KEYS)
+    q = [st.number(k) for k in ("y1", "z1", "y2", "z2")]
+    th = st.numbers("theta_deg", 3)
+    vel = st.numbers("velocity", 4)
+    th_dot = st.numbers("theta_dot_deg_s", 3)
     st.done()
     for i, a in enumerate(th):
         if abs(a) >= 90:
-            raise ConfigError(f"{src}: start.theta_deg[{i}]: must be inside (-90, 90) (Assumption 1), got {a}")
-    start = State(q=np.array([*q, *map(math.radians, th)]), q_dot=np.array([*vel, *map(math.radians, th_dot)]))
+            raise st.err(f"theta_deg[{i}]", f"must be inside (-90, 90) (Assumption 1), got {a}")
+    return State(q=np.array([*q, *map(math.radians, th)]), q_dot=np.array([*vel, *map(math.radians, th_dot)]))
 
-    tt = root.sub("target")
-    assert tt is not None
-    target = Target(tt.number("y1d"), tt.number("z1d"), tt.number("y2d"), tt.number("z2d"))
-    tt.done()
 
-    gt = root.sub("gains")
-    assert gt is not None
-    et = gt.sub("energy")
-    assert et is not None
-    energy = _build(
-        et, "energy", EnergyGains,
+def _gains(root: Table) -> tuple[GainSet, bool, str]:
+    """The three laws' gains, whether a Remark-2 violation is acknowledged, and where the LQR gains come from."""
+    gt = _sub(root, "gains", GAINS_KEYS)
+    et = _sub(gt, "energy", ENERGY_KEYS)
+    energy = build(
+        et, EnergyGains,
         k_p=et.numbers("k_p", 4), k_d=et.numbers("k_d", 4), k=et.numbers("k", 4),
         **{k: et.number(k) for k in ("k_y", "k_y1", "k_y2", "k_z", "k_z1", "k_z2")},
     )  # fmt: skip
-    ack = et.boolean("acknowledge_remark2", False)
+    ack = et.boolean("acknowledge_remark2")
     et.done()
-    pdt = gt.sub("pd")
-    assert pdt is not None
-    pd = _build(pdt, "pd", PDGains, k_p=pdt.numbers("k_p", 4), k_d=pdt.numbers("k_d", 4))
+    pdt = _sub(gt, "pd", PD_KEYS)
+    pd = build(pdt, PDGains, k_p=pdt.numbers("k_p", 4), k_d=pdt.numbers("k_d", 4))
     pdt.done()
-    lt = gt.sub("lqr")
-    assert lt is not None
-    weights = _build(lt, "lqr", LQRWeights, Q=lt.numbers("Q", 6), R=lt.numbers("R", 2))
+    lt = _sub(gt, "lqr", LQR_KEYS)
+    weights = build(lt, LQRWeights, Q=lt.numbers("Q", 6), R=lt.numbers("R", 2))
     printed = None
     if lt.has("printed_k1") or lt.has("printed_k2"):
-        k1, k2 = lt.numbers("printed_k1", 6), lt.numbers("printed_k2", 6)
+        k1, k2 = lt.numbers("printed_k1", 6, REQUIRED), lt.numbers("printed_k2", 6, REQUIRED)
         # The paper prints one pair for both UAVs (they are alike in every group).
         printed = LQRGains(k_uav1=np.array([k1, k2]), k_uav2=np.array([k1, k2]))
-    lqr_source = lt.string("source", ("design", "printed"), "design")
+    lqr_source = lt.string("source", ("design", "printed"))
     if lqr_source == "printed" and printed is None:
         raise lt.err("source", "'printed' needs printed_k1 and printed_k2")
     lt.done()
     gt.done()
+    return GainSet(energy=energy, pd=pd, lqr_weights=weights, lqr_printed=printed), ack, lqr_source
 
-    lim_t = root.sub("limits")
-    assert lim_t is not None
-    limits = _build(
-        lim_t, "limits", ActuatorLimits,
-        f_max_n=tuple(lim_t.numbers("f_max_n", 2)),
-        tilt_max_rad=math.radians(lim_t.number("tilt_max_deg", positive=True)),
-        f_min_n=lim_t.number("f_min_n", 0.0),
-    )  # fmt: skip
-    lim_t.done()
 
-    sim_kw: dict[str, Any] = {}
-    sim_t = root.sub("sim", optional=True)
-    if sim_t is not None:
-        for key in ("duration_s", "dt_s", "output_dt_s", "control_rate_hz"):
-            if sim_t.has(key):
-                sim_kw[key] = sim_t.number(key, positive=True)
-        sim_t.done()
-
-    dists = []
-    raw_d = root.raw("disturbance", [])
+def _disturbances(root: Table) -> list[Disturbance]:
+    raw_d = root.raw("disturbance")
     if not isinstance(raw_d, list):
         raise root.err("disturbance", "must be an array of tables ([[disturbance]])")
+    dists = []
     for i, item in enumerate(raw_d):
-        dt_ = Table(item, f"disturbance[{i}]", src)
+        dt_ = Table(item, f"disturbance[{i}]", root.src, DISTURBANCE_KEYS)
         kind = dt_.string("kind", ("angle_kick", "angle_torque", "force"))
         key = "force_n" if kind == "force" else "amplitude_deg"
         vals = dt_.numbers(key, 4 if kind == "force" else 3)
         start_s = dt_.number("start_s")
         end_s = dt_.number("end_s", start_s)
         dt_.done()
-        dists.append(_build(dt_, "disturbance", Disturbance, kind=kind, start_s=start_s, end_s=end_s, values=vals))
-    # The flown mission's tables are read by load_mission; a scenario alone accepts and ignores them.
+        dists.append(build(dt_, Disturbance, kind=kind, start_s=start_s, end_s=end_s, values=vals))
+    return dists
+
+
+def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "scenario") -> Scenario:
+    """Validate a parsed scenario (``src`` names the file in errors); ``[mission]`` and ``[[vehicle]]`` are
+    left to ``mission_from_dict``."""
+    root = Table(data, "", src, ROOT_KEYS)
+    name = root.raw("name", default_name)
+    if not isinstance(name, str) or not name:
+        raise root.err("name", f"must be a non-empty string, got {name!r}")
+
+    params = _params(_sub(root, "params", PARAMS_KEYS))
+    nt = root.sub("nominal", PARAMS_KEYS, optional=True)
+    nominal = _params(nt) if nt is not None else None
+    start = _start(root)
+    tt = _sub(root, "target", TARGET_KEYS)
+    target = Target(*(tt.number(k) for k in TARGET_KEYS))
+    tt.done()
+    gains, ack, lqr_source = _gains(root)
+
+    lim_t = _sub(root, "limits", LIMITS_KEYS)
+    limits = build(
+        lim_t, ActuatorLimits,
+        f_max_n=tuple(lim_t.numbers("f_max_n", 2)),
+        tilt_max_rad=math.radians(lim_t.number("tilt_max_deg", positive=True)),
+        f_min_n=lim_t.number("f_min_n"),
+        rename={"tilt_max_rad": "tilt_max_deg"},
+    )  # fmt: skip
+    lim_t.done()
+
+    sim_kw: dict[str, Any] = {}
+    sim_t = root.sub("sim", SIM_KEYS, optional=True)
+    if sim_t is not None:
+        for key in SIM_KEYS:
+            if sim_t.has(key):
+                sim_kw[key] = sim_t.number(key, positive=True)
+        sim_t.done()
+
+    dists = _disturbances(root)
+    # The flown mission's tables are read by mission_from_dict.
     root.used.update({"mission", "vehicle"})
     root.done()
 
     try:
         scenario = Scenario(
-            name=name, params=params, start=start, target=target,
-            gains=GainSet(energy=energy, pd=pd, lqr_weights=weights, lqr_printed=printed),
-            limits=limits, disturbances=tuple(dists), nominal=nominal, acknowledge_remark2=ack,
+            name=name, params=params, start=start, target=target, gains=gains, limits=limits,
+            disturbances=tuple(dists), nominal=nominal, acknowledge_remark2=ack,
             lqr_source=lqr_source,  # type: ignore[arg-type]
             **sim_kw,
         )  # fmt: skip
-    except ValueError as exc:
-        raise ConfigError(f"{src}: {exc}") from None
+    except FieldError as exc:
+        raise ConfigError(exc.problem, file=src, field=exc.field) from None
 
-    check = remark2(energy, scenario.controller_params)
+    check = remark2(gains.energy, scenario.controller_params)
     if not check.satisfied and not ack:
         raise ConfigError(
-            f"{src}: gains.energy: violates Remark 2 ({check.describe()}); "
-            "set gains.energy.acknowledge_remark2 = true to fly it anyway"
-        )
+            f"violates Remark 2 ({check.describe()}); set gains.energy.acknowledge_remark2 = true to fly it anyway",
+            file=src, field="gains.energy",
+        )  # fmt: skip
     for w in scenario.geometry_warnings():
         warnings.warn(f"{src}: {w}", stacklevel=2)
     return scenario
 
 
-def key_file(t: Table, field: str, name: str, base: Path) -> tuple[str, bytes]:
-    """A signing key file named in ``t[field]`` (``~`` expanded, relative to ``base``, the config file's folder):
-    its path and the key read from it; a bad file is the field's error."""
-    from mavlift.link.signing import SigningKeyError, read_key_file
-
-    p = Path(name).expanduser()
-    p = p if p.is_absolute() else base / p
-    try:
-        return str(p), read_key_file(p)
-    except SigningKeyError as exc:
-        raise t.err(field, str(exc)) from None
-
-
 def _signing_key(t: Table, base: Path) -> tuple[str | None, bytes | None]:
     """A vehicle's ``signing_key_file`` (relative to the config file's folder) and the key read from it."""
-    name = t.raw("signing_key_file", None)
+    name = t.raw("signing_key_file")
     if name is None:
         return None, None
     if not isinstance(name, str) or not name:
@@ -285,72 +245,68 @@ def _signing_key(t: Table, base: Path) -> tuple[str | None, bytes | None]:
 def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) -> MissionConfig:
     """A scenario plus its ``[[vehicle]]`` and ``[mission]`` tables; ``urls`` override the vehicles' URLs.
 
-    Defaults: vehicle i is sysid i+1 on PX4 SITL's API port (udpin://0.0.0.0:14540+i), paper Y along
-    North, its local NED origin at its start position (where a PX4 vehicle or the emulator boots), and
-    hover at normalised thrust 0.5 (the emulator's default, MPC_THR_HOVER).
+    Defaults (``VEHICLE_KEYS``, ``MissionSettings``): vehicle i is sysid i+1 on PX4 SITL's API port
+    (udpin://0.0.0.0:14540+i), paper Y along North, its local NED origin at its start position (where a PX4
+    vehicle or the emulator boots), and hover at normalised thrust 0.5 (the emulator's default, MPC_THR_HOVER).
     """
     path = Path(path)
-    src = str(path)
     data = read_toml(path)
-    scenario = scenario_from_dict(data, src, default_name=path.stem)
-    root = Table(data, "", src)
-    raw_v = root.raw("vehicle", [])
-    if not isinstance(raw_v, list) or len(raw_v) > 2:
-        raise root.err("vehicle", "must be at most two [[vehicle]] tables")
-    links = []
-    hover = scenario.params.hover_thrust_n
-    for i in range(2):
-        t = Table(raw_v[i] if i < len(raw_v) else {}, f"vehicle[{i}]", src)
-        from_cli = i < len(urls) and bool(urls[i])
-        url_text = urls[i] if from_cli else t.raw("url", None)
-        if from_cli:
-            t.raw("url", None)  # the command line wins; the file's value is still a known key
-        try:
-            url = parse_url(url_text) if url_text else default_url(i)
-        except LinkUrlError as exc:
-            if from_cli:
-                raise ConfigError(f"--url for vehicle {i + 1}: {exc}") from None
-            raise t.err("url", str(exc)) from None
-        sysid = t.number("sysid", i + 1)
-        if sysid != int(sysid) or not 1 <= sysid <= 255:
-            raise t.err("sysid", f"must be an integer 1..255, got {sysid:g}")
-        y_axis = t.string("y_axis", ("north", "east"), "north")
-        start = scenario.start.q
-        from_home = t.string("origin", ("configured", "home"), "configured") == "home"
-        if from_home and i == 0:
-            raise t.err("origin", "'home' places vehicle 2 relative to vehicle 1; vehicle 1 needs origin_m")
-        if from_home and t.has("origin_m"):
-            raise t.err("origin_m", "give origin_m or origin = 'home', not both")
-        origin = t.numbers("origin_m", 2, [float(start[2 * i]), float(start[2 * i + 1])])
-        yaw = math.radians(t.number("yaw_deg", 0.0))
-        if t.has("max_thrust_n") and t.has("hover_thrust_norm"):
-            raise t.err("max_thrust_n", "give max_thrust_n or hover_thrust_norm, not both")
-        if t.has("max_thrust_n"):
-            tmap = _build(t, "max_thrust_n", ThrustMap, max_thrust_n=t.number("max_thrust_n", positive=True))
-        else:
-            h = t.number("hover_thrust_norm", 0.5, positive=True)
-            if not h < 1:
-                raise t.err("hover_thrust_norm", f"must be in (0, 1), got {h:g}")
-            tmap = ThrustMap.from_hover(h, hover[i])
-        key_file, key = _signing_key(t, path.parent)
-        t.done()
-        mapping = _build(t, "y_axis", PlaneMapping, y_axis=y_axis, origin_y_m=origin[0], origin_z_m=origin[1],
-                         yaw_rad=yaw)  # fmt: skip
-        vl = VehicleLink(url=url, sysid=int(sysid), mapping=mapping, thrust_map=tmap, origin_from_home=from_home,
-                         signing_key_file=key_file, signing_key=key)  # fmt: skip
-        links.append(vl)
-    if links[0].url == links[1].url and links[0].sysid == links[1].sysid:
-        raise ConfigError(f"{src}: vehicle[1]: same URL and sysid as vehicle[0]")
+    scenario = scenario_from_dict(data, str(path), default_name=path.stem)
+    return mission_from_dict(data, str(path), scenario, path.parent, urls)
 
-    mt = root.sub("mission", optional=True) or Table({}, "mission", src)
+
+#: PlaneMapping's fields -> the [[vehicle]] keys they are read from.
+_MAPPING_KEYS = {"origin_y_m": "origin_m[0]", "origin_z_m": "origin_m[1]", "yaw_rad": "yaw_deg"}
+
+
+def _vehicle(t: Table, i: int, scenario: Scenario, base: Path, url_override: str | None) -> VehicleLink:
+    url_text = url_override or t.raw("url")
+    if url_override:
+        t.raw("url")  # the command line wins; the file's value is still a known key
+    try:
+        url = parse_url(url_text) if url_text else default_url(i)
+    except LinkUrlError as exc:
+        if url_override:
+            raise ConfigError(str(exc), field=f"--url for vehicle {i + 1}") from None
+        raise t.err("url", str(exc)) from None
+    sysid = t.number("sysid", i + 1)
+    if sysid != int(sysid) or not 1 <= sysid <= 255:
+        raise t.err("sysid", f"must be an integer 1..255, got {sysid:g}")
+    y_axis = t.string("y_axis", ("north", "east"))
+    start = scenario.start.q
+    from_home = t.string("origin", ("configured", "home")) == "home"
+    if from_home and i == 0:
+        raise t.err("origin", "'home' places vehicle 2 relative to vehicle 1; vehicle 1 needs origin_m")
+    if from_home and t.has("origin_m"):
+        raise t.err("origin_m", "give origin_m or origin = 'home', not both")
+    origin = t.numbers("origin_m", 2, [float(start[2 * i]), float(start[2 * i + 1])])
+    yaw = math.radians(t.number("yaw_deg"))
+    if t.has("max_thrust_n") and t.has("hover_thrust_norm"):
+        raise t.err("max_thrust_n", "give max_thrust_n or hover_thrust_norm, not both")
+    if t.has("max_thrust_n"):
+        tmap = build(t, ThrustMap, max_thrust_n=t.number("max_thrust_n", positive=True))
+    else:
+        h = t.number("hover_thrust_norm", positive=True)
+        if not h < 1:
+            raise t.err("hover_thrust_norm", f"must be in (0, 1), got {h:g}")
+        tmap = ThrustMap.from_hover(h, scenario.params.hover_thrust_n[i])
+    signing_file, key = _signing_key(t, base)
+    t.done()
+    mapping = build(t, PlaneMapping, y_axis=y_axis, origin_y_m=origin[0], origin_z_m=origin[1], yaw_rad=yaw,
+                    rename=_MAPPING_KEYS)  # fmt: skip
+    return VehicleLink(url=url, sysid=int(sysid), mapping=mapping, thrust_map=tmap, origin_from_home=from_home,
+                       signing_key_file=signing_file, signing_key=key)  # fmt: skip
+
+
+def _settings(root: Table) -> MissionSettings:
+    mt = root.sub_or_empty("mission", MISSION_KEYS)
     kw: dict[str, Any] = {}
     for name in POSITIVE_SETTINGS:
         if mt.has(name):
             kw[name] = mt.number(name, positive=True)
-    if mt.has("hold_s"):
-        kw["hold_s"] = mt.number("hold_s")
-    if mt.has("busy_poll_us"):
-        kw["busy_poll_us"] = mt.number("busy_poll_us")
+    for name in ("hold_s", "busy_poll_us"):
+        if mt.has(name):
+            kw[name] = mt.number(name)
     if mt.has("saturation_share"):
         kw["saturation_share"] = mt.number("saturation_share", positive=True)
     if mt.has("law"):
@@ -367,20 +323,40 @@ def load_mission(path: str | Path, urls: Sequence[str | None] = (None, None)) ->
             lo, hi = mt.numbers(name, 2)
             kw[name] = (lo, hi)
     mt.done()
-    settings = _build(mt, "mission", MissionSettings, **kw)
+    return build(mt, MissionSettings, **kw)
+
+
+def mission_from_dict(
+    data: dict[str, Any], src: str, scenario: Scenario, base: Path, urls: Sequence[str | None] = (None, None)
+) -> MissionConfig:
+    """Validate the ``[[vehicle]]`` and ``[mission]`` tables of a parsed file whose scenario is ``scenario``;
+    ``base``: the file's folder (relative key files); ``urls`` override the vehicles' URLs."""
+    root = Table(data, "", src, ROOT_KEYS)
+    raw_v = root.raw("vehicle", [])
+    if not isinstance(raw_v, list) or len(raw_v) > 2:
+        raise root.err("vehicle", "must be at most two [[vehicle]] tables")
+    links = []
+    for i in range(2):
+        t = Table(raw_v[i] if i < len(raw_v) else {}, f"vehicle[{i}]", src, VEHICLE_KEYS)
+        links.append(_vehicle(t, i, scenario, base, urls[i] if i < len(urls) and urls[i] else None))
+    if links[0].url == links[1].url and links[0].sysid == links[1].sysid:
+        raise ConfigError("same URL and sysid as vehicle[0]", file=src, field="vehicle[1]")
+
+    settings = _settings(root)
     cfg = MissionConfig(scenario=scenario, vehicles=(links[0], links[1]), mission=settings)
     tgt = scenario.target
     for y, z, label in ((tgt.y1d, tgt.z1d, "1"), (tgt.y2d, tgt.z2d, "2")):
         (ylo, yhi), (zlo, zhi) = settings.geofence_y_m, settings.geofence_z_m
         if not (ylo <= y <= yhi and zlo <= z <= zhi):
-            raise ConfigError(f"{src}: target: UAV {label} target ({y:g}, {z:g}) is outside the geofence "
-                              f"y {list(settings.geofence_y_m)}, z {list(settings.geofence_z_m)}")  # fmt: skip
+            raise ConfigError(f"UAV {label} target ({y:g}, {z:g}) is outside the geofence "
+                              f"y {list(settings.geofence_y_m)}, z {list(settings.geofence_z_m)}",
+                              file=src, field="target")  # fmt: skip
     if settings.law in ("energy", "energy-basic"):
         need = min_loop_rate_hz(scenario.gains.energy, scenario.controller_params, basic=settings.law == "energy-basic")
         if settings.rate_hz <= need and not settings.allow_low_rate:
             raise ConfigError(
-                f"{src}: mission.rate_hz: {settings.rate_hz:g} Hz is too slow for these gains: the {settings.law} "
-                f"law's fastest mode needs more than {need:.0f} Hz (docs/model.md); "
-                "set mission.allow_low_rate = true to fly it anyway"
-            )
+                f"{settings.rate_hz:g} Hz is too slow for these gains: the {settings.law} law's fastest mode needs "
+                f"more than {need:.0f} Hz (docs/model.md); set mission.allow_low_rate = true to fly it anyway",
+                file=src, field="mission.rate_hz",
+            )  # fmt: skip
     return cfg

@@ -24,6 +24,7 @@ from typing import Literal
 import numpy as np
 
 from mavlift._jit import njit
+from mavlift.errors import FieldError
 from mavlift.model.params import FloatArray
 
 Quaternion = FloatArray  # [w, x, y, z], body FRD relative to NED
@@ -40,10 +41,10 @@ class PlaneMapping:
 
     def __post_init__(self) -> None:
         if self.y_axis not in ("north", "east"):
-            raise ValueError(f"frames.y_axis: must be 'north' or 'east', got {self.y_axis!r}")
+            raise FieldError("frames", "y_axis", f"must be 'north' or 'east', got {self.y_axis!r}")
         for name in ("origin_y_m", "origin_z_m", "yaw_rad"):
             if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"frames.{name}: must be finite, got {getattr(self, name)!r}")
+                raise FieldError("frames", name, f"must be finite, got {getattr(self, name)!r}")
 
     @functools.cached_property
     def kernel_row(self) -> tuple[float, float, float, float, float, float, float]:
@@ -265,12 +266,12 @@ class ThrustMap:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_thrust_n) and self.max_thrust_n > 0):
-            raise ValueError(f"thrust map: max_thrust_n must be a positive number, got {self.max_thrust_n!r}")
+            raise FieldError("thrust_map", "max_thrust_n", f"must be a positive number, got {self.max_thrust_n!r}")
 
     @classmethod
     def from_hover(cls, hover_norm: float, hover_n: float) -> ThrustMap:
         if not (0.0 < hover_norm < 1.0):
-            raise ValueError(f"thrust map: hover thrust must be in (0, 1), got {hover_norm!r}")
+            raise FieldError("thrust_map", "hover_thrust_norm", f"must be in (0, 1), got {hover_norm!r}")
         return cls(max_thrust_n=hover_n / hover_norm)
 
     def to_newtons(self, thrust_norm: float) -> float:

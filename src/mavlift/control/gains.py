@@ -8,23 +8,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavlift.errors import FieldError
 from mavlift.model.params import FloatArray
 
 
 def _vector(owner: str, name: str, values: Sequence[float], n: int, *, positive: bool) -> tuple[float, ...]:
     if isinstance(values, str | bytes) or not isinstance(values, Sequence | np.ndarray):
-        raise ValueError(f"{owner}.{name}: must be a list of {n} numbers, got {values!r}")
+        raise FieldError(owner, name, f"must be a list of {n} numbers, got {values!r}")
     vals = list(values)
     if len(vals) != n:
-        raise ValueError(f"{owner}.{name}: must have {n} entries, got {len(vals)}")
+        raise FieldError(owner, name, f"must have {n} entries, got {len(vals)}")
     out = []
     for i, v in enumerate(vals):
         if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
-            raise ValueError(f"{owner}.{name}[{i}]: must be a number, got {v!r}")
+            raise FieldError(owner, f"{name}[{i}]", f"must be a number, got {v!r}")
         fv = float(v)
         if not math.isfinite(fv) or (fv <= 0.0 if positive else fv < 0.0):
             need = "positive" if positive else "non-negative"
-            raise ValueError(f"{owner}.{name}[{i}]: must be a {need} finite number, got {v!r}")
+            raise FieldError(owner, f"{name}[{i}]", f"must be a {need} finite number, got {v!r}")
         out.append(fv)
     return tuple(out)
 
@@ -97,6 +98,6 @@ class LQRGains:
         for name in ("k_uav1", "k_uav2"):
             k = np.array(getattr(self, name), dtype=np.float64)
             if k.shape != (2, 6) or not np.all(np.isfinite(k)):
-                raise ValueError(f"gains.lqr.{name}: must be a finite 2x6 matrix, got shape {k.shape}")
+                raise FieldError("gains.lqr", name, f"must be a finite 2x6 matrix, got shape {k.shape}")
             k.flags.writeable = False
             object.__setattr__(self, name, k)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from mavlift.control.gains import EnergyGains
 from mavlift.control.kernels import CLIP_F1, CLIP_F2, CLIP_TILT1, CLIP_TILT2, remark1_kernel
+from mavlift.errors import FieldError
 from mavlift.model.params import PlantParams
 
 
@@ -21,14 +22,13 @@ class ActuatorLimits:
     def __post_init__(self) -> None:
         f = tuple(float(v) for v in self.f_max_n)
         if len(f) != 2 or not all(math.isfinite(v) and v > 0 for v in f):
-            raise ValueError(f"limits.f_max_n: must be two positive numbers, got {self.f_max_n!r}")
+            raise FieldError("limits", "f_max_n", f"must be two positive numbers, got {self.f_max_n!r}")
         object.__setattr__(self, "f_max_n", f)
         if not (math.isfinite(self.tilt_max_rad) and 0.0 < self.tilt_max_rad < math.pi / 2):
-            raise ValueError(
-                f"limits.tilt_max_deg: must be in (0, 90) degrees, got {math.degrees(self.tilt_max_rad)!r}"
-            )
+            deg = math.degrees(self.tilt_max_rad)
+            raise FieldError("limits", "tilt_max_deg", f"must be in (0, 90) degrees, got {deg!r}")
         if not (math.isfinite(self.f_min_n) and 0.0 <= self.f_min_n < min(f)):
-            raise ValueError(f"limits.f_min_n: must be in [0, f_max), got {self.f_min_n!r}")
+            raise FieldError("limits", "f_min_n", f"must be in [0, f_max), got {self.f_min_n!r}")
 
 
 @dataclass(frozen=True)

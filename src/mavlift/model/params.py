@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from mavlift.errors import FieldError
+
 FloatArray = NDArray[np.float64]
 
 #: Index of each generalised coordinate in q = [y1 z1 y2 z2 th1 th2 th3] (paper eq. (1)).
@@ -22,9 +24,9 @@ N_X = 2 * N_Q
 
 def _require_positive(owner: str, name: str, value: float) -> None:
     if not isinstance(value, int | float) or isinstance(value, bool):
-        raise ValueError(f"{owner}.{name}: must be a number, got {value!r}")
+        raise FieldError(owner, name, f"must be a number, got {value!r}")
     if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{owner}.{name}: must be a positive finite number, got {value!r}")
+        raise FieldError(owner, name, f"must be a positive finite number, got {value!r}")
 
 
 @dataclass(frozen=True)

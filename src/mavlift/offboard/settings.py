@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from mavlift.control.remarks import min_loop_rate_hz
+from mavlift.errors import FieldError
 from mavlift.frames import PlaneMapping, ThrustMap
 from mavlift.link.urls import Endpoint, parse_url
 from mavlift.sim.scenario import Scenario
@@ -37,7 +38,7 @@ class VehicleLink:
 
     def __post_init__(self) -> None:
         if not 1 <= self.sysid <= 255:
-            raise ValueError(f"vehicle.sysid: must be 1..255, got {self.sysid}")
+            raise FieldError("vehicle", "sysid", f"must be 1..255, got {self.sysid}")
 
 
 #: The MissionSettings fields that must be positive numbers (validated here, read by mavlift.config).
@@ -89,27 +90,29 @@ class MissionSettings:
         for name in POSITIVE_SETTINGS:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"mission.{name}: must be a positive number, got {v!r}")
+                raise FieldError("mission", name, f"must be a positive number, got {v!r}")
         if isinstance(self.hold_s, bool) or not isinstance(self.hold_s, int | float) or not 0 <= self.hold_s < math.inf:
-            raise ValueError(f"mission.hold_s: must be a non-negative number, got {self.hold_s!r}")
+            raise FieldError("mission", "hold_s", f"must be a non-negative number, got {self.hold_s!r}")
         if self.hold_s >= self.timeout_s:
-            raise ValueError(f"mission.hold_s: {self.hold_s:g} s must be less than timeout_s ({self.timeout_s:g} s)")
+            raise FieldError(
+                "mission", "hold_s", f"{self.hold_s:g} s must be less than timeout_s ({self.timeout_s:g} s)"
+            )
         if self.stream_before_offboard_s <= 1.0:
-            raise ValueError("mission.stream_before_offboard_s: must be more than 1 s (PX4 needs a live stream)")
+            raise FieldError("mission", "stream_before_offboard_s", "must be more than 1 s (PX4 needs a live stream)")
         bp = self.busy_poll_us
         if isinstance(bp, bool) or not isinstance(bp, int | float) or not 0.0 <= bp <= 10000.0:
-            raise ValueError(f"mission.busy_poll_us: must be in [0, 10000] us, got {bp!r}")
+            raise FieldError("mission", "busy_poll_us", f"must be in [0, 10000] us, got {bp!r}")
         sh = self.saturation_share
         if isinstance(sh, bool) or not isinstance(sh, int | float) or not 0.0 < sh <= 1.0:
-            raise ValueError(f"mission.saturation_share: must be in (0, 1], got {sh!r}")
+            raise FieldError("mission", "saturation_share", f"must be in (0, 1], got {sh!r}")
         if self.swing not in ("required", "disabled"):
-            raise ValueError(f"mission.swing: must be 'required' or 'disabled', got {self.swing!r}")
+            raise FieldError("mission", "swing", f"must be 'required' or 'disabled', got {self.swing!r}")
         if self.on_failsafe not in ("hold", "land"):
-            raise ValueError(f"mission.on_failsafe: must be 'hold' or 'land', got {self.on_failsafe!r}")
+            raise FieldError("mission", "on_failsafe", f"must be 'hold' or 'land', got {self.on_failsafe!r}")
         for name in ("geofence_y_m", "geofence_z_m"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise ValueError(f"mission.{name}: must be [low, high] with low < high, got {[lo, hi]}")
+                raise FieldError("mission", name, f"must be [low, high] with low < high, got {[lo, hi]}")
 
 
 @dataclass(frozen=True)

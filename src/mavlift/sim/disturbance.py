@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mavlift.errors import FieldError
 from mavlift.model.params import FloatArray, PlantParams
 
 KIND_FORCE = 0  # generalised force on q over [t0, t1)
@@ -39,16 +40,16 @@ class Disturbance:
 
     def __post_init__(self) -> None:
         if self.kind not in DIST_KINDS:
-            raise ValueError(f"disturbance.kind: must be one of {', '.join(DIST_KINDS)}, got {self.kind!r}")
+            raise FieldError("disturbance", "kind", f"must be one of {', '.join(DIST_KINDS)}, got {self.kind!r}")
         if not (math.isfinite(self.start_s) and self.start_s >= 0):
-            raise ValueError(f"disturbance.start_s: must be a non-negative number, got {self.start_s!r}")
+            raise FieldError("disturbance", "start_s", f"must be a non-negative number, got {self.start_s!r}")
         if not (math.isfinite(self.end_s) and self.end_s >= self.start_s):
-            raise ValueError(f"disturbance.end_s: must be >= start_s, got {self.end_s!r}")
+            raise FieldError("disturbance", "end_s", f"must be >= start_s, got {self.end_s!r}")
         n = 4 if self.kind == "force" else 3
         vals = tuple(float(v) for v in self.values)
         if len(vals) != n or not all(math.isfinite(v) for v in vals):
             name = "force_n" if self.kind == "force" else "amplitude_deg"
-            raise ValueError(f"disturbance.{name}: must be {n} finite numbers, got {self.values!r}")
+            raise FieldError("disturbance", name, f"must be {n} finite numbers, got {self.values!r}")
         object.__setattr__(self, "values", vals)
 
     def packed(self, p: PlantParams) -> FloatArray:

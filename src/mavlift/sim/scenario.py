@@ -12,6 +12,7 @@ from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
 from mavlift.control.laws import LAW_NAMES, BasicEnergyLaw, EnergyLaw, Law, LQRLaw, PDLaw, Target
 from mavlift.control.lqr import design_lqr
 from mavlift.control.remarks import ActuatorLimits
+from mavlift.errors import FieldError
 from mavlift.model.params import FloatArray, PlantParams, State
 from mavlift.sim.disturbance import Disturbance
 
@@ -55,21 +56,23 @@ class Scenario:
         for name in ("duration_s", "dt_s", "output_dt_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"sim.{name}: must be a positive number, got {v!r}")
+                raise FieldError("sim", name, f"must be a positive number, got {v!r}")
         if self.dt_s > self.output_dt_s:
-            raise ValueError(f"sim.output_dt_s: must be >= sim.dt_s ({self.dt_s}), got {self.output_dt_s!r}")
+            raise FieldError("sim", "output_dt_s", f"must be >= sim.dt_s ({self.dt_s}), got {self.output_dt_s!r}")
         ratio = self.output_dt_s / self.dt_s
         if abs(ratio - round(ratio)) > 1e-6:
-            raise ValueError(f"sim.output_dt_s: must be a multiple of sim.dt_s ({self.dt_s}), got {self.output_dt_s}")
+            raise FieldError(
+                "sim", "output_dt_s", f"must be a multiple of sim.dt_s ({self.dt_s}), got {self.output_dt_s}"
+            )
         if self.control_rate_hz is not None:
             r = self.control_rate_hz
             if not (isinstance(r, int | float) and math.isfinite(r) and 0 < r <= 1 / self.dt_s):
-                raise ValueError(f"sim.control_rate_hz: must be in (0, 1/dt_s = {1 / self.dt_s:g}], got {r!r}")
+                raise FieldError("sim", "control_rate_hz", f"must be in (0, 1/dt_s = {1 / self.dt_s:g}], got {r!r}")
             steps = 1 / (r * self.dt_s)
             if abs(steps - round(steps)) > 1e-6:
-                raise ValueError(f"sim.control_rate_hz: 1/(rate * dt_s) must be a whole number, got {steps:g}")
+                raise FieldError("sim", "control_rate_hz", f"1/(rate * dt_s) must be a whole number, got {steps:g}")
         if self.lqr_source == "printed" and self.gains.lqr_printed is None:
-            raise ValueError("sim.lqr_source: 'printed' needs gains.lqr.printed_k1/printed_k2")
+            raise FieldError("sim", "lqr_source", "'printed' needs gains.lqr.printed_k1/printed_k2")
 
     @property
     def controller_params(self) -> PlantParams:
