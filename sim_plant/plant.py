@@ -33,7 +33,7 @@ import numpy as np
 from mavlift._jit import njit
 from mavlift.control.kernels import thrust_to_u_kernel
 from mavlift.control.remarks import ActuatorLimits
-from mavlift.errors import FieldError
+from mavlift.errors import FieldError, MavliftError
 from mavlift.frames import (
     PlaneMapping,
     Quaternion,
@@ -64,7 +64,7 @@ _E_WIND, _E_GUST, _E_GSTART, _E_GPERIOD, _E_GDUR = 0, 4, 8, 9, 10
 _N_EXT = 11
 
 
-class PlantError(RuntimeError):
+class PlantError(MavliftError, RuntimeError):
     """The physics produced a non-finite state (it cannot with validated inputs; this guards the kernel)."""
 
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from mavlift import frames
 from mavlift.config import ConfigError
+from mavlift.errors import MavliftError
 from mavlift.link.busy import wait_readable
 from mavlift.px4 import (
     ATT_IGNORE_ATTITUDE,
@@ -155,7 +156,7 @@ _I32_MAX = 2**31 - 1
 _MAG_NED = (0.216, 0.0, 0.42)
 
 
-class BindError(OSError):
+class BindError(MavliftError, OSError):
     """A socket could not be bound; the message names the link and the address."""
 
 

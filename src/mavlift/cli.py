@@ -19,12 +19,10 @@ from typing import Any, NoReturn
 import numpy as np
 
 from mavlift import __version__
-from mavlift.cli_fly import FlyUsageError
-from mavlift.config import ConfigError, load_scenario
+from mavlift.config import load_scenario
 from mavlift.control.laws import LAW_NAMES
 from mavlift.control.remarks import remark2
-from mavlift.link.transport import LinkError
-from mavlift.link.urls import LinkUrlError
+from mavlift.errors import MavliftError, UsageError
 from mavlift.sim.result import Result
 from mavlift.sim.scenario import Scenario
 
@@ -54,10 +52,6 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         # One line, not argparse's usage dump: the brief's "clear error" rule.
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
-class UsageError(Exception):
-    """Bad input from the user: printed as one line, exit code 2."""
 
 
 def _fail(msg: str) -> int:
@@ -335,10 +329,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(args_in)
     try:
         return int(args.fn(args))
-    except (ConfigError, UsageError, FlyUsageError, LinkUrlError) as exc:
-        return _fail(str(exc))
-    except LinkError as exc:
-        return _fail(str(exc))
+    except MavliftError as exc:
+        # Every error mavlift raises on purpose (a bad config, URL, key file, a link that will not open): one line.
+        return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     except OSError as exc:
         # An unwritable --out, a full disk: one line naming the path. Regression: it was a traceback.
         where = f"{exc.filename}: " if exc.filename else ""

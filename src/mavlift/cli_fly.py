@@ -16,6 +16,7 @@ from typing import Any
 from mavlift import px4
 from mavlift.config import load_mission
 from mavlift.control.laws import LAW_NAMES
+from mavlift.errors import UsageError
 from mavlift.link.clock import MonotonicClock
 from mavlift.link.transport import MavlinkLink
 from mavlift.link.urls import parse_url
@@ -38,8 +39,8 @@ EPILOG_VEHICLE = """examples:
 vehicles default to PX4 SITL's API ports: udpin://0.0.0.0:14540 (sysid 1) and :14541 (sysid 2)"""
 
 
-class FlyUsageError(Exception):
-    """Bad input: one line, exit 2."""
+#: Bad input of a flying command: the CLI's one usage error (one line, exit 2); the old name kept for importers.
+FlyUsageError = UsageError
 
 
 def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> None:

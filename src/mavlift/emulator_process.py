@@ -20,11 +20,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mavlift.errors import MavliftError
 from mavlift.link.transport import LinkError, MavlinkLink
 from mavlift.runlog.tlog import TlogWriter
 
 
-class EmulatorError(RuntimeError):
+class EmulatorError(MavliftError, RuntimeError):
     """The emulator process would not start or died; one line with its last words."""
 
 

@@ -13,6 +13,10 @@ class MavliftError(Exception):
     """Base class of every error mavlift raises on purpose."""
 
 
+class UsageError(MavliftError):
+    """Bad input on the command line (arguments that exclude each other, a bad count): one line, exit 2."""
+
+
 class FieldError(MavliftError, ValueError):
     """A value a validated dataclass refuses: ``owner`` (what it belongs to, e.g. ``params``), ``key`` (the
     field, with an index for a list entry: ``k_p[1]``) and ``problem``. ``str()``: ``owner.key: problem``.

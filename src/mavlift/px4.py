@@ -30,6 +30,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as _mav
 
+from mavlift.errors import MavliftError
+
 # --- flight modes ------------------------------------------------------------------------------------------
 
 #: HEARTBEAT.base_mode flags (MAV_MODE_FLAG).
@@ -113,7 +115,7 @@ def mode_from_custom_mode(custom_mode: int) -> Px4Mode | None:
     return _MODE_BY_MAIN_SUB.get((main, 0))
 
 
-class UnsupportedModeError(ValueError):
+class UnsupportedModeError(MavliftError, ValueError):
     """DO_SET_MODE named an AUTO sub mode PX4 does not know ("Unsupported auto mode")."""
 
 

@@ -28,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from mavlift.errors import MavliftError
 from mavlift.link.wire import HEADER_LEN_V1, HEADER_LEN_V2, IFLAG_SIGNED, MAGIC_V2, SIGNATURE_LEN, MessageSpec, crc16
 from mavlift.link.wire import frame as wire_frame
 
@@ -48,7 +49,7 @@ BAD_SIGNATURE = "bad_signature"
 REPLAY = "replay"
 
 
-class SigningKeyError(ValueError):
+class SigningKeyError(MavliftError, ValueError):
     """A key file is missing, unreadable or malformed; one line naming the file."""
 
 

@@ -29,6 +29,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlift.errors import MavliftError
 from mavlift.link import wire
 from mavlift.link.signing import Signing
 from mavlift.link.urls import Endpoint, LinkUrlError, parse_url
@@ -49,7 +50,7 @@ FAST_MESSAGES = (
 _FAST_DECODERS = wire.fast_decoders(FAST_MESSAGES)
 
 
-class LinkError(ConnectionError):
+class LinkError(MavliftError, ConnectionError):
     """The link could not be opened or used; one line naming the URL."""
 
 

@@ -11,10 +11,12 @@ import ipaddress
 from dataclasses import dataclass
 from typing import Literal
 
+from mavlift.errors import MavliftError
+
 Kind = Literal["udpin", "udpout", "tcp", "serial"]
 
 
-class LinkUrlError(ValueError):
+class LinkUrlError(MavliftError, ValueError):
     """A URL that cannot be a vehicle link; ``str()`` is one line naming the URL and the problem."""
 
 

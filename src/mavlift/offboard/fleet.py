@@ -12,12 +12,13 @@ import math
 from collections.abc import Callable, Sequence
 
 from mavlift import px4
+from mavlift.errors import MavliftError
 from mavlift.link.busy import wait_readable
 from mavlift.link.clock import Clock
 from mavlift.offboard.vehicle import Ack, Vehicle
 
 
-class CommandError(RuntimeError):
+class CommandError(MavliftError, RuntimeError):
     """A command a vehicle refused or never answered; says which vehicle, which command, what came back."""
 
     def __init__(self, vehicle: Vehicle, command: str, outcome: str) -> None:
@@ -29,7 +30,7 @@ class CommandError(RuntimeError):
         self.outcome = outcome
 
 
-class WaitTimeoutError(TimeoutError):
+class WaitTimeoutError(MavliftError, TimeoutError):
     """A wait for a condition ran out on the bridge clock."""
 
 

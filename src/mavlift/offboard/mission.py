@@ -37,6 +37,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from mavlift import px4
 from mavlift.control.kernels import law_kernel_rows
 from mavlift.control.laws import TERM_NAMES, Law, term_gains
+from mavlift.errors import MavliftError
 from mavlift.frames import PlaneMapping
 from mavlift.model.dynamics import storage_function
 from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
@@ -91,7 +92,7 @@ class MissionStatus(enum.Enum):
         return 1
 
 
-class MissionAbortError(Exception):
+class MissionAbortError(MavliftError):
     def __init__(self, status: MissionStatus, reason: str) -> None:
         super().__init__(f"{status.name}: {reason}")
         self.status = status
