@@ -41,12 +41,7 @@ ROOT_KEYS: dict[str, Any] = {
     **dict.fromkeys(("nominal", "sim", "mission", "vehicle"), None),
     "disturbance": [],  # [[disturbance]] tables
 }
-PARAMS_KEYS: dict[str, Any] = {
-    **dict.fromkeys(("m1", "m2", "m3"), REQUIRED),  # UAV 1, UAV 2, payload masses [kg]
-    **dict.fromkeys(("l0", "l1", "l2", "l3"), REQUIRED),  # payload-end distance, cables, half thickness [m]
-    "g": 9.8,  # [m/s^2]
-    "eps": 1e-2,  # angle-inertia regularisation [-] (docs/model.md)
-}
+PARAMS_KEYS: dict[str, Any] = defaults_of(PlantParams)  # masses [kg], lengths [m], g [m/s^2], eps [-]
 START_KEYS: dict[str, Any] = {
     **dict.fromkeys(("y1", "z1", "y2", "z2"), REQUIRED),  # [m]
     "theta_deg": [0.0, 0.0, 0.0],  # th1, th2, th3 [deg]
@@ -55,14 +50,19 @@ START_KEYS: dict[str, Any] = {
 }
 TARGET_KEYS: dict[str, Any] = dict.fromkeys(("y1d", "z1d", "y2d", "z2d"), REQUIRED)  # [m]
 GAINS_KEYS: dict[str, Any] = dict.fromkeys(("energy", "pd", "lqr"), REQUIRED)
-ENERGY_KEYS: dict[str, Any] = {
-    **dict.fromkeys(("k_p", "k_d", "k"), REQUIRED),  # 4 entries each
-    **dict.fromkeys(("k_y", "k_y1", "k_y2", "k_z", "k_z1", "k_z2"), REQUIRED),
-    "acknowledge_remark2": False,
+ENERGY_KEYS: dict[str, Any] = {**defaults_of(EnergyGains), "acknowledge_remark2": False}
+PD_KEYS: dict[str, Any] = defaults_of(PDGains)
+LQR_KEYS: dict[str, Any] = {
+    **defaults_of(LQRWeights),
+    "printed_k1": None,  # the paper's printed gain rows, both given or neither
+    "printed_k2": None,
+    "source": defaults_of(Scenario)["lqr_source"],  # "design" or "printed"
 }
-PD_KEYS: dict[str, Any] = dict.fromkeys(("k_p", "k_d"), REQUIRED)
-LQR_KEYS: dict[str, Any] = {"Q": REQUIRED, "R": REQUIRED, "printed_k1": None, "printed_k2": None, "source": "design"}
-LIMITS_KEYS: dict[str, Any] = {"f_max_n": REQUIRED, "tilt_max_deg": REQUIRED, "f_min_n": 0.0}
+LIMITS_KEYS: dict[str, Any] = {
+    "f_max_n": REQUIRED,  # per vehicle [N]
+    "tilt_max_deg": REQUIRED,  # from the vertical [deg] (ActuatorLimits holds it in rad)
+    "f_min_n": defaults_of(ActuatorLimits)["f_min_n"],
+}
 SIM_KEYS: dict[str, Any] = {
     k: v for k, v in defaults_of(Scenario).items() if k in ("duration_s", "dt_s", "output_dt_s", "control_rate_hz")
 }
@@ -95,7 +95,7 @@ def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
     data = read_toml(path)
     scenario = scenario_from_dict(data, str(path), default_name=path.stem)
-    if isinstance(data.get("mission"), dict) or "vehicle" in data:
+    if "mission" in data or "vehicle" in data:
         mission_from_dict(data, str(path), scenario, path.parent)
     return scenario
 
