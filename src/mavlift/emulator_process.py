@@ -3,14 +3,21 @@
 mavlift never imports sim_plant: it runs it, like any autopilot on the other end of a socket. The bridge's
 two listening sockets are opened first on a consecutive free port pair (the emulator numbers vehicle i's
 API port as base + i), so no port is ever assumed free and none can be taken between choosing and binding.
+
+The emulator runs in a process group (a session) of its own: a terminal's Ctrl-C goes to the whole foreground
+group, and must reach mavlift alone, which then lands both vehicles on the still-running emulator and stops it
+afterwards (issue 13). Every backend mavlift starts does the same (``start_new_session=True``), and mavlift
+stops it, the whole group, when it is done or exits on an error.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import os
 import random
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -90,22 +97,43 @@ class EmulatorProcess:
         return lines[-1] if lines else "(no output)"
 
     def stop(self, timeout_s: float = 5.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=timeout_s)
+        """SIGTERM to the emulator's process group, SIGKILL after ``timeout_s``; returns its exit code."""
+        stop_process_group(self.proc, timeout_s)
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None
         return int(self.proc.returncode)
 
 
-def free_udp_port(host: str = "127.0.0.1") -> int:
-    import socket
+def stop_process_group(proc: subprocess.Popen[Any], timeout_s: float = 5.0) -> None:
+    """Stop a backend started with ``start_new_session=True`` (its pid is its group's id): SIGTERM to the group,
+    SIGKILL to it if the leader has not exited within ``timeout_s``."""
+    if proc.poll() is not None:
+        return
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=timeout_s)
 
+
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent() -> None:
+    """``preexec_fn`` for a backend in a session of its own: on Linux, SIGTERM when the process that started it
+    dies (a SIGKILLed mavlift leaves no emulator behind, which its own session would otherwise keep alive)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
@@ -145,7 +173,9 @@ def start_emulator(scenario: Path, api_remote_base: int, *, lockstep: bool = Tru
         args += ["--speed", f"{speed:g}"]
     log_path = (log_dir or Path(tmp.name)) / "emulator.log"
     log_fh = open(log_path, "w")  # noqa: SIM115 - handed to the child process
-    proc = subprocess.Popen(args, stdout=log_fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True)
+    # Its own session: out of reach of the terminal's Ctrl-C, which mavlift answers by landing (module docstring).
+    proc = subprocess.Popen(args, stdout=log_fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
+                            start_new_session=True, preexec_fn=die_with_parent)  # fmt: skip
     log_fh.close()
     emu = EmulatorProcess(proc, cfg, control_port, log_path, tmp)
     time.sleep(0.05)
