@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from mavlift.errors import FieldError
 from mavlift.layout import Layout
 
 FloatArray = NDArray[np.float64]
@@ -30,9 +31,9 @@ NOMINAL = Layout("nominal", ("M", ("M1", "M2", "M3")), ("G", 1))
 
 def _require_positive(owner: str, name: str, value: float) -> None:
     if not isinstance(value, int | float) or isinstance(value, bool):
-        raise ValueError(f"{owner}.{name}: must be a number, got {value!r}")
+        raise FieldError(owner, name, f"must be a number, got {value!r}")
     if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{owner}.{name}: must be a positive finite number, got {value!r}")
+        raise FieldError(owner, name, f"must be a positive finite number, got {value!r}")
 
 
 @dataclass(frozen=True)
