@@ -169,7 +169,12 @@ def law_argument(value: str) -> str:
     try:
         return check_law_name(value)
     except UnknownLawError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+        if ":" in value:  # an import that failed: the reason is the message
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        near = difflib.get_close_matches(value, (*law_names(), "all"), n=1)
+        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        raise argparse.ArgumentTypeError(f"invalid choice: {value!r}{hint}: choose from {', '.join(law_names())}, "
+                                         "all, or module:Class / file.py:Class") from None  # fmt: skip
 
 
 #: The help text of every ``--law`` option.
