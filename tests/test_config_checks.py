@@ -73,8 +73,8 @@ def test_a_bad_law_is_refused_the_same_by_every_command(tmp_path: Path) -> None:
     # Regression: simulate (and gains, the emulator) ignored [mission] and accepted a law mission run refuses.
     p = tmp_path / "law.toml"
     p.write_text(G1.read_text().replace("duration_s = 100.0", "duration_s = 2.0") + '\n[mission]\nlaw = "energyy"\n')
-    want = (f"{p}: mission.law: must be one of 'energy', 'energy-basic', 'pd', 'lqr', got 'energyy' "
-            "(did you mean 'energy'?)")  # fmt: skip
+    want = (f"{p}: mission.law: unknown law 'energyy' (did you mean 'energy'?): choose one of energy, "
+            "energy-basic, pd, lqr, or module:Class")  # fmt: skip
     procs = {
         "simulate": ["simulate", str(p), "--out", str(tmp_path / "sim"), "--no-plots"],
         "gains": ["gains", str(p)],
