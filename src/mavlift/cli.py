@@ -14,17 +14,16 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
 
 import numpy as np
 
 from mavlift import __version__
-from mavlift.cli_fly import FlyUsageError
-from mavlift.config import ConfigError, load_scenario
+from mavlift.config import load_scenario
 from mavlift.control.laws import LAW_NAMES
+from mavlift.control.registry import LAW_HELP, law_argument
 from mavlift.control.remarks import remark2
-from mavlift.link.transport import LinkError
-from mavlift.link.urls import LinkUrlError
+from mavlift.errors import MavliftError, UsageError
 from mavlift.sim.result import Result
 from mavlift.sim.scenario import Scenario
 
@@ -54,10 +53,6 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         # One line, not argparse's usage dump: the brief's "clear error" rule.
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
-class UsageError(Exception):
-    """Bad input from the user: printed as one line, exit code 2."""
 
 
 def _fail(msg: str) -> int:
@@ -93,9 +88,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     results, metrics = {}, {}
     for law in laws:
         r = simulate(scenario, law, method=args.method)
-        r.write_csv(out / f"{law}.csv")
-        results[law] = r
-        metrics[law] = result_metrics(r, scenario)
+        r.write_csv(out / f"{r.law}.csv")  # r.law: the law's file-safe name (a law may be named path/file.py:Class)
+        results[r.law] = r
+        metrics[r.law] = result_metrics(r, scenario)
     (out / "metrics.json").write_text(
         json.dumps({law: m.as_dict() for law, m in metrics.items()}, indent=2, allow_nan=True) + "\n"
     )
@@ -103,7 +98,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if not args.no_plots:
         if plots_available():
             runs = {law: _columns(r) for law, r in results.items()}
-            plot_runs(runs, out, title=scenario.name)
+            tg = scenario.target
+            plot_runs(runs, out, title=scenario.name, targets={"y1": tg.y1d, "z1": tg.z1d, "y2": tg.y2d, "z2": tg.z2d})
         else:
             sys.stderr.write(
                 "mavlift: note: plots skipped, matplotlib is not installed (pip install 'mavlift[plots]')\n"
@@ -122,7 +118,8 @@ def _columns(r: Result) -> dict[str, np.ndarray]:
 def cmd_montecarlo(args: argparse.Namespace) -> int:
     import csv
 
-    from mavlift.plots import plots_available
+    from mavlift.plotdata import montecarlo_samples
+    from mavlift.plots import plot_montecarlo, plots_available
     from mavlift.sim.montecarlo import parse_spread, run_montecarlo, summarise
 
     if args.n < 1:
@@ -167,32 +164,9 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
               f"{f(row['peak_theta3_deg_p90'], '.3f'):>11}{f(row['peak_theta3_deg_max'], '.3f'):>11}")  # fmt: skip
     print(f"{args.n * len(laws)} runs of {scenario.duration_s:g} s in {wall:.1f} s")
     if not args.no_plots and plots_available():
-        _montecarlo_plots(by_law, out, scenario.name)
+        plot_montecarlo(montecarlo_samples(out), out, scenario.name)  # from samples.csv, as `mavlift plot` draws it
     print(f"results in {out}")
     return 0
-
-
-def _montecarlo_plots(by_law: dict[str, list[Any]], out: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for law, samples in by_law.items():
-        settle = [x.settling_5cm_s for x in samples if x.settling_5cm_s is not None]
-        axes[0].hist(settle, bins=30, alpha=0.5, label=law)
-        axes[1].hist([x.peak_theta3_deg for x in samples], bins=30, alpha=0.5, label=law)
-    axes[0].set_xlabel("settling time, 5 cm band [s]")
-    axes[1].set_xlabel("peak |θ3| [deg]")
-    for ax in axes:
-        ax.set_ylabel("runs")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"{title}: Monte Carlo over plant parameters (gains unchanged)")
-    fig.tight_layout()
-    fig.savefig(out / "distributions.png", dpi=110)
-    plt.close(fig)
 
 
 def cmd_gains(args: argparse.Namespace) -> int:
@@ -224,18 +198,14 @@ def cmd_gains(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from mavlift.plots import plot_runs, plots_available, read_csv_columns
+    from mavlift.plotdata import folder_kind
+    from mavlift.plots import plot_folder, plots_available
 
     run = Path(args.run_dir)
-    if not run.is_dir():
-        raise UsageError(f"{run}: not a directory")
-    csvs = sorted(p for p in run.glob("*.csv"))
-    if not csvs:
-        raise UsageError(f"{run}: no CSV files to plot")
+    folder_kind(run)  # PlotFolderError (a ValueError): one line naming what the folder lacks, exit 2
     if not plots_available():
         raise UsageError("matplotlib is not installed (pip install 'mavlift[plots]')")
-    runs = {p.stem: read_csv_columns(p) for p in csvs}
-    for path in plot_runs(runs, Path(args.out) if args.out else run, title=run.name):
+    for path in plot_folder(run, Path(args.out) if args.out else None):
         print(path)
     return 0
 
@@ -268,7 +238,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="offline simulation of a scenario, laws side by side",
                        epilog=EPILOG_SIMULATE, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     s.add_argument("config", help="scenario TOML (e.g. configs/paper_group1.toml)")
-    s.add_argument("--law", default="all", choices=[*LAW_NAMES, "all"], help="law to fly (default: all)")
+    s.add_argument("--law", default="all", type=law_argument, metavar="LAW",
+                   help=f"law to fly: all (default; the four built-in laws), {LAW_HELP}")  # fmt: skip
     s.add_argument("--out", help="results folder (default: runs/<time>-<name>-sim)")
     s.add_argument("--method", default="rk4", choices=["rk4", "DOP853", "Radau", "RK45", "LSODA"],
                    help="integrator: compiled fixed-step rk4 (default) or a scipy reference")  # fmt: skip
@@ -291,7 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="known: the model-based terms (Remark 1) use the drawn plant, the gains stay the paper's "
         "(the paper's group-2 claim); nominal: the controller keeps the scenario's parameters",
     )
-    mc.add_argument("--law", default="energy", choices=[*LAW_NAMES, "all"])
+    mc.add_argument("--law", default="energy", type=law_argument, metavar="LAW",
+                    help=f"law to fly (default energy): all, {LAW_HELP}")  # fmt: skip
     mc.add_argument("--seed", type=int, default=0, help="the same seed draws the same plants for every law")
     mc.add_argument("--out", help="results folder (default: runs/<time>-<name>-montecarlo)")
     mc.add_argument("--no-plots", action="store_true")
@@ -302,9 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("config")
     g.set_defaults(fn=cmd_gains)
 
-    pl = sub.add_parser("plot", help="figures from a run folder's CSV files",
+    pl = sub.add_parser("plot", help="figures of a run folder (mission, simulate or montecarlo)",
                         epilog=EPILOG_PLOT, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    pl.add_argument("run_dir")
+    pl.add_argument("run_dir", help="a folder written by mission run, simulate or montecarlo")
     pl.add_argument("--out", help="where to write the PNGs (default: the run folder)")
     pl.set_defaults(fn=cmd_plot)
 
@@ -335,10 +307,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(args_in)
     try:
         return int(args.fn(args))
-    except (ConfigError, UsageError, FlyUsageError, LinkUrlError) as exc:
-        return _fail(str(exc))
-    except LinkError as exc:
-        return _fail(str(exc))
+    except MavliftError as exc:
+        # Every error mavlift raises on purpose (a bad config, URL, key file, a link that will not open): one line.
+        return _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     except OSError as exc:
         # An unwritable --out, a full disk: one line naming the path. Regression: it was a traceback.
         where = f"{exc.filename}: " if exc.filename else ""
