@@ -1227,8 +1227,10 @@ class Server:
             self._reject(i, "command", "SET_MESSAGE_INTERVAL needs a finite message id and interval")
             return Result.DENIED
         name = REQUESTABLE.get(int(msg_id_f))
-        if name is None or name == "AUTOPILOT_VERSION":
-            return Result.FAILED  # PX4: FAILED when the stream is unknown
+        # PX4: FAILED when the stream is unknown, and for HEARTBEAT (a fixed 1 Hz stream; measured on PX4 SITL,
+        # docs/conformance.md).
+        if name is None or name in ("AUTOPILOT_VERSION", "HEARTBEAT"):
+            return Result.FAILED
         st = link.streams.get(name)
         if st is None:
             st = link.streams[name] = Stream(name, 0.0)

@@ -105,8 +105,10 @@ def test_set_and_get_message_interval(target: Target, conn: tuple[ConfClient, Co
         assert ack is not None and ack.result == px4.Result.ACCEPTED
         time.sleep(0.3)
         assert rates(collect(c, 1.0), 1.0).get("ATTITUDE", 0.0) == 0.0
-        # A stream that does not exist: FAILED.
+        # A stream that does not exist: FAILED. HEARTBEAT's rate is fixed at 1 Hz: FAILED too.
         ack = c.cmd(px4.Cmd.SET_MESSAGE_INTERVAL, 12345, 100_000)
+        assert ack is not None and ack.result == px4.Result.FAILED
+        ack = c.cmd(px4.Cmd.SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HEARTBEAT, 50_000)
         assert ack is not None and ack.result == px4.Result.FAILED
     finally:
         ack = c.cmd(px4.Cmd.SET_MESSAGE_INTERVAL, att, 0)  # 0: back to the default rate
