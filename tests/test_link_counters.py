@@ -8,7 +8,11 @@ header[1:] + payload + a CRC_EXTRA byte (which a receiver without the message's 
 
 from __future__ import annotations
 
+import re
 import socket
+import subprocess
+import sys
+import threading
 import time
 
 from mavlift.link import wire
@@ -137,3 +141,44 @@ def test_the_links_counters_over_udp_say_unknown_not_bad() -> None:
             assert link.stats.rx_unknown == 10
             assert 1 <= link.stats.rx_bad <= len(b"\xfd\x09\x00garbage")
             assert vars(link.stats)["rx_unknown"] == 10  # what summary.json's "links" records
+
+
+def test_the_status_line_shows_unknown_frames_apart_from_bad_ones() -> None:
+    # A stand-in vehicle on a real socket: it answers whoever talks first (as PX4 does) with HEARTBEATs, each
+    # followed by a frame of an id newer than the dialect, plus one 3-byte garbage datagram at the start.
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    hb = mavlink.MAVLink_heartbeat_message(2, 12, 29, 50593792, 3, 3).pack(mav)
+    stop = threading.Event()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.05)
+    port = sock.getsockname()[1]
+
+    def vehicle() -> None:
+        peer = None
+        while not stop.is_set():
+            try:
+                _, peer = sock.recvfrom(2048)
+                sock.sendto(b"xyz", peer)
+                break
+            except TimeoutError:
+                continue
+        while not stop.is_set():
+            sock.sendto(hb + _unknown_v2(380, bytes(range(16))), peer)
+            time.sleep(0.05)
+
+    t = threading.Thread(target=vehicle, daemon=True)
+    t.start()
+    try:
+        r = subprocess.run([sys.executable, "-m", "mavlift", "status", "--url", f"udpout://127.0.0.1:{port}",
+                            "--sysid", "1"], capture_output=True, text=True, timeout=60)  # fmt: skip
+    finally:
+        stop.set()
+        t.join(2.0)
+        sock.close()
+    assert r.returncode == 0, r.stderr
+    line = r.stdout.strip().splitlines()[-1]
+    m = re.search(r"link \d+ msg/s, (\d+) bad, (\d+) unknown", line)
+    assert m is not None, line
+    assert int(m.group(1)) == 3  # the garbage datagram's bytes
+    assert int(m.group(2)) >= 10  # one per HEARTBEAT: ~20 a second
