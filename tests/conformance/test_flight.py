@@ -16,6 +16,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavlift import px4
 
+pytestmark = pytest.mark.slow
+
 Record = Callable[..., None]
 Pair = tuple[ConfClient, ConfClient]
 

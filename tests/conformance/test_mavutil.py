@@ -17,6 +17,8 @@ from pymavlink import mavutil
 
 from mavlift import px4
 
+pytestmark = pytest.mark.slow
+
 Record = Callable[..., None]
 
 OFFBOARD = px4.Px4Mode.OFFBOARD.custom_mode
