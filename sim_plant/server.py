@@ -733,6 +733,7 @@ class Server:
         self._late = False  # the setpoint being dispatched comes off the uplink DelayLine, its gate credited
         self.counters: Counter[str] = Counter()
         self.setpoint_drops: list[Counter[str]] = [Counter(), Counter()]
+        self.handler_errors: Counter[str] = Counter()  # messages dropped because their handler raised, by type
         self._warned: set[str] = set()
         self.pacer = Pacer(clock.paced_speed, clock.max_lag_s, now)
         self.steps = 0
@@ -1086,7 +1087,11 @@ class Server:
             # Lost, late or doubled. The lockstep gate counts what the client sent: the controller did answer
             # (a lost setpoint still closes its gate; the physics just never sees it), so these faults do not
             # stall a lockstep run; the physics sees the message when it arrives, if ever.
-            sp = self._setpoint_for(i, msg, payload, credit_gate=True)
+            try:
+                sp = self._setpoint_for(i, msg, payload, credit_gate=True)
+            except Exception as exc:  # one message never takes the emulator down
+                self._handler_failed(i, msg, exc)
+                continue
             if sp is False:
                 continue
             for due in dues:
@@ -1109,13 +1114,26 @@ class Server:
 
     def _dispatch(self, i: int, link: Link, msg: Any, payload: bytes, late: bool = False) -> None:
         name = msg.get_type()
-        handler = _HANDLERS.get(name)
+        handler = HANDLERS.get(name)
         if handler is None:
             self.counters["ignored_messages"] += 1
             return
         self._late = late
-        handler(self, i, link, msg, payload)
-        self._late = False
+        try:
+            handler(self, i, link, msg, payload)
+        except Exception as exc:  # one message never takes the emulator down
+            self._handler_failed(i, msg, exc)
+        finally:
+            self._late = False
+
+    def _handler_failed(self, i: int, msg: Any, exc: Exception) -> None:
+        """A handler raised on a message: drop the message, count it by type, log once per type and error."""
+        name = msg.get_type()
+        self.counters["handler_errors"] += 1
+        self.handler_errors[name] += 1
+        self._warn_once(f"handler:{name}:{type(exc).__name__}",
+                        f"vehicle {i}: dropped {name}: its handler failed ({type(exc).__name__}: {exc}); "
+                        "further ones are counted")  # fmt: skip
 
     def _for_me(self, i: int, target_system: int, target_component: int, allow_broadcast: bool = False) -> bool:
         ok_sys = target_system == self.sysids[i] or (allow_broadcast and target_system == 0)
@@ -1503,6 +1521,9 @@ class Server:
                 reply = self.control(req)
             except (ValueError, UnicodeDecodeError) as exc:
                 reply = {"ok": False, "error": str(exc)}
+            except Exception as exc:  # a bad request never takes the emulator down
+                self.counters["control_errors"] += 1
+                reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
             with contextlib.suppress(OSError):
                 self.control_sock.sendto(json.dumps(reply).encode("utf-8"), addr)
 
@@ -1539,6 +1560,7 @@ class Server:
             "overruns": self.pacer.overruns,
             "counters": dict(self.counters),
             "setpoint_drops": [dict(c) for c in self.setpoint_drops],
+            "handler_errors": dict(self.handler_errors),
             "setpoints_accepted": [ap.setpoints_accepted for ap in self.autopilots],
             "links": [
                 {"vehicle": lk.vehicle, "kind": lk.kind, "rx": lk.decoder.stats.as_dict(), "tx_frames": lk.tx_frames,
@@ -1671,7 +1693,7 @@ def _on_command_int(srv: Server, i: int, link: Link, msg: Any, payload: bytes) -
     srv.on_command(i, link, msg, p, msg.command)
 
 
-_HANDLERS: dict[str, Callable[[Server, int, Link, Any, bytes], None]] = {
+HANDLERS: dict[str, Callable[[Server, int, Link, Any, bytes], None]] = {
     "COMMAND_LONG": _on_command_long,
     "COMMAND_INT": _on_command_int,
     "SET_ATTITUDE_TARGET": Server.on_setpoint,

@@ -51,6 +51,10 @@ class VehicleSigning:
         decoder.signing = self.active
 
     def set_key(self, key: bytes | None, source: str, initial_timestamp: int = 0) -> None:
+        """Sign with ``key`` from now on (None: off). Raises ValueError, changing nothing, for a timestamp that
+        does not fit the frame's 48-bit field (every frame sent afterwards would fail to pack)."""
+        if not 0 <= initial_timestamp < 1 << 48:
+            raise ValueError(f"initial_timestamp {initial_timestamp} does not fit the 48-bit signing timestamp")
         old = self.active
         start = max(initial_timestamp, old.timestamp if old is not None else 0)
         self.active = None if key is None else Signing(key, clock=self._clock, initial_timestamp=start,

@@ -9,6 +9,7 @@ with the thrust_body extension that pymavlink's common.xml copy lacks.
 from __future__ import annotations
 
 import struct
+from typing import Any
 
 from mavlift.link.wire import (
     DIALECT,
@@ -77,8 +78,22 @@ def _decode_sat(
     return AttitudeTargetMessage(payload, src_system, src_component)
 
 
+_PYMAVLINK_SAT = mavlink.MAVLink_set_attitude_target_message
+
+
 class Decoder(_WireDecoder):
-    """Frames and decodes datagrams into pymavlink messages, SET_ATTITUDE_TARGET on the fast path."""
+    """Frames and decodes datagrams into pymavlink messages, SET_ATTITUDE_TARGET always as an
+    ``AttitudeTargetMessage`` (with ``thrust_body``) whatever its framing."""
 
     def __init__(self) -> None:
         super().__init__(fast={_SAT_ID: (_SAT_CRC_EXTRA, _decode_sat)})
+
+    def datagram(self, data: bytes) -> list[tuple[Any, bytes]]:
+        out = super().datagram(data)
+        for k, (msg, payload) in enumerate(out):
+            if msg.__class__ is _PYMAVLINK_SAT:
+                # MAVLink 1 framing (the fast path takes MAVLink 2 only: pymavlink's mavutil default). pymavlink's
+                # object has no thrust_body; MAVLink 1 carries no extensions, and a missing extension reads as
+                # zero (the MAVLink spec; PX4's receiver zero-fills the struct), so decode the raw payload here.
+                out[k] = (AttitudeTargetMessage(payload, msg.get_srcSystem(), msg.get_srcComponent()), payload)
+        return out
