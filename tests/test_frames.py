@@ -234,3 +234,64 @@ def test_thrust_map_clips_and_hovers() -> None:
         ThrustMap(0.0)
     with pytest.raises(ValueError, match="y_axis"):
         PlaneMapping(y_axis="up")  # type: ignore[arg-type]
+
+
+# --- scalar fast paths: each equal to its array twin ------------------------------------------------------
+
+_unit_quats = st.lists(st.floats(-1, 1, allow_nan=False), min_size=4, max_size=4).filter(
+    lambda v: sum(x * x for x in v) > 0.01
+)
+
+
+def _unit(q: list[float]) -> tuple[float, float, float, float]:
+    n = math.sqrt(sum(x * x for x in q))
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+@settings(max_examples=200, deadline=None)
+@given(a=_unit_quats, b=_unit_quats)
+def test_scalar_quaternion_product_composes_rotations(a: list[float], b: list[float]) -> None:
+    from mavlift.frames import quaternion_product
+
+    qa, qb = _unit(a), _unit(b)
+    # R(a * b) = R(a) R(b): the Hamilton product composes rotations in the frames convention.
+    ab = np.array(quaternion_product(qa, qb))
+    assert quaternion_to_dcm(ab) == pytest.approx(quaternion_to_dcm(np.array(qa)) @ quaternion_to_dcm(np.array(qb)),
+                                                  abs=1e-12)  # fmt: skip
+
+
+@settings(max_examples=200, deadline=None)
+@given(q=_unit_quats, v=st.lists(st.floats(-100, 100, allow_nan=False), min_size=3, max_size=3))
+def test_scalar_euler_and_ned_to_frd_equal_the_array_versions_and_round_trip(q: list[float], v: list[float]) -> None:
+    from mavlift.frames import ned_to_frd_scalar, quaternion_to_euler_scalar
+
+    qt = _unit(q)
+    qa = np.array(qt)
+    R = quaternion_to_dcm(qa)
+    if abs(R[2, 0]) < 1 - 1e-6:  # away from gimbal lock, where roll and yaw are atan2 of rounding noise
+        rpy = quaternion_to_euler_scalar(qt)
+        assert rpy == pytest.approx(quaternion_to_euler(qa), abs=1e-9)
+        assert same_rotation(euler_to_quaternion(*rpy), qa)  # round trip through the array version
+    body = ned_to_frd_scalar(qt, (v[0], v[1], v[2]))
+    assert body == pytest.approx(tuple(R.T @ np.array(v)), abs=1e-9)
+    assert R @ np.array(body) == pytest.approx(v, abs=1e-9)  # and back to NED
+
+
+@pytest.mark.parametrize(
+    "m",
+    [PlaneMapping(), PlaneMapping(y_axis="east", origin_y_m=2.0), PlaneMapping(yaw_rad=math.radians(30)),
+     PlaneMapping(y_axis="east", yaw_rad=math.radians(-70))],
+)  # fmt: skip
+@pytest.mark.parametrize("i", [0, 1])
+def test_plane_attitude_map_round_trips_through_the_array_version(m: PlaneMapping, i: int) -> None:
+    from mavlift.frames import PlaneAttitudeMap
+
+    amap = PlaneAttitudeMap(i, m)
+    for phi in np.linspace(-1.2, 1.2, 25):
+        q = np.array(amap.quaternion(float(phi)))
+        assert q[0] >= 0.0
+        assert same_rotation(q, plane_angle_to_quaternion(float(phi), i, m), atol=1e-12)
+        back, lateral = quaternion_to_plane_angle(q, i, m)
+        assert back == pytest.approx(float(phi), abs=1e-12) and lateral == pytest.approx(0.0, abs=1e-12)
+    if m.yaw_rad == 0.0:
+        assert amap.fast

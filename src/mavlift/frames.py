@@ -286,3 +286,105 @@ class ThrustMap:
 def thrust_to_normalised(thrust_n: float, max_thrust_n: float) -> float:
     """``ThrustMap.to_normalised`` as compiled kernels call it: thrust_n / max, clipped to [0, 1]."""
     return min(max(thrust_n / max_thrust_n, 0.0), 1.0)
+
+
+# --- scalar fast paths (tuples, no numpy) ------------------------------------------------------------------
+# The emulator samples attitudes hundreds of times per emulated second, where numpy's per-call overhead
+# dominates the arithmetic. Each function below is the array version above on plain floats; tests/test_frames.py
+# pins every one to its array twin.
+
+Quat4 = tuple[float, float, float, float]
+Vec3 = tuple[float, float, float]
+
+
+def quaternion_product(a: Quat4, b: Quat4) -> Quat4:
+    """Hamilton product a * b of [w, x, y, z] quaternions."""
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return (
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    )
+
+
+def canonical_quaternion(q: Quat4 | FloatArray) -> Quat4:
+    """q as a float tuple with w >= 0 (q and -q are one attitude)."""
+    w, x, y, z = (float(v) for v in q)
+    return (w, x, y, z) if w >= 0 else (-w, -x, -y, -z)
+
+
+def quaternion_to_euler_scalar(q: Quat4) -> Vec3:
+    """``quaternion_to_euler`` (ZYX roll, pitch, yaw [rad]) of a unit q: the same formulas on the same
+    rotation-matrix entries."""
+    w, x, y, z = q
+    r20 = 2 * (x * z - w * y)
+    r21 = 2 * (y * z + w * x)
+    r22 = 1 - 2 * (x * x + y * y)
+    r10 = 2 * (x * y + w * z)
+    r00 = 1 - 2 * (y * y + z * z)
+    return math.atan2(r21, r22), math.asin(max(-1.0, min(1.0, -r20))), math.atan2(r10, r00)
+
+
+def ned_to_frd_scalar(q: Quat4, v: Vec3) -> Vec3:
+    """R(q)^T v, a NED vector in body FRD for a unit q (``quaternion_to_dcm(q).T @ v``)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    return (
+        (1 - 2 * (y * y + z * z)) * vx + 2 * (x * y + w * z) * vy + 2 * (x * z - w * y) * vz,
+        2 * (x * y - w * z) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z + w * x) * vz,
+        2 * (x * z + w * y) * vx + 2 * (y * z - w * x) * vy + (1 - 2 * (x * x + y * y)) * vz,
+    )
+
+
+class PlaneAttitudeMap:
+    """Vehicle i's attitude quaternion and body rate from its paper angle phi: ``plane_angle_to_quaternion``
+    made cheap (it costs ~45 us; telemetry needs it hundreds of times a second).
+
+    For a mapping whose attitudes form a rotation about one fixed body axis (heading along the plane: the
+    default), q(phi) = q(0) * [cos(phi/2), sin(phi/2) a] exactly; that form is derived from
+    ``plane_angle_to_quaternion`` and checked against it on a grid at construction (to 1e-12), otherwise
+    (``fast`` False) every call goes to ``plane_angle_to_quaternion``.
+    """
+
+    def __init__(self, i: int, m: PlaneMapping) -> None:
+        self.i, self.m = i, m
+        q0w, q0x, q0y, q0z = (float(v) for v in plane_angle_to_quaternion(0.0, i, m))
+        q0 = (q0w, q0x, q0y, q0z)
+        d = 0.1
+        qdw, qdx, qdy, qdz = (float(v) for v in plane_angle_to_quaternion(d, i, m))
+        qd = (qdw, qdx, qdy, qdz)
+        r = quaternion_product((q0[0], -q0[1], -q0[2], -q0[3]), qd)
+        s = math.sin(d / 2)
+        self._q0 = q0
+        self._axis = (r[1] / s, r[2] / s, r[3] / s)
+        self.fast = all(
+            np.allclose(self._fast(phi), canonical_quaternion(plane_angle_to_quaternion(phi, i, m)), atol=1e-12)
+            for phi in np.linspace(-1.4, 1.4, 57)
+        )
+
+    def _fast(self, phi: float) -> Quat4:
+        c, s = math.cos(phi / 2), math.sin(phi / 2)
+        ax, ay, az = self._axis
+        return canonical_quaternion(quaternion_product(self._q0, (c, s * ax, s * ay, s * az)))
+
+    def quaternion(self, phi: float) -> Quat4:
+        """q [w, x, y, z] (w >= 0) of the attitude at paper angle ``phi`` [rad]."""
+        if self.fast:
+            return self._fast(phi)
+        return canonical_quaternion(plane_angle_to_quaternion(phi, self.i, self.m))
+
+    def body_rate(self, phi: float, phi_dot: float) -> Vec3:
+        """Body FRD rate [rad/s] of an attitude moving along phi at phi_dot [rad/s]."""
+        if phi_dot == 0.0:
+            return (0.0, 0.0, 0.0)
+        if self.fast:
+            ax, ay, az = self._axis
+            return (ax * phi_dot, ay * phi_dot, az * phi_dot)
+        h = 1e-6
+        q = self.quaternion(phi)
+        ahead, behind = self.quaternion(phi + h), self.quaternion(phi - h)
+        dq = tuple((a - b) / (2 * h) * phi_dot for a, b in zip(ahead, behind, strict=True))
+        w = quaternion_product((q[0], -q[1], -q[2], -q[3]), (dq[0], dq[1], dq[2], dq[3]))
+        return (2 * w[1], 2 * w[2], 2 * w[3])
