@@ -35,12 +35,10 @@ import numpy as np
 from mavlift import frames
 from mavlift.config import ConfigError
 from mavlift.frames import PlaneAttitudeMap
-from mavlift.link.busy import wait_readable
 from mavlift.px4 import AUTOPILOT_COMPONENT_ID, COMPONENT_ID_ALL, ned_to_global
 from mavlift.sim.scenario import Scenario
-from sim_plant import sim_control, wire
+from sim_plant import receive, sim_control, wire
 from sim_plant.autopilot import (
-    SEV_WARNING,
     AttitudeCommand,
     Autopilot,
     Params,
@@ -53,7 +51,6 @@ from sim_plant.clock import ClockSettings, Pacer
 from sim_plant.config import EmulatorConfig
 from sim_plant.faults import DelayLine, FaultState
 from sim_plant.handlers import HANDLERS
-from sim_plant.handlers.setpoints import setpoint_for
 from sim_plant.links import BindError, Link, bind_udp
 from sim_plant.lockstep import Lockstep
 from sim_plant.plant import Plant, PlantError, default_mappings
@@ -96,7 +93,7 @@ class Server:
         self.scenario = scenario
         self.cfg = cfg
         self.clock = clock
-        self._now = now
+        self.wall_now = now  # wall clock [s] (pacing, gate timeouts, log rate limits)
         setup = cfg.plant
         start = scenario.start.q
         self.plant: PlantBackend = plant if plant is not None else planar_plant(scenario, cfg)
@@ -134,7 +131,7 @@ class Server:
         self.signing = [VehicleSigning(cfg.signing.keys[i], now) for i in range(2)]
         self.sensor = SwingSensor(cfg.swing_sensor) if cfg.swing_sensor.enabled else None
         self.links: list[list[Link]] = [[], []]
-        self._link_by_sock: dict[socket.socket, Link] = {}
+        self.link_by_sock: dict[socket.socket, Link] = {}
         self.control_sock: socket.socket | None = None
         self.last_command: list[tuple[tuple[float, float, float, float], float]] = [
             (self.attitude_maps[i].quaternion(0.0), 0.0) for i in range(2)
@@ -189,7 +186,7 @@ class Server:
         except BindError:
             self.close()
             raise
-        self._link_by_sock = {lk.sock: lk for links in self.links for lk in links}
+        self.link_by_sock = {lk.sock: lk for links in self.links for lk in links}
         return Ready(tuple(lines))
 
     def close(self) -> None:
@@ -318,7 +315,7 @@ class Server:
     def tick(self) -> None:
         t = self.t
         self._pcache.clear()
-        self.deliver_uplink()
+        receive.deliver_uplink(self)
         if t >= self._next_ap - _EPS_T:
             self._next_ap += self._ap_period
             if self._next_ap <= t:
@@ -392,108 +389,12 @@ class Server:
             self.counters["plant_rejected"] += 1
             self.warn_once(f"plant{i}", f"vehicle {i}: plant refused a command: {exc}")
 
-    # -- receiving --
+    # -- receiving (``sim_plant.receive``) --
 
     def poll(self, timeout: float, busy_s: float = 0.0) -> None:
         """Wait up to ``timeout`` wall seconds for datagrams and handle every one that arrived; look without
         sleeping for the first ``busy_s`` of them (a lockstep gate: ``Lockstep.wait``)."""
-        socks = [lk.sock for links in self.links for lk in links]
-        if self.control_sock is not None:
-            socks.append(self.control_sock)
-        try:
-            ready = wait_readable(socks, timeout, busy_s)
-        except InterruptedError:
-            return
-        for sock in ready:
-            if sock is self.control_sock:
-                sim_control.serve(self)
-                continue
-            link = self._link_by_sock[sock]
-            for _ in range(256):  # bounded: a flood cannot starve the physics
-                try:
-                    data, addr = sock.recvfrom(65535)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    break
-                self._datagram(link, data, addr)
-        self.flush_all()
-
-    def _datagram(self, link: Link, data: bytes, addr: tuple[str, int]) -> None:
-        if link.partner is None:
-            link.partner = (addr[0], addr[1])
-            log.info("vehicle %d %s link: partner %s:%d", link.vehicle, link.kind, addr[0], addr[1])
-        before = link.decoder.stats.dropped_frames + link.decoder.stats.garbage_bytes
-        msgs = link.decoder.datagram(data)
-        dropped = link.decoder.stats.dropped_frames + link.decoder.stats.garbage_bytes - before
-        if dropped:
-            self._log_drops(link)
-        i = link.vehicle
-        if link.decoder.stats.signature_rejected:
-            text = self.signing[i].report_due()
-            if text is not None:
-                self.statustext(i, SEV_WARNING, text)
-        if not self.faults.up_active[i]:
-            for msg, payload in msgs:
-                self.dispatch(i, link, msg, payload)
-            return
-        t = self.t
-        for msg, payload in msgs:
-            dues = self.faults.deliveries(i, True, t, i)
-            if len(dues) == 1 and dues[0] <= t + _EPS_T:
-                self.dispatch(i, link, msg, payload)
-                continue
-            # Lost, late or doubled. The lockstep gate counts what the client sent: the controller did answer
-            # (a lost setpoint still closes its gate; the physics just never sees it), so these faults do not
-            # stall a lockstep run; the physics sees the message when it arrives, if ever.
-            try:
-                sp = setpoint_for(self, i, msg, payload, credit_gate=True)
-            except Exception as exc:  # one message never takes the emulator down
-                self._handler_failed(i, msg, exc)
-                continue
-            if sp is False:
-                continue
-            for due in dues:
-                self.uplink.push(due, (i, link, msg, payload))
-
-    def _log_drops(self, link: Link) -> None:
-        now = self._now()
-        st = link.decoder.stats
-        if now - link.last_drop_log >= 1.0:
-            total = st.dropped_frames + st.garbage_bytes
-            log.warning("vehicle %d %s link: dropped input (%d frames + %d garbage bytes so far; last: %s)",
-                        link.vehicle, link.kind, st.dropped_frames, st.garbage_bytes, st.last_error)  # fmt: skip
-            link.last_drop_log = now
-            link.logged_drops = total
-
-    def deliver_uplink(self) -> None:
-        """Hand over the held messages whose time has come (their lockstep gates were credited on arrival)."""
-        for item in self.uplink.pop_due(self.t):
-            self.dispatch(*item, late=True)
-
-    def dispatch(self, i: int, link: Link, msg: Any, payload: bytes, late: bool = False) -> None:
-        """Handle one received message (``sim_plant.handlers``), inside the guard."""
-        name = msg.get_type()
-        handler = HANDLERS.get(name)
-        if handler is None:
-            self.counters["ignored_messages"] += 1
-            return
-        self.late = late
-        try:
-            handler(self, i, link, msg, payload)
-        except Exception as exc:  # one message never takes the emulator down
-            self._handler_failed(i, msg, exc)
-        finally:
-            self.late = False
-
-    def _handler_failed(self, i: int, msg: Any, exc: Exception) -> None:
-        """A handler raised on a message: drop the message, count it by type, log once per type and error."""
-        name = msg.get_type()
-        self.counters["handler_errors"] += 1
-        self.handler_errors[name] += 1
-        self.warn_once(f"handler:{name}:{type(exc).__name__}",
-                       f"vehicle {i}: dropped {name}: its handler failed ({type(exc).__name__}: {exc}); "
-                       "further ones are counted")  # fmt: skip
+        receive.poll(self, timeout, busy_s)
 
     # -- sim control --
 
@@ -520,7 +421,7 @@ class Server:
 
     def run(self, should_stop: Callable[[], bool]) -> None:
         """Run until ``should_stop()`` (checked at least every 50 ms of wall time)."""
-        self._link_by_sock = {lk.sock: lk for links in self.links for lk in links}
+        self.link_by_sock = {lk.sock: lk for links in self.links for lk in links}
         lockstep = self.lockstep
         self.pacer.rebase(self.t)
         self.tick()
@@ -533,7 +434,7 @@ class Server:
                 self._gated_prev = True
                 self.poll(0.0)
                 # Answers that take effect now (pipelined gates) act before the physics steps on.
-                self.deliver_uplink()
+                receive.deliver_uplink(self)
             else:
                 lockstep.running_free()
                 if self._gated_prev:
@@ -547,7 +448,7 @@ class Server:
 
     def _wait_until(self, deadline: float, should_stop: Callable[[], bool]) -> None:
         while True:
-            rem = deadline - self._now()
+            rem = deadline - self.wall_now()
             if rem <= 0:
                 self.poll(0.0)
                 return
