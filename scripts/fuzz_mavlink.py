@@ -62,7 +62,7 @@ MARK = 4242.0  # in every frame meant for the bridge: a message carrying it was 
 HOVER = 0.5  # the emulator's default hover thrust (plant.hover_thrust)
 CLIMB_M = 1.5  # the hold loop flies this far above the start (standing still there, PX4 would auto-disarm)
 LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
-#: Messages the emulator acts on (sim_plant.server handlers).
+#: Messages the emulator acts on (sim_plant.handlers.HANDLERS).
 EMU_IDS = (76, 75, 82, 84, 23, 20, 21, 43, 44, 45, 11, 111, 4)
 COMMANDS = (400, 176, 22, 21, 511, 512, 520, 410, 12345)
 

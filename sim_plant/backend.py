@@ -13,7 +13,7 @@ NED frame through ``mappings[i]`` (``mavlift.frames``); quaternions [w, x, y, z]
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -22,6 +22,7 @@ from mavlift.model.params import PlantParams, State
 from sim_plant.plant import PlaneKinematics
 
 
+@runtime_checkable
 class PlantBackend(Protocol):
     """What the emulator's MAVLink side needs from a plant of two vehicles and their payload."""
 

@@ -5,7 +5,7 @@ Emulator time is the plant's step count times its step (``Plant.t_s``): every ti
 latencies) is in emulator time, so a sped-up or lockstepped run behaves like a real-time one, only faster.
 
 ``Pacer`` decides when, in wall time, an instant of emulator time is due. Real time is speed 1; ``--speed X``
-runs X times faster; lockstep (``sim_plant.server``) paces at ``free_speed`` while no vehicle is armed in
+runs X times faster; lockstep (``sim_plant.lockstep``) paces at ``free_speed`` while no vehicle is armed in
 OFFBOARD and not at all while it waits for setpoints. A pacer that falls behind by more than ``max_lag_s``
 (the CPU cannot keep up) re-bases instead of bursting to catch up, and counts the overrun.
 """
