@@ -13,11 +13,12 @@ import math
 import socket
 from collections.abc import Collection
 
+from mavlift.errors import MavliftError
 from sim_plant import wire
 from sim_plant.faults import DelayLine
 
 
-class BindError(OSError):
+class BindError(MavliftError, OSError):
     """A socket could not be bound; the message names the link and the address."""
 
 
