@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from mavlift import px4
+from mavlift.backends.px4_sitl import Px4BusyError, Px4StartError
 from mavlift.config import load_mission
 from mavlift.control.laws import LAW_NAMES
 from mavlift.link.clock import MonotonicClock
@@ -57,6 +58,7 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
     r.add_argument("--resume", action="store_true",
                    help="take over two vehicles already armed (e.g. in Hold after the bridge died): no arming, "
                         "stream, OFFBOARD, fly to the targets, land")  # fmt: skip
+    add_px4_arguments(r)
     r.set_defaults(fn=cmd_mission_run)
 
     for name, hlp in (
@@ -76,6 +78,8 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
         p.add_argument("--url", action="append", metavar="URL", help="vehicle URL (repeat for vehicle 2)")
         p.add_argument("--sysid", action="append", type=int, metavar="N", help="expected sysid (repeat)")
         p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a heartbeat (default 5)")
+        p.add_argument("--px4-instance", type=int, default=None, metavar="K",
+                       help="the PX4 SITL instances K and K+1 (URLs and sysids from the instance numbers)")  # fmt: skip
         if name == "status":
             p.add_argument("--watch", action="store_true", help="refresh every second until Ctrl-C")
         if name == "kill":
@@ -85,6 +89,18 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
             p.add_argument("--land-timeout", type=float, default=120.0,
                            help="seconds to wait for touchdown and disarm (default 120)")  # fmt: skip
         p.set_defaults(fn=cmd_vehicle, action=name)
+
+
+def add_px4_arguments(r: argparse.ArgumentParser) -> None:
+    """``--px4-sitl [BUILD_DIR] [--px4-instance K] [--px4-speed X]`` (docs/px4_sitl.md)."""
+    r.add_argument("--px4-sitl", nargs="?", const="", default=None, metavar="BUILD_DIR",
+                   help="start two PX4 SITL (SIH) instances from this PX4 build folder (default: $MAVLIFT_PX4_BUILD), "
+                        "fly them, stop them afterwards; overrides the config's vehicle url/sysid")  # fmt: skip
+    r.add_argument("--px4-instance", type=int, default=None, metavar="K",
+                   help="PX4 SITL instances K and K+1 (sysids K+1, K+2, API ports 14540+K, 14541+K): with "
+                        "--px4-sitl the ones to start (default 0), without it ones already running")  # fmt: skip
+    r.add_argument("--px4-speed", type=float, default=None, metavar="X",
+                   help="with --px4-sitl: PX4_SIM_SPEED_FACTOR (SIH runs X times real time)")  # fmt: skip
 
 
 # --- mission run ---------------------------------------------------------------------------------------------
@@ -103,7 +119,13 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
         raise FlyUsageError(f"--url must be given twice (UAV 1, UAV 2), got {len(urls)}")
     if args.resume and (args.emulator or args.dry_run):
         raise FlyUsageError("--resume takes over vehicles already flying: not with --emulator (a new one) or --dry-run")
+    if (args.px4_sitl is not None or args.px4_instance is not None) and (args.emulator or urls):
+        raise FlyUsageError("--px4-sitl / --px4-instance name the vehicles: not with --emulator or --url")
     cfg = load_mission(args.config, urls=(urls[0], urls[1]) if urls else (None, None))
+    if args.px4_sitl is None and args.px4_instance is not None:
+        from mavlift.backends.px4_run import instance_endpoints, with_endpoints
+
+        cfg = with_endpoints(cfg, instance_endpoints(args.px4_instance))
     if args.law:
         cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, law=args.law))
     for w in cfg.rate_warnings():
@@ -117,7 +139,10 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
         run = RunFolder(out, config_file=Path(args.config))
     tlog = run.tlog if run is not None else None
     emu = None
+    sitl = None
     try:
+        if args.px4_sitl is not None:
+            sitl, cfg = _start_px4(args, cfg, run.path if run is not None else None)
         if args.emulator:
             l1, l2 = open_link_pair(tlog=tlog)
             keys = [v.signing_key for v in cfg.vehicles]
@@ -154,21 +179,45 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
                     )
 
             fleet.watchdogs.append(emulator_alive)
+        if sitl is not None:
+            from mavlift.backends.px4_run import mission_watchdog
+
+            fleet.watchdogs.append(mission_watchdog(sitl, lambda why: MissionAbortError(MissionStatus.LINK_LOST, why)))
         result = mission.run()
     except EmulatorError as exc:
         sys.stderr.write(f"mavlift: error: {exc}\n")
         if run is not None:
             run.close()
         return 1
+    except (Px4StartError, Px4BusyError) as exc:  # nothing armed: PX4 never became ready
+        sys.stderr.write(f"mavlift: error: {exc}\n")
+        if run is not None:
+            run.close()
+        return 2
     finally:
         if emu is not None:
             emu.stop()
+        if sitl is not None:
+            sitl.stop()  # after the mission has landed both (Ctrl-C and errors too); collects logs and ULogs
     if result.metrics is not None:
         print(metrics_table({cfg.mission.law: result.metrics}, title=cfg.scenario.name))
     print(f"exit status: {result.status.name} ({result.reason})")
     if run is not None:
         print(f"results in {run.path}")
     return result.status.exit_code
+
+
+def _start_px4(args: argparse.Namespace, cfg: Any, run_dir: Path | None) -> tuple[Any, Any]:
+    """Start and wait for the two PX4 instances of ``--px4-sitl``; the config pointed at them."""
+    import tempfile
+
+    from mavlift.backends.px4_run import start_for_mission, with_endpoints
+
+    # Working folders inside the run folder (ULogs and console logs end up there); a dry run has none.
+    work = run_dir / "px4" if run_dir is not None else Path(tempfile.mkdtemp(prefix="mavlift-px4-"))
+    first = 0 if args.px4_instance is None else args.px4_instance
+    sitl = start_for_mission(args.px4_sitl, first, work, run_dir, speed_factor=args.px4_speed)
+    return sitl, with_endpoints(cfg, sitl.endpoints)
 
 
 # --- per-vehicle commands ------------------------------------------------------------------------------------
@@ -178,7 +227,13 @@ def _targets(args: argparse.Namespace) -> list[tuple[int, str, int, bytes | None
     """(index, url, sysid, signing key) of each vehicle the command is for; the index keeps its number in
     messages. Keys come from ``--config`` only."""
     keys: list[bytes | None] = []
-    if args.config:
+    if args.px4_instance is not None:
+        from mavlift.backends.px4_run import instance_endpoints
+
+        if args.config or args.url or args.sysid:
+            raise FlyUsageError("--px4-instance names the vehicles: not with --config, --url or --sysid")
+        pairs = [(e.url, e.sysid) for e in instance_endpoints(args.px4_instance)]
+    elif args.config:
         cfg = load_mission(args.config)
         pairs = [(v.url.url, v.sysid) for v in cfg.vehicles]
         keys = [v.signing_key for v in cfg.vehicles]

@@ -490,6 +490,10 @@ class Px4Sitl:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(x.proc.pid, sig)
 
+    def collected_ulogs(self, instance: int) -> list[Path]:
+        """Instance ``instance``'s ULogs in ``run_dir`` after ``stop()``, in time order."""
+        return [p for p in self.collected if p.suffix == ".ulg" and re.fullmatch(rf"px4-{instance}(-\d+)?", p.stem)]
+
     def ulogs(self, instance: int) -> list[Path]:
         """Instance ``instance``'s ULog files, oldest first (PX4's logger writes log/<date>/<time>.ulg)."""
         x = self._instance(instance)
@@ -510,10 +514,11 @@ class Px4Sitl:
                 dst = self.run_dir / f"px4-{x.index}.log"
                 shutil.copyfile(x.log_path, dst)
                 self.collected.append(dst)
+            # PX4's logger starts a new file at each arming after the first disarm: px4-<i>.ulg if there is
+            # one, else px4-<i>-1.ulg, px4-<i>-2.ulg ... in time order.
             logs = self.ulogs(x.index)
-            for n, ulg in enumerate(logs):
-                suffix = "" if n == len(logs) - 1 else f"-{n}"  # the newest is px4-<i>.ulg
-                dst = self.run_dir / f"px4-{x.index}{suffix}.ulg"
+            for n, ulg in enumerate(logs, start=1):
+                dst = self.run_dir / (f"px4-{x.index}.ulg" if len(logs) == 1 else f"px4-{x.index}-{n}.ulg")
                 shutil.move(str(ulg), dst)
                 self.collected.append(dst)
 

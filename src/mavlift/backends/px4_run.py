@@ -1,0 +1,104 @@
+"""Flying a mission on PX4 SITL instances that mavlift starts itself (``mission run --px4-sitl``).
+
+The CLI calls ``start_for_mission`` before it opens the links, ``with_endpoints`` to point the config's
+``[[vehicle]]`` tables at the instances, ``mission_watchdog`` so a PX4 that dies in flight ends the mission
+named, and ``Px4Sitl.stop`` afterwards whatever happened (the mission lands the vehicles first, on Ctrl-C too:
+PX4 runs in its own process groups, so a terminal's Ctrl-C reaches only mavlift).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TextIO
+
+from mavlift.backends.px4_sitl import (
+    PX4_BUILD_ENV,
+    Px4BuildError,
+    Px4BusyError,
+    Px4Endpoint,
+    Px4Sitl,
+    instance_busy,
+    require_px4_build,
+)
+from mavlift.link.urls import parse_url
+from mavlift.offboard.settings import MissionConfig
+
+#: Seconds to wait for both instances to be ready (boot is 5-10 s with SIH on 2 cores; more under load).
+READY_TIMEOUT_S = 90.0
+
+
+def resolve_build(build: str | None) -> Path:
+    """``--px4-sitl [BUILD_DIR]``: the given folder, else ``$MAVLIFT_PX4_BUILD``; one-line error otherwise."""
+    if not build:
+        import os
+
+        if not os.environ.get(PX4_BUILD_ENV):
+            raise Px4BuildError(f"--px4-sitl: give a PX4 build folder (bin/px4, etc/) or set {PX4_BUILD_ENV}")
+    return require_px4_build(build or None)
+
+
+def start_for_mission(build: str | None, first_instance: int, work_dir: Path, run_dir: Path | None, *,
+                      speed_factor: float | None = None, params: dict[str, float | int | str] | None = None,
+                      out: TextIO = sys.stderr, ready_timeout_s: float = READY_TIMEOUT_S) -> Px4Sitl:  # fmt: skip
+    """Start instances ``first_instance`` and ``first_instance + 1`` and wait until both are ready.
+
+    Raises ``Px4BuildError`` (no build), ``Px4BusyError`` (an instance is taken: one line, nothing started)
+    or ``Px4StartError`` (a PX4 exited or never became ready; both stopped again).
+    """
+    path = resolve_build(build)
+    for i in (first_instance, first_instance + 1):
+        why = instance_busy(i)
+        if why is not None:
+            raise Px4BusyError(f"--px4-instance {first_instance}: {why}; pick another with --px4-instance")
+    sitl = Px4Sitl(path, first_instance, 2, "sih", work_dir, speed_factor, params, run_dir=run_dir)
+    t0 = time.monotonic()
+    out.write(f"px4: starting instances {first_instance} and {first_instance + 1} from {path} in {work_dir}\n")
+    sitl.start()
+    try:
+        sitl.wait_ready(ready_timeout_s)
+    except BaseException:
+        sitl.stop()
+        raise
+    out.write(f"px4: both ready in {time.monotonic() - t0:.1f} s: "
+              + ", ".join(f"sysid {e.sysid} on {e.url}" for e in sitl.endpoints) + "\n")  # fmt: skip
+    return sitl
+
+
+def instance_endpoints(first_instance: int, count: int = 2) -> list[Px4Endpoint]:
+    """The endpoints of instances ``first_instance`` .. ``first_instance + count - 1`` (already running)."""
+    from mavlift.backends.px4_sitl import MAX_INSTANCES
+
+    if not 0 <= first_instance <= MAX_INSTANCES - count:
+        raise ValueError(f"--px4-instance {first_instance}: must be in 0..{MAX_INSTANCES - count}")
+    return [Px4Endpoint.of(i) for i in range(first_instance, first_instance + count)]
+
+
+def with_endpoints(cfg: MissionConfig, endpoints: Sequence[Px4Endpoint]) -> MissionConfig:
+    """``cfg`` with vehicle k's URL and system id taken from ``endpoints[k]`` (frames, thrust maps kept)."""
+    if len(endpoints) != len(cfg.vehicles):
+        raise ValueError(f"{len(endpoints)} PX4 instances for {len(cfg.vehicles)} vehicles")
+    v1, v2 = (dataclasses.replace(v, url=parse_url(e.url), sysid=e.sysid)
+              for v, e in zip(cfg.vehicles, endpoints, strict=True))  # fmt: skip
+    return dataclasses.replace(cfg, vehicles=(v1, v2))
+
+
+def mission_watchdog(sitl: Px4Sitl, abort: Callable[[str], BaseException],
+                     every_s: float = 0.05) -> Callable[[], None]:  # fmt: skip
+    """A fleet watchdog: raise ``abort(reason)`` once a PX4 instance has exited (checked every ``every_s``)."""
+    next_check = 0.0
+
+    def check() -> None:
+        nonlocal next_check
+        now = time.monotonic()
+        if now < next_check:
+            return
+        next_check = now + every_s
+        for x in sitl.instances:
+            if x.proc is not None and x.proc.poll() is not None:
+                raise abort(f"PX4 instance {x.index} exited ({x.proc.returncode}): {x.last_words()}")
+
+    return check
