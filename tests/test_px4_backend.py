@@ -155,3 +155,46 @@ def test_environment_clears_the_callers_px4_variables(tmp_path: Path, monkeypatc
     assert env["PATH"] == os.environ["PATH"]
     with pytest.raises(ValueError):
         Px4Sitl(tmp_path / "b", 3, work_dir=tmp_path, params={"bad name": 1})
+
+
+def _mavlift(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "mavlift", *args], capture_output=True, text=True, timeout=60,
+                          env=env)  # fmt: skip
+
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "px4_sitl.toml"
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--px4-sitl", "/nonexistent/px4"], "/nonexistent/px4: not a directory"),
+        (["--px4-sitl", "/nonexistent/px4", "--emulator"], "not with --emulator or --url"),
+        (["--px4-instance", "2", "--url", "udpin://127.0.0.1:1", "--url", "udpin://127.0.0.1:2"], "not with"),
+        (["--px4-instance", "39"], "--px4-instance 39: must be in 0..38"),
+    ],
+)
+def test_px4_flags_bad_input_is_one_line_exit_2(args: list[str], needle: str, tmp_path: Path) -> None:
+    r = _mavlift("mission", "run", str(CONFIG), *args, "--out", str(tmp_path / "run"))
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def test_px4_sitl_without_a_build_folder_names_the_variable(tmp_path: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if k != px4_sitl.PX4_BUILD_ENV}
+    r = _mavlift("mission", "run", str(CONFIG), "--px4-sitl", "--out", str(tmp_path / "run"), env=env)
+    assert r.returncode == 2
+    assert px4_sitl.PX4_BUILD_ENV in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_px4_that_exits_at_once_is_one_line_exit_2(tmp_path: Path) -> None:
+    build = _fake_build(tmp_path / "b", "#!/bin/sh\necho 'ERROR [px4] Startup script returned with return value: 256'\n"
+                                        "exit 1\n")  # fmt: skip
+    k = free_instance_block(2, 2, 14)
+    r = _mavlift("mission", "run", str(CONFIG), "--px4-sitl", str(build), "--px4-instance", str(k),
+                 "--out", str(tmp_path / "run"))  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    err = [ln for ln in r.stderr.splitlines() if ln.startswith("mavlift: error")]
+    assert len(err) == 1 and f"PX4 instance {k} exited" in err[0] and "px4.log" in err[0], r.stderr
+    assert "Traceback" not in r.stderr

@@ -49,6 +49,7 @@ CONFIG = REPO / "configs" / "px4_sitl.toml"
 LAWS = ("energy", "energy-basic", "pd", "lqr")
 NAV_OFFBOARD, NAV_LAND = 14, 18
 ARMED = 2  # vehicle_status.arming_state
+HOLD_S = 20.0  # s of vehicle time the fault tests hold at the targets (the fault comes a few s into it)
 
 
 @pytest.fixture(scope="module")
@@ -201,8 +202,8 @@ def test_mission_complete(pair: Px4Sitl, law: str, tmp_path: Path) -> None:
     assert s["exit_status"] == "COMPLETE", s.get("reason")
     w = Watch(pair.endpoints)  # PX4's own word: both landed and disarmed
     try:
-        w.fleet.pump()
-        assert not any(armed for _, armed in w.modes())
+        modes = w.modes()
+        assert not any(armed for _, armed in modes), (modes, r.stderr[-3000:])
     finally:
         w.close()
 
@@ -268,7 +269,8 @@ def _fly_until_flying(pair: Px4Sitl, tmp_path: Path, *extra: str) -> tuple[subpr
 
 
 def test_kill_9_of_the_bridge_leaves_px4_in_its_failsafe(pair: Px4Sitl, tmp_path: Path) -> None:
-    proc, _ = _fly_until_flying(pair, tmp_path, str(CONFIG), "--px4-instance", str(pair.first_instance))
+    cfg = _config_variant(tmp_path / "hold.toml")
+    proc, _ = _fly_until_flying(pair, tmp_path, str(cfg), "--px4-instance", str(pair.first_instance))
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     w = Watch(pair.endpoints)  # the bridge's ports are free again
@@ -281,6 +283,10 @@ def test_kill_9_of_the_bridge_leaves_px4_in_its_failsafe(pair: Px4Sitl, tmp_path
         for i in pair.instance_numbers:
             t_last, t_exit, loss_t = _failsafe_delay_s(live_ulogs(pair, i)[-1])
             # PX4's own clock (its ULog): the last setpoint it got, and the switch to its failsafe mode.
+            print(
+                f"kill -9: instance {i} left OFFBOARD {t_exit - t_last:.2f} s after its last setpoint "
+                f"(COM_OF_LOSS_T {loss_t:g} s); now {modes}"
+            )
             assert t_exit - t_last <= loss_t + 1.0, (i, t_last, t_exit, loss_t)
         w.land_and_disarm()
     finally:
@@ -334,13 +340,16 @@ class FreezableRelay:
         self.to_bridge.close()
 
 
-def _config_with_links(path: Path, links: list[tuple[str, int]]) -> Path:
-    """The shipped config with its two vehicles' url and sysid replaced (for mavlift behind the relays)."""
+def _config_variant(path: Path, *, links: list[tuple[str, int]] | None = None, hold_s: float = HOLD_S) -> Path:
+    """The shipped config, holding at the targets for ``hold_s`` (so a fault lands in flight, not after the
+    mission settled), with its two vehicles' url and sysid replaced if ``links`` (mavlift behind relays)."""
     text = CONFIG.read_text()
-    urls = iter(f'url = "{u}"' for u, _ in links)
-    sysids = iter(f"sysid = {s}" for _, s in links)
-    text = re.sub(r'^url = ".*?"', lambda _: next(urls), text, flags=re.M)
-    text = re.sub(r"^sysid = \d+", lambda _: next(sysids), text, flags=re.M)
+    if links is not None:
+        urls = iter(f'url = "{u}"' for u, _ in links)
+        sysids = iter(f"sysid = {s}" for _, s in links)
+        text = re.sub(r'^url = ".*?"', lambda _: next(urls), text, flags=re.M)
+        text = re.sub(r"^sysid = \d+", lambda _: next(sysids), text, flags=re.M)
+    text = re.sub(r"^\[mission\]", f"[mission]\nhold_s = {hold_s}", text, flags=re.M)
     path.write_text(text)
     return path
 
@@ -348,7 +357,7 @@ def _config_with_links(path: Path, links: list[tuple[str, int]]) -> Path:
 def test_frozen_link_ends_named_and_safe(pair: Px4Sitl, tmp_path: Path) -> None:
     relays = [FreezableRelay(i) for i in pair.instance_numbers]
     links = [(f"udpin://127.0.0.1:{r.bridge_port}", e.sysid) for r, e in zip(relays, pair.endpoints, strict=True)]
-    cfg = _config_with_links(tmp_path / "relayed.toml", links)
+    cfg = _config_variant(tmp_path / "relayed.toml", links=links)
     proc = None
     try:
         proc, run = _fly_until_flying(pair, tmp_path, str(cfg))
@@ -376,6 +385,10 @@ def test_frozen_link_ends_named_and_safe(pair: Px4Sitl, tmp_path: Path) -> None:
         assert all(m is not px4.Px4Mode.OFFBOARD for m, _ in modes), modes
         for i in pair.instance_numbers:
             t_last, t_exit, loss_t = _failsafe_delay_s(live_ulogs(pair, i)[-1])
+            print(
+                f"frozen link: instance {i} left OFFBOARD {t_exit - t_last:.2f} s after its last setpoint; "
+                f"mavlift: {s['exit_status']} ({s.get('reason')}) after {wall:.1f} s; now {modes}"
+            )
             assert t_exit - t_last <= loss_t + 1.0, (i, t_last, t_exit, loss_t)
         w.land_and_disarm()
     finally:
