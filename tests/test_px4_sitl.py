@@ -393,3 +393,27 @@ def test_frozen_link_ends_named_and_safe(pair: Px4Sitl, tmp_path: Path) -> None:
         w.land_and_disarm()
     finally:
         w.close()
+
+
+# --- mavlift px4 start / stop -----------------------------------------------------------------------------------
+
+
+def test_px4_start_leaves_it_running_and_stop_collects_its_logs(px4_build: Path, tmp_path: Path) -> None:
+    d = tmp_path / "px4"
+    k = free_instance_block(1)
+    r = run_mavlift("px4", "start", str(px4_build), "--instance", str(k), "--count", "1", "--dir", str(d),
+                    timeout_s=150)  # fmt: skip
+    try:
+        assert r.returncode == 0, r.stderr
+        ep = Px4Endpoint.of(k)
+        assert f"instance {k}: sysid {ep.sysid} on {ep.url}" in r.stdout
+        holder = lock_holder(k)
+        assert holder is not None and holder > 0, "the instance did not outlive `px4 start`"
+        st = run_mavlift("status", "--url", ep.url, "--sysid", str(ep.sysid), timeout_s=60)
+        assert st.returncode == 0 and "disarmed" in st.stdout, st.stderr
+    finally:
+        stop = run_mavlift("px4", "stop", str(d), timeout_s=60)
+    assert stop.returncode == 0, stop.stderr
+    assert lock_holder(k) is None
+    assert (d / f"px4-{k}.log").is_file() and (d / f"px4-{k}.ulg").is_file()
+    assert not (d / "px4-sitl.json").exists()

@@ -8,6 +8,7 @@ import argparse
 import contextlib
 import dataclasses
 import math
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -89,6 +90,10 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
             p.add_argument("--land-timeout", type=float, default=120.0,
                            help="seconds to wait for touchdown and disarm (default 120)")  # fmt: skip
         p.set_defaults(fn=cmd_vehicle, action=name)
+
+    from mavlift.backends.px4_cli import add_px4_commands
+
+    add_px4_commands(sub, parser_class)
 
 
 def add_px4_arguments(r: argparse.ArgumentParser) -> None:
@@ -199,6 +204,8 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             emu.stop()
         if sitl is not None:
             sitl.stop()  # after the mission has landed both (Ctrl-C and errors too); collects logs and ULogs
+            if run is None:  # a dry run has no run folder: its PX4 working folders were temporary
+                shutil.rmtree(sitl.work_dir, ignore_errors=True)
     if result.metrics is not None:
         print(metrics_table({cfg.mission.law: result.metrics}, title=cfg.scenario.name))
     print(f"exit status: {result.status.name} ({result.reason})")

@@ -477,7 +477,13 @@ class Px4Sitl:
             if x.proc.poll() is None:
                 x.proc.wait(timeout=5.0)
         if not self._stopped and live:
-            self._collect()
+            self.collect()
+        self._stopped = True
+
+    def detach(self) -> None:
+        """Forget the processes without stopping them (``mavlift px4 start``: they outlive this object)."""
+        for x in self.instances:
+            x.proc = None
         self._stopped = True
 
     @staticmethod
@@ -505,7 +511,8 @@ class Px4Sitl:
                 return x
         raise ValueError(f"instance {instance} is not one of {self.instance_numbers}")
 
-    def _collect(self) -> None:
+    def collect(self) -> None:
+        """Copy each console log and move each ULog into ``run_dir`` (``stop`` does it; PX4 must not run)."""
         if self.run_dir is None:
             return
         self.run_dir.mkdir(parents=True, exist_ok=True)
