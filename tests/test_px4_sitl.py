@@ -49,6 +49,9 @@ CONFIG = REPO / "configs" / "px4_sitl.toml"
 LAWS = ("energy", "energy-basic", "pd", "lqr")
 NAV_OFFBOARD, NAV_LAND = 14, 18
 ARMED = 2  # vehicle_status.arming_state
+#: PX4_SIM_SPEED_FACTOR of the shared pair: SIH runs that much faster, and PX4's startup scales COM_OF_LOSS_T
+#: and the other loss timeouts by it (the failsafe checks read COM_OF_LOSS_T from the ULog, on PX4's clock).
+SPEED = 2.0
 HOLD_S = 20.0  # s of vehicle time the fault tests hold at the targets (the fault comes a few s into it)
 
 
@@ -65,7 +68,7 @@ def px4_build() -> Path:
 def pair(px4_build: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Px4Sitl]:
     """Two SIH instances on a free block, ready; stopped (logs collected) at the end of the module."""
     work = tmp_path_factory.mktemp("px4-pair")
-    sitl = start_free(px4_build, work, run_dir=work / "logs")
+    sitl = start_free(px4_build, work, run_dir=work / "logs", speed_factor=SPEED)
     try:
         sitl.wait_ready(120.0)
         yield sitl
