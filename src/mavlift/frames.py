@@ -24,7 +24,14 @@ from typing import Literal
 import numpy as np
 
 from mavlift._jit import njit
+from mavlift.errors import FieldError
+from mavlift.layout import Layout
 from mavlift.model.params import FloatArray
+
+#: ``PlaneMapping.kernel_row``: paper +Y and the lateral axis as NED (north, east) unit vectors, the
+#: origin in the paper's plane [m] and the yaw [rad].
+MAP_ROW = Layout("map", ("Y_UNIT", ("YN", "YE")), ("LAT_UNIT", ("LN", "LE")), ("ORIGIN", ("ORIGIN_Y", "ORIGIN_Z")),
+                 ("YAW", 1))  # fmt: skip
 
 Quaternion = FloatArray  # [w, x, y, z], body FRD relative to NED
 
@@ -40,17 +47,20 @@ class PlaneMapping:
 
     def __post_init__(self) -> None:
         if self.y_axis not in ("north", "east"):
-            raise ValueError(f"frames.y_axis: must be 'north' or 'east', got {self.y_axis!r}")
+            raise FieldError("frames", "y_axis", f"must be 'north' or 'east', got {self.y_axis!r}")
         for name in ("origin_y_m", "origin_z_m", "yaw_rad"):
             if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"frames.{name}: must be finite, got {getattr(self, name)!r}")
+                raise FieldError("frames", name, f"must be finite, got {getattr(self, name)!r}")
 
     @functools.cached_property
     def kernel_row(self) -> tuple[float, float, float, float, float, float, float]:
-        """(y_n, y_e, lat_n, lat_e, origin_y_m, origin_z_m, yaw_rad): the mapping as compiled kernels take it
-        (computed once: conversions run for every message)."""
+        """(y_n, y_e, lat_n, lat_e, origin_y_m, origin_z_m, yaw_rad), laid out as ``MAP_ROW``: the mapping as
+        compiled kernels take it (computed once: conversions run for every message)."""
         (yn, ye, _), (ln, le, _) = self.y_unit_ned, self.lateral_unit_ned
-        return (float(yn), float(ye), float(ln), float(le), self.origin_y_m, self.origin_z_m, self.yaw_rad)
+        row = [0.0] * MAP_ROW.SIZE
+        row[MAP_ROW.YN], row[MAP_ROW.YE], row[MAP_ROW.LN], row[MAP_ROW.LE] = float(yn), float(ye), float(ln), float(le)
+        row[MAP_ROW.ORIGIN_Y], row[MAP_ROW.ORIGIN_Z], row[MAP_ROW.YAW] = self.origin_y_m, self.origin_z_m, self.yaw_rad
+        return tuple(row)  # type: ignore[return-value]
 
     @functools.cached_property
     def y_unit_ned(self) -> FloatArray:
@@ -265,12 +275,12 @@ class ThrustMap:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_thrust_n) and self.max_thrust_n > 0):
-            raise ValueError(f"thrust map: max_thrust_n must be a positive number, got {self.max_thrust_n!r}")
+            raise FieldError("thrust_map", "max_thrust_n", f"must be a positive number, got {self.max_thrust_n!r}")
 
     @classmethod
     def from_hover(cls, hover_norm: float, hover_n: float) -> ThrustMap:
         if not (0.0 < hover_norm < 1.0):
-            raise ValueError(f"thrust map: hover thrust must be in (0, 1), got {hover_norm!r}")
+            raise FieldError("thrust_map", "hover_thrust_norm", f"must be in (0, 1), got {hover_norm!r}")
         return cls(max_thrust_n=hover_n / hover_norm)
 
     def to_newtons(self, thrust_norm: float) -> float:
