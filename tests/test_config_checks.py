@@ -157,3 +157,37 @@ def test_did_you_mean_picks_the_nearest_name_or_none() -> None:
     assert did_you_mean("api_bind_prot", ["bind", "api_bind_port", "api_remote_port"]) == "api_bind_port"
     assert did_you_mean("MPC_xy_p", ["MPC_XY_P", "MPC_Z_P"]) == "MPC_XY_P"
     assert did_you_mean("gravity", ["m1", "g", "eps"]) is None
+
+
+@pytest.mark.parametrize(
+    ("loader", "text", "want"),
+    [
+        # Tables the shipped configs leave out get the same treatment.
+        (load_scenario, "[nominal]\nm1 = 10.0\nm2 = 10.0\nm_3 = 5.0\nl0 = 2.0\nl1 = 8.0\nl2 = 8.0\nl3 = 3.0\n",
+         "nominal.m3: missing (found unknown key m_3: did you mean m3?)"),
+        (load_scenario, "[[vehicle]]\nsysd = 3\n", "vehicle[0].sysd: unknown key (did you mean sysid?)"),
+        (load_emulator_config, "[plant.gust]\nforce = [1.0, 0.0, 0.0, 0.0]\nperiod_s = 5.0\nduration_s = 1.0\n",
+         "plant.gust.force_n: missing (found unknown key force: did you mean force_n?)"),
+        (load_emulator_config, '[signing]\nkey_files = ""\n',
+         "signing.key_files: unknown key (did you mean key_file?)"),
+        (load_emulator_config, "[autopilot.params]\nCOM_OF_LOS_T = 2.0\n", None),  # checked by the emulator
+    ],
+)  # fmt: skip
+def test_tables_absent_from_the_shipped_configs(
+    tmp_path: Path, loader: Callable[[Path], Any], text: str, want: str | None
+) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(text if loader is load_emulator_config else G1.read_text() + "\n" + text)
+    if want is None:
+        loader(p)  # a PX4 parameter name is data here; the emulator's parameter table names it (next test)
+        return
+    with pytest.raises(ConfigError) as info:
+        loader(p)
+    assert str(info.value) == f"{p}: {want}"
+
+
+def test_an_unknown_px4_parameter_is_named_with_the_nearest_one(tmp_path: Path) -> None:
+    p = tmp_path / "emu.toml"
+    p.write_text("[autopilot.params]\nCOM_OF_LOS_T = 2.0\n")
+    line = _one_line_exit_2(_cli("--config", str(p), module="sim_plant"))
+    assert "autopilot.params.COM_OF_LOS_T: unknown parameter (did you mean COM_OF_LOSS_T?)" in line, line
