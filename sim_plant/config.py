@@ -460,7 +460,8 @@ def _swing_sensor(root: Table) -> SwingSensorConfig:
 def _faults(root: Table) -> FaultConfig:
     ft = root.sub_or_empty("faults", FAULTS_KEYS)
     pairs = {k: _pair(ft, k) for k in LINK_FAULT_KEYS}
-    link_faults = tuple(build(ft, LinkFault, **{k: v[i] for k, v in pairs.items()}) for i in range(2))
+    per_vehicle: list[dict[str, Any]] = [{k: v[i] for k, v in pairs.items()} for i in range(2)]
+    link_faults = tuple(build(ft, LinkFault, **kw) for kw in per_vehicle)
     freeze_raw = ft.raw("freeze_vehicles")
     if not isinstance(freeze_raw, list) or not all(v in (0, 1) and not isinstance(v, bool) for v in freeze_raw):
         raise ft.err("freeze_vehicles", f"must be a list of vehicle indices (0, 1), got {freeze_raw!r}")

@@ -101,7 +101,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def _params(t: Table) -> PlantParams:
-    kw = {k: t.number(k, positive=True) for k in PARAMS_KEYS}
+    kw: dict[str, Any] = {k: t.number(k, positive=True) for k in PARAMS_KEYS}
     t.done()
     return build(t, PlantParams, **kw)
 
@@ -129,11 +129,9 @@ def _gains(root: Table) -> tuple[GainSet, bool, str]:
     """The three laws' gains, whether a Remark-2 violation is acknowledged, and where the LQR gains come from."""
     gt = _sub(root, "gains", GAINS_KEYS)
     et = _sub(gt, "energy", ENERGY_KEYS)
-    energy = build(
-        et, EnergyGains,
-        k_p=et.numbers("k_p", 4), k_d=et.numbers("k_d", 4), k=et.numbers("k", 4),
-        **{k: et.number(k) for k in ("k_y", "k_y1", "k_y2", "k_z", "k_z1", "k_z2")},
-    )  # fmt: skip
+    scalars: dict[str, Any] = {k: et.number(k) for k in ("k_y", "k_y1", "k_y2", "k_z", "k_z1", "k_z2")}
+    energy = build(et, EnergyGains, k_p=et.numbers("k_p", 4), k_d=et.numbers("k_d", 4), k=et.numbers("k", 4),
+                   **scalars)  # fmt: skip
     ack = et.boolean("acknowledge_remark2")
     et.done()
     pdt = _sub(gt, "pd", PD_KEYS)
