@@ -21,7 +21,8 @@ import numpy as np
 
 from mavlift.configfile import REQUIRED, ConfigError, Table, build, defaults_of, key_file, read_toml
 from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
-from mavlift.control.laws import LAW_NAMES, Target
+from mavlift.control.laws import Target
+from mavlift.control.registry import UnknownLawError, check_law_name
 from mavlift.control.remarks import ActuatorLimits, min_loop_rate_hz, remark2
 from mavlift.errors import FieldError
 from mavlift.frames import PlaneMapping, ThrustMap
@@ -308,7 +309,10 @@ def _settings(root: Table) -> MissionSettings:
     if mt.has("saturation_share"):
         kw["saturation_share"] = mt.number("saturation_share", positive=True)
     if mt.has("law"):
-        kw["law"] = mt.string("law", LAW_NAMES)
+        try:  # the one check of a law name (control.registry): built-in, registered or module:Class
+            kw["law"] = check_law_name(mt.raw("law"))
+        except UnknownLawError as exc:
+            raise mt.err("law", str(exc)) from None
     for name in ("allow_low_rate", "quiet_streams"):
         if mt.has(name):
             kw[name] = mt.boolean(name)
