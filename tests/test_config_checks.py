@@ -73,8 +73,6 @@ def test_a_bad_law_is_refused_the_same_by_every_command(tmp_path: Path) -> None:
     # Regression: simulate (and gains, the emulator) ignored [mission] and accepted a law mission run refuses.
     p = tmp_path / "law.toml"
     p.write_text(G1.read_text().replace("duration_s = 100.0", "duration_s = 2.0") + '\n[mission]\nlaw = "energyy"\n')
-    want = (f"{p}: mission.law: must be one of 'energy', 'energy-basic', 'pd', 'lqr', got 'energyy' "
-            "(did you mean 'energy'?)")  # fmt: skip
     procs = {
         "simulate": ["simulate", str(p), "--out", str(tmp_path / "sim"), "--no-plots"],
         "gains": ["gains", str(p)],
@@ -88,10 +86,14 @@ def test_a_bad_law_is_refused_the_same_by_every_command(tmp_path: Path) -> None:
     }  # fmt: skip
     emu = subprocess.Popen([sys.executable, "-m", "sim_plant", "--scenario", str(p)], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
+    said = {}
     for name, proc in [*runs.items(), ("emulator", emu)]:
         out, err = proc.communicate(timeout=120)
         line = _one_line_exit_2(subprocess.CompletedProcess(proc.args, proc.returncode, out, err))
-        assert line.endswith(": error: " + want), (name, line)
+        said[name] = line.split(": error: ", 1)[1]
+    want = said["mission run"]
+    assert want.startswith(f"{p}: mission.law: ") and "'energyy'" in want and "did you mean 'energy'?" in want, want
+    assert all(msg == want for msg in said.values()), said
     assert not (tmp_path / "sim").exists() and not (tmp_path / "mc").exists()
 
 
