@@ -73,8 +73,6 @@ def test_a_bad_law_is_refused_the_same_by_every_command(tmp_path: Path) -> None:
     # Regression: simulate (and gains, the emulator) ignored [mission] and accepted a law mission run refuses.
     p = tmp_path / "law.toml"
     p.write_text(G1.read_text().replace("duration_s = 100.0", "duration_s = 2.0") + '\n[mission]\nlaw = "energyy"\n')
-    want = (f"{p}: mission.law: unknown law 'energyy' (did you mean 'energy'?): choose one of energy, "
-            "energy-basic, pd, lqr, or module:Class")  # fmt: skip
     procs = {
         "simulate": ["simulate", str(p), "--out", str(tmp_path / "sim"), "--no-plots"],
         "gains": ["gains", str(p)],
@@ -88,10 +86,14 @@ def test_a_bad_law_is_refused_the_same_by_every_command(tmp_path: Path) -> None:
     }  # fmt: skip
     emu = subprocess.Popen([sys.executable, "-m", "sim_plant", "--scenario", str(p)], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
+    said = {}
     for name, proc in [*runs.items(), ("emulator", emu)]:
         out, err = proc.communicate(timeout=120)
         line = _one_line_exit_2(subprocess.CompletedProcess(proc.args, proc.returncode, out, err))
-        assert line.endswith(": error: " + want), (name, line)
+        said[name] = line.split(": error: ", 1)[1]
+    want = said["mission run"]
+    assert want.startswith(f"{p}: mission.law: ") and "'energyy'" in want and "did you mean 'energy'?" in want, want
+    assert all(msg == want for msg in said.values()), said
     assert not (tmp_path / "sim").exists() and not (tmp_path / "mc").exists()
 
 
@@ -157,3 +159,37 @@ def test_did_you_mean_picks_the_nearest_name_or_none() -> None:
     assert did_you_mean("api_bind_prot", ["bind", "api_bind_port", "api_remote_port"]) == "api_bind_port"
     assert did_you_mean("MPC_xy_p", ["MPC_XY_P", "MPC_Z_P"]) == "MPC_XY_P"
     assert did_you_mean("gravity", ["m1", "g", "eps"]) is None
+
+
+@pytest.mark.parametrize(
+    ("loader", "text", "want"),
+    [
+        # Tables the shipped configs leave out get the same treatment.
+        (load_scenario, "[nominal]\nm1 = 10.0\nm2 = 10.0\nm_3 = 5.0\nl0 = 2.0\nl1 = 8.0\nl2 = 8.0\nl3 = 3.0\n",
+         "nominal.m3: missing (found unknown key m_3: did you mean m3?)"),
+        (load_scenario, "[[vehicle]]\nsysd = 3\n", "vehicle[0].sysd: unknown key (did you mean sysid?)"),
+        (load_emulator_config, "[plant.gust]\nforce = [1.0, 0.0, 0.0, 0.0]\nperiod_s = 5.0\nduration_s = 1.0\n",
+         "plant.gust.force_n: missing (found unknown key force: did you mean force_n?)"),
+        (load_emulator_config, '[signing]\nkey_files = ""\n',
+         "signing.key_files: unknown key (did you mean key_file?)"),
+        (load_emulator_config, "[autopilot.params]\nCOM_OF_LOS_T = 2.0\n", None),  # checked by the emulator
+    ],
+)  # fmt: skip
+def test_tables_absent_from_the_shipped_configs(
+    tmp_path: Path, loader: Callable[[Path], Any], text: str, want: str | None
+) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(text if loader is load_emulator_config else G1.read_text() + "\n" + text)
+    if want is None:
+        loader(p)  # a PX4 parameter name is data here; the emulator's parameter table names it (next test)
+        return
+    with pytest.raises(ConfigError) as info:
+        loader(p)
+    assert str(info.value) == f"{p}: {want}"
+
+
+def test_an_unknown_px4_parameter_is_named_with_the_nearest_one(tmp_path: Path) -> None:
+    p = tmp_path / "emu.toml"
+    p.write_text("[autopilot.params]\nCOM_OF_LOS_T = 2.0\n")
+    line = _one_line_exit_2(_cli("--config", str(p), module="sim_plant"))
+    assert "autopilot.params.COM_OF_LOS_T: unknown parameter (did you mean COM_OF_LOSS_T?)" in line, line
