@@ -2,7 +2,8 @@
 MAVLink 1 framing (mavutil's default before it hears a MAVLink 2 frame; kept there), vehicle 2 in MAVLink 2.
 Each connects (udpout: it talks first), waits for the HEARTBEAT, arms, streams SET_ATTITUDE_TARGET in its own
 framing, enters OFFBOARD with ``set_mode("OFFBOARD")``, leaves it and disarms; the vehicle must answer each
-step in kind and stay up (the emulator once died of a MAVLink 1 SET_ATTITUDE_TARGET)."""
+step and stay up (the emulator once died of a MAVLink 1 SET_ATTITUDE_TARGET, issue 10.5). Both PX4 and the
+emulator answer a MAVLink 1 client in MAVLink 2 (measured), which pymavlink's parser reads in either mode."""
 
 from __future__ import annotations
 
@@ -82,10 +83,6 @@ def test_mavutil_client_arms_enters_offboard_and_disarms(target: Target, mavutil
                                                          record: Record) -> None:  # fmt: skip
     c = mavutil_conns[which - 1]
     sysid = target.sysids[which - 1]
-    if target.name == "emulator" and which == 1 and "handler_errors" not in target.info["emu"].stats():
-        # Issue 10.5 (helper branch emu-split): before it, a MAVLink 1 SET_ATTITUDE_TARGET (no thrust_body) killed
-        # the emulator with an AttributeError. Its stats gain "handler_errors" with the fix.
-        pytest.xfail("this emulator dies of a MAVLink 1 SET_ATTITUDE_TARGET (issue 10.5 not merged)")
 
     def heard() -> bool:
         hb = c.messages.get("HEARTBEAT")
@@ -136,5 +133,8 @@ def test_mavutil_client_arms_enters_offboard_and_disarms(target: Target, mavutil
     assert _pump_until(c, lambda: not c.motors_armed(), 3.0, stream), "HEARTBEAT never showed disarmed"
     c.set_mode("LOITER")
     assert _pump_until(c, lambda: c.messages["HEARTBEAT"].custom_mode != OFFBOARD, 3.0)
+    # The framing the vehicle answered in: the magic byte of its newest HEARTBEAT (pymavlink's parser reads
+    # both framings whatever it sends).
+    magic = c.messages["HEARTBEAT"].get_msgbuf()[0]
     record(sent=f"MAVLink {2 if sent_v2 else 1}", offboard_heartbeat_s=t_mode,
-           received=f"MAVLink {2 if c.WIRE_PROTOCOL_VERSION == '2.0' else 1}")  # fmt: skip
+           received=f"MAVLink {1 if magic == 0xFE else 2}")  # fmt: skip
