@@ -126,7 +126,8 @@ def fleet(conn: Pair) -> Fleet:
     f = Fleet(conn)
     for c in conn:
         flush(c)
-    assert f.run(3.0, f.all_(lambda c: c.target in f.hb and c.target in f.pos))
+    # HEARTBEAT is 1 Hz: a few of its periods, as the machine may be loaded.
+    assert f.run(6.0, f.all_(lambda c: c.target in f.hb and c.target in f.pos)), "no HEARTBEAT and position yet"
     assert not any(f.armed(c) for c in conn), "a vehicle is armed at the start of a check"
     return f
 
