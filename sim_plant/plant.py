@@ -49,7 +49,19 @@ from mavlift.model.dynamics import P_G, qddot_supported_kernel
 from mavlift.model.params import N_Q, N_X, FloatArray, PlantParams, State
 from mavlift.sim.disturbance import pack_disturbances
 from mavlift.sim.scenario import Scenario
-from mavlift.sim.stepper import E_GDUR, E_GPERIOD, E_GSTART, E_GUST, E_WIND, N_EXT, apply_kicks, plant_rhs, rk4_stage
+from mavlift.sim.stepper import (
+    E_GDUR,
+    E_GPERIOD,
+    E_GSTART,
+    E_GUST,
+    E_WIND,
+    N_EXT,
+    RK4_C,
+    apply_kicks,
+    plant_rhs,
+    rk4_finish,
+    rk4_point,
+)
 
 #: How far from 1 the norm of a commanded quaternion may be. MAVLink carries float32, whose rounding is
 #: ~1e-7; anything much further off is a client bug, and renormalising it would hide that.
@@ -291,7 +303,7 @@ def step_kernel(n: int, k0: int, dt: float, x: FloatArray, phi: FloatArray, held
     """
     U = np.zeros(7)
     qdd = np.zeros(7)
-    k = np.zeros((4, 14))
+    k1, k2, k3, k4 = np.zeros(14), np.zeros(14), np.zeros(14), np.zeros(14)
     xs = np.zeros(14)
     u = np.zeros(4)
     half = 0.5 * dt
@@ -316,18 +328,23 @@ def step_kernel(n: int, k0: int, dt: float, x: FloatArray, phi: FloatArray, held
                 if held[i] and u[2 * i + 1] > 0.0:
                     held[i] = False
                     events[i, 0] = t
-        # The attitudes the lag has reached at each RK4 stage's time (stepper.RK4_C: 0, dt/2, dt/2, dt).
+        # The attitudes the lag has reached at each RK4 stage's time (stepper.RK4_C: 0, dt/2, dt/2, dt), and
+        # the force each stage's attitudes give; the stages themselves are mavlift's (sim.stepper).
         p1h = _lag(phi[0], c1, tau1, half)
         p2h = _lag(phi[1], c2, tau2, half)
         p1e = _lag(phi[0], c1, tau1, dt)
         p2e = _lag(phi[1], c2, tau2, dt)
-        for i in range(14):
-            xs[i] = x[i]
-        for j in range(4):
-            p1 = phi[0] if j == 0 else (p1h if j < 3 else p1e)
-            p2 = phi[1] if j == 0 else (p2h if j < 3 else p2e)
-            thrust_to_u_kernel(f1, f2, p1, p2, prm[0], prm[1], prm[2], prm[6], u)
-            rk4_stage(j, t, dt, x, xs, k, u, held, prm, dist, ext, U, qdd)
+        thrust_to_u_kernel(f1, f2, phi[0], phi[1], prm[0], prm[1], prm[2], prm[6], u)
+        plant_rhs(t, x, u, held, prm, dist, ext, U, qdd, k1)
+        rk4_point(x, k1, RK4_C[1] * dt, xs)
+        thrust_to_u_kernel(f1, f2, p1h, p2h, prm[0], prm[1], prm[2], prm[6], u)
+        plant_rhs(t, xs, u, held, prm, dist, ext, U, qdd, k2)
+        rk4_point(x, k2, RK4_C[2] * dt, xs)
+        plant_rhs(t, xs, u, held, prm, dist, ext, U, qdd, k3)  # the same attitudes as stage 2: the same force
+        rk4_point(x, k3, RK4_C[3] * dt, xs)
+        thrust_to_u_kernel(f1, f2, p1e, p2e, prm[0], prm[1], prm[2], prm[6], u)
+        plant_rhs(t, xs, u, held, prm, dist, ext, U, qdd, k4)
+        rk4_finish(x, k1, k2, k3, k4, dt)
         phi[0] = p1e
         phi[1] = p2e
         t = (k0 + s + 1) * dt

@@ -25,7 +25,7 @@ from mavlift.control.kernels import law_kernel, remark1_kernel, thrust_to_u_kern
 from mavlift.control.remarks import LIMITS
 from mavlift.model.dynamics import P_G, P_M1, P_M2, P_M3
 from mavlift.model.params import NOMINAL, FloatArray
-from mavlift.sim.stepper import E_GPERIOD, N_EXT, apply_kicks, rk4_stage
+from mavlift.sim.stepper import E_GPERIOD, N_EXT, RK4_C, apply_kicks, plant_rhs, rk4_finish, rk4_point
 
 # Offsets of ``ctrl`` (PlantParams.nominal_array) and ``lim`` (ActuatorLimits.as_array), from their tables.
 _C_M1, _C_M2, _C_M3, _C_G = NOMINAL.M1, NOMINAL.M2, NOMINAL.M3, NOMINAL.G
@@ -120,7 +120,7 @@ def run_kernel(
     x = x0.copy()
     U = np.zeros(7)
     qdd = np.zeros(7)
-    k4 = np.zeros((4, 14))
+    k1, k2, k3, k4 = np.zeros(14), np.zeros(14), np.zeros(14), np.zeros(14)
     xs = np.zeros(14)
     u4 = np.zeros(4)
     rec = np.zeros(N_CMD)
@@ -139,13 +139,21 @@ def run_kernel(
         status, n_out = record_and_check(k, t, x, rec, out_every, n_out, out_t, out_x, out_cmd)
         if status != STATUS_COMPLETE or k == n_steps:
             break
-        # RK4; with a continuous law every stage re-evaluates the command at its own state.
-        for i in range(14):
-            xs[i] = x[i]
-        for s in range(4):
-            if continuous and s > 0:
-                command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
-            rk4_stage(s, t, dt, x, xs, k4, u4, held, prm, dist, ext, U, qdd)
+        # RK4 (sim.stepper); with a continuous law every stage re-evaluates the command at its own state.
+        plant_rhs(t, x, u4, held, prm, dist, ext, U, qdd, k1)
+        rk4_point(x, k1, RK4_C[1] * dt, xs)
+        if continuous:
+            command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
+        plant_rhs(t, xs, u4, held, prm, dist, ext, U, qdd, k2)
+        rk4_point(x, k2, RK4_C[2] * dt, xs)
+        if continuous:
+            command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
+        plant_rhs(t, xs, u4, held, prm, dist, ext, U, qdd, k3)
+        rk4_point(x, k3, RK4_C[3] * dt, xs)
+        if continuous:
+            command_kernel(xs, law_id, gains, target, prm, ctrl, lim, u4, rec)
+        plant_rhs(t, xs, u4, held, prm, dist, ext, U, qdd, k4)
+        rk4_finish(x, k1, k2, k3, k4, dt)
     return status, n_out
 
 

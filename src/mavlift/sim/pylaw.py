@@ -62,7 +62,7 @@ def _stage(s: int, t: float, dt: float, x: FloatArray, xs: FloatArray, k: FloatA
     call per stage, so the Python loop pays one dispatch where it must hand over."""
     if actuate:
         actuate_kernel(prm, ctrl, lim, u4, rec)
-    rk4_stage(s, t, dt, x, xs, k, u4, held, prm, dist, ext, U, qdd)
+    rk4_stage(s, t, dt, x, xs, k[0], k[1], k[2], k[3], u4, held, prm, dist, ext, U, qdd)
 
 
 def run_python_law(law: Law, x0: FloatArray, prm: FloatArray, ctrl: FloatArray, target: Target, lim: FloatArray,

@@ -4,10 +4,11 @@
 (the emulator's wind and gust pulses, ``ext``; all zero offline) and the scenario's force disturbances, with
 either vehicle optionally held by its support (``held``: the emulator's landed vehicles; never offline).
 
-``rk4_stage`` is one stage of the classical RK4 step, so that a driver can give each stage its own command:
-the offline integrator evaluates the law at every stage's state (a continuous-time controller) or holds it,
-the emulator gives each stage the attitude its inner-loop lag has reached, and a plain-Python law
-(``sim.pylaw``) is evaluated between stages from Python. The stage points and weights live only here.
+The classical RK4 step is written once, as its stage points (``rk4_point`` with ``RK4_C``) and its final
+combination (``rk4_finish``), so that a driver can give each stage its own command: the offline integrator
+evaluates the law at every stage's state (a continuous-time controller) or holds it, the emulator gives each
+stage the attitude its inner-loop lag has reached, and a plain-Python law (``sim.pylaw``) is evaluated
+between stages from Python (``rk4_stage``). The stage points and weights live only here.
 
 Disturbance windows are judged at ``t_win``, the step's *start* time, for all four stages: a pulse whose edges
 lie on the step grid is then constant over each step and integrated to RK4's order (checking each stage's
@@ -59,10 +60,11 @@ def plant_rhs(t_win: float, x: FloatArray, u4: FloatArray, held: np.ndarray, prm
         U[i] = u4[i] + ext[E_WIND + i]
     for i in range(4, 7):
         U[i] = 0.0
-    g_rel = t_win - ext[E_GSTART]
-    if g_rel >= 0.0 and g_rel - math.floor(g_rel / ext[E_GPERIOD]) * ext[E_GPERIOD] < ext[E_GDUR]:
-        for i in range(4):
-            U[i] += ext[E_GUST + i]
+    if ext[E_GDUR] > 0.0:  # no gust (offline): no modulo per stage
+        g_rel = t_win - ext[E_GSTART]
+        if g_rel >= 0.0 and g_rel - math.floor(g_rel / ext[E_GPERIOD]) * ext[E_GPERIOD] < ext[E_GDUR]:
+            for i in range(4):
+                U[i] += ext[E_GUST + i]
     for r in range(dist.shape[0]):
         if dist[r, 0] == KIND_FORCE and dist[r, 1] <= t_win < dist[r, 2]:
             for i in range(7):
@@ -74,23 +76,44 @@ def plant_rhs(t_win: float, x: FloatArray, u4: FloatArray, held: np.ndarray, prm
 
 
 @njit
-def rk4_stage(s: int, t_win: float, dt: float, x: FloatArray, xs: FloatArray, k: FloatArray, u4: FloatArray,
-              held: np.ndarray, prm: FloatArray, dist: FloatArray, ext: FloatArray, U: FloatArray,
-              qdd: FloatArray) -> None:  # fmt: skip
-    """Stage ``s`` (0..3) of one RK4 step of ``dt`` [s] from x, with the command ``u4`` at this stage's point.
+def rk4_point(x: FloatArray, k: FloatArray, h: float, xs: FloatArray) -> None:
+    """The next stage's point xs = x + h k, h = c dt with c from ``RK4_C``."""
+    for i in range(14):
+        xs[i] = x[i] + h * k[i]
 
-    ``xs`` holds the stage's point on entry (the driver sets ``xs = x`` before stage 0 and reads the command
-    there); this stage's slope goes into ``k[s]`` (k is (4, 14)) and ``xs`` becomes the next stage's point.
-    The last stage advances ``x`` in place, x += dt/6 (k0 + 2 k1 + 2 k2 + k3), and leaves ``xs = x``.
+
+@njit
+def rk4_finish(x: FloatArray, k1: FloatArray, k2: FloatArray, k3: FloatArray, k4: FloatArray, dt: float) -> None:
+    """The step itself: x += dt/6 (k1 + 2 k2 + 2 k3 + k4), in place."""
+    for i in range(14):
+        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit
+def rk4_stage(s: int, t_win: float, dt: float, x: FloatArray, xs: FloatArray, k1: FloatArray, k2: FloatArray,
+              k3: FloatArray, k4: FloatArray, u4: FloatArray, held: np.ndarray, prm: FloatArray, dist: FloatArray,
+              ext: FloatArray, U: FloatArray, qdd: FloatArray) -> None:  # fmt: skip
+    """Stage ``s`` (0..3) of one RK4 step, for a driver that must act between stages (a Python law).
+
+    ``xs`` holds the stage's point on entry (``xs = x`` before stage 0); the stage's slope goes into k1 .. k4,
+    ``xs`` becomes the next stage's point, and the last stage advances ``x`` (and leaves ``xs = x``). The
+    compiled drivers (``integrate.run_kernel``, the emulator's ``step_kernel``) write the same four stages
+    out in line with ``plant_rhs``, ``rk4_point`` and ``rk4_finish``: a stage loop with a branch per stage
+    measured 1.5x slower in the emulator.
     """
-    plant_rhs(t_win, xs, u4, held, prm, dist, ext, U, qdd, k[s])
-    if s < 3:
-        h = RK4_C[s + 1] * dt
-        for i in range(14):
-            xs[i] = x[i] + h * k[s, i]
+    if s == 0:
+        plant_rhs(t_win, xs, u4, held, prm, dist, ext, U, qdd, k1)
+        rk4_point(x, k1, RK4_C[1] * dt, xs)
+    elif s == 1:
+        plant_rhs(t_win, xs, u4, held, prm, dist, ext, U, qdd, k2)
+        rk4_point(x, k2, RK4_C[2] * dt, xs)
+    elif s == 2:
+        plant_rhs(t_win, xs, u4, held, prm, dist, ext, U, qdd, k3)
+        rk4_point(x, k3, RK4_C[3] * dt, xs)
     else:
+        plant_rhs(t_win, xs, u4, held, prm, dist, ext, U, qdd, k4)
+        rk4_finish(x, k1, k2, k3, k4, dt)
         for i in range(14):
-            x[i] += dt / 6.0 * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
             xs[i] = x[i]
 
 
