@@ -40,6 +40,8 @@ names = set(zipfile.ZipFile(wheel).namelist())
 want = [p.parent.relative_to(repo / "src").as_posix() for p in (repo / "src").rglob("__init__.py")]
 want += [p.parent.relative_to(repo).as_posix() for p in (repo / "sim_plant").rglob("__init__.py")]
 missing = sorted(pkg for pkg in want if f"{pkg}/__init__.py" not in names)
+missing += [f"configs/{p.name}" for p in sorted((repo / "configs").glob("*.toml"))
+            if f"mavlift/configs/{p.name}" not in names]
 if missing:
     sys.exit(f"missing from {Path(wheel).name}: {', '.join(missing)}")
 print(f"{len(want)} packages in {Path(wheel).name}")
@@ -51,12 +53,39 @@ cd "$work"  # outside the repository: only the installed wheel can answer
 bin="$work/venv/bin"
 step "mavlift --help" "$bin/mavlift" --help
 step "python -m sim_plant --help" "$bin/python" -m sim_plant --help
-cp "$repo/configs/paper_group1.toml" "$work/paper_group1.toml"
+step "mavlift configs" "$bin/mavlift" configs
+step "mavlift configs copy paper_group1" "$bin/mavlift" configs copy paper_group1 "$work/paper_group1.toml"
 step "mavlift simulate (offline)" "$bin/mavlift" simulate "$work/paper_group1.toml" --law energy --no-plots \
     --out "$work/sim"
 test -s "$work/sim/energy.csv" || { echo "wheel smoke: FAILED: simulate wrote no energy.csv" >&2; exit 1; }
 step "mavlift emulate --help" "$bin/mavlift" emulate --help
-step "mavlift mission run --emulator" "$bin/mavlift" mission run "$work/paper_group1.toml" --emulator \
+
+# The emulator without --scenario (its default, the shipped paper_group1) up to its ready line, then SIGINT:
+# exit 0. Its ports are the OS's pick and it sends to two ports free a moment ago, never to PX4 SITL's 14540/1.
+emulate_default() {
+    local remote
+    remote="$("$bin/python" -c 'import socket
+s = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+for x in s: x.bind(("127.0.0.1", 0))
+print(", ".join(str(x.getsockname()[1]) for x in s))')"
+    printf '[network]\napi_bind_port = 0\napi_remote_port = [%s]\ngcs_enabled = false\ncontrol_port = 0\n' \
+        "$remote" >"$work/emu.toml"
+    "$bin/mavlift" emulate --lockstep --config "$work/emu.toml" >"$work/emu.log" 2>&1 &
+    local pid=$! i
+    for i in $(seq 600); do
+        grep -q '^ready: scenario paper_group1' "$work/emu.log" && break
+        kill -0 "$pid" 2>/dev/null || break
+        sleep 0.1
+    done
+    kill -INT "$pid" 2>/dev/null || true
+    if ! wait "$pid" || ! grep -q '^ready: scenario paper_group1' "$work/emu.log"; then
+        cat "$work/emu.log" >&2
+        return 1
+    fi
+}
+step "mavlift emulate (default scenario)" emulate_default
+# The main job with a bare shipped name (no such file here: the shipped one).
+step "mavlift mission run paper_group1.toml --emulator" "$bin/mavlift" mission run paper_group1.toml --emulator \
     --out "$work/mission"
 test -s "$work/mission/summary.json" || { echo "wheel smoke: FAILED: the mission wrote no summary.json" >&2; exit 1; }
 echo "wheel smoke: all steps passed"

@@ -12,10 +12,11 @@ import signal
 import sys
 import warnings
 from collections.abc import Sequence
-from pathlib import Path
 from typing import NoReturn
 
-DEFAULT_SCENARIO = Path(__file__).resolve().parents[1] / "configs" / "paper_group1.toml"
+from mavlift.shipped_configs import resolve_config, shipped_config
+
+DEFAULT_SCENARIO = shipped_config("paper_group1")  # found in a wheel too (the package data)
 
 EPILOG = """examples:
   python -m sim_plant                                   # group 1, real time, PX4 SITL ports
@@ -33,8 +34,10 @@ class _Parser(argparse.ArgumentParser):
 def build_parser(prog: str = "sim_plant") -> argparse.ArgumentParser:
     p = _Parser(prog=prog, description="MAVLink plant emulator: two PX4 SITL-like vehicles carrying one payload.",
                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("--scenario", default=str(DEFAULT_SCENARIO), help="mavlift scenario TOML (default: paper group 1)")
-    p.add_argument("--config", default=None, help="emulator TOML (ports, rates, params, faults; default: built-in)")
+    p.add_argument("--scenario", default=str(DEFAULT_SCENARIO), type=resolve_config,
+                   help="mavlift scenario TOML or a shipped name (mavlift configs; default: paper_group1)")  # fmt: skip
+    p.add_argument("--config", default=None, type=resolve_config,
+                   help="emulator TOML (ports, rates, params, faults; default: built-in)")  # fmt: skip
     g = p.add_mutually_exclusive_group()
     g.add_argument("--speed", type=float, default=None, metavar="X", help="run X times faster than real time")
     g.add_argument("--lockstep", action="store_true", help="step only when the offboard controller has answered")

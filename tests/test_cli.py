@@ -100,6 +100,7 @@ def test_help_everywhere_has_examples() -> None:
 
 def test_emulate_passes_its_arguments_to_the_emulator() -> None:
     r = run("emulate", "--help")
-    assert r.returncode == 0 and r.stdout.startswith("usage: sim_plant")
+    # Named as the user called it (issue 13), not as the emulator's own program, sim_plant.
+    assert r.returncode == 0 and r.stdout.startswith("usage: mavlift emulate"), r.stdout[:80]
     r = run("emulate", "--speed", "-3")
     assert r.returncode == 2 and "--speed" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -183,8 +183,14 @@ def test_keygen_cli(tmp_path: Path) -> None:
     r = run(str(p), "--force")
     assert r.returncode == 0 and read_key_file(p) != key
     assert stat.S_IMODE(os.stat(p).st_mode) == 0o600
-    r = run(str(tmp_path / "no" / "such" / "dir.key"))
-    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    # `mavlift keygen keys/uav1.key` on a fresh clone: missing folders are created (issue 13).
+    deep = tmp_path / "no" / "such" / "dir.key"
+    r = run(str(deep))
+    assert r.returncode == 0, r.stderr
+    assert len(read_key_file(deep)) == 32 and stat.S_IMODE(os.stat(deep).st_mode) == 0o600
+    # A folder that cannot be made (a file is in the way) is one line, exit 2.
+    r = run(str(p / "under_a_file.key"))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
 
 
 def test_signing_links_talk_to_each_other_and_refuse_others() -> None:

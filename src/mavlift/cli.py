@@ -25,6 +25,7 @@ from mavlift.control.laws import LAW_NAMES
 from mavlift.control.remarks import remark2
 from mavlift.link.transport import LinkError
 from mavlift.link.urls import LinkUrlError
+from mavlift.shipped_configs import resolve_config
 from mavlift.sim.result import Result
 from mavlift.sim.scenario import Scenario
 
@@ -48,6 +49,13 @@ EPILOG_EMULATE = """examples:
   mavlift emulate --scenario configs/paper_group1.toml
   mavlift emulate --lockstep
   (the same as: python -m sim_plant ...; see python -m sim_plant --help)"""
+EPILOG_CONFIGS = """examples:
+  mavlift configs                              # the shipped configs and what each is
+  mavlift configs copy paper_group1            # writes ./paper_group1.toml to edit
+  mavlift configs copy px4_sitl mine/px4.toml
+a bare shipped name (paper_group1.toml) also works wherever a config file is expected, when no such file
+exists in the current folder: mavlift mission run paper_group1.toml --emulator"""
+CONFIG_HELP = "scenario TOML (e.g. configs/paper_group1.toml, or a shipped name: see mavlift configs)"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -243,15 +251,32 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_keygen(args: argparse.Namespace) -> int:
     from mavlift.link.signing import new_key, write_key_file
 
+    Path(args.path).parent.mkdir(parents=True, exist_ok=True)  # `mavlift keygen keys/uav1.key` on a fresh clone
     write_key_file(args.path, new_key(), force=args.force)  # SigningKeyError is a ValueError: one line, exit 2
     print(f"wrote a new MAVLink signing key to {args.path} (mode 0600)")
     return 0
 
 
+def cmd_configs(args: argparse.Namespace) -> int:
+    from mavlift.shipped_configs import configs_dir, copy_config, shipped_configs
+
+    if args.configs_command == "copy":
+        dest = copy_config(args.name, args.dest, force=args.force)
+        print(f"wrote {dest}")
+        return 0
+    configs = shipped_configs()
+    width = max((len(c.name) for c in configs), default=0)
+    for c in configs:
+        print(f"{c.name:<{width}}  {c.description}")
+    print(f"(in {configs_dir()}; mavlift configs copy NAME writes one out)")
+    return 0
+
+
 def cmd_emulate(args: argparse.Namespace) -> int:
     # The emulator is a separate program (mavlift never imports sim_plant): replace this process by it,
-    # so its signals, exit code and output are the emulator's own.
-    argv = [sys.executable, "-m", "sim_plant", *args.rest]
+    # so its signals, exit code and output are the emulator's own. Its messages name it as the user called it.
+    run = "import sys; from sim_plant.__main__ import emulate_main; sys.exit(emulate_main(sys.argv[1:], %r))"
+    argv = [sys.executable, "-c", run % "mavlift emulate", *args.rest]
     sys.stdout.flush()
     os.execv(sys.executable, argv)
     return 0  # pragma: no cover
@@ -267,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="offline simulation of a scenario, laws side by side",
                        epilog=EPILOG_SIMULATE, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    s.add_argument("config", help="scenario TOML (e.g. configs/paper_group1.toml)")
+    s.add_argument("config", type=resolve_config, help=CONFIG_HELP)
     s.add_argument("--law", default="all", choices=[*LAW_NAMES, "all"], help="law to fly (default: all)")
     s.add_argument("--out", help="results folder (default: runs/<time>-<name>-sim)")
     s.add_argument("--method", default="rk4", choices=["rk4", "DOP853", "Radau", "RK45", "LSODA"],
@@ -277,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     mc = sub.add_parser("montecarlo", help="batched offline runs over plant-parameter uncertainty, gains unchanged",
                         epilog=EPILOG_MONTECARLO, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    mc.add_argument("config")
+    mc.add_argument("config", type=resolve_config, help=CONFIG_HELP)
     mc.add_argument("--n", type=int, default=1000, help="runs per law (default 1000)")
     mc.add_argument(
         "--spread",
@@ -291,20 +316,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="known: the model-based terms (Remark 1) use the drawn plant, the gains stay the paper's "
         "(the paper's group-2 claim); nominal: the controller keeps the scenario's parameters",
     )
-    mc.add_argument("--law", default="energy", choices=[*LAW_NAMES, "all"])
+    mc.add_argument("--law", default="energy", choices=[*LAW_NAMES, "all"],
+                    help="law to run, or all side by side (default: energy)")  # fmt: skip
     mc.add_argument("--seed", type=int, default=0, help="the same seed draws the same plants for every law")
     mc.add_argument("--out", help="results folder (default: runs/<time>-<name>-montecarlo)")
-    mc.add_argument("--no-plots", action="store_true")
+    mc.add_argument("--no-plots", action="store_true", help="skip the distribution figure (distributions.png)")
     mc.set_defaults(fn=cmd_montecarlo)
 
     g = sub.add_parser("gains", help="designed LQR gains vs the paper's, and the Remark-2 margins",
                        epilog=EPILOG_GAINS, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    g.add_argument("config")
+    g.add_argument("config", type=resolve_config, help=CONFIG_HELP)
     g.set_defaults(fn=cmd_gains)
 
     pl = sub.add_parser("plot", help="figures from a run folder's CSV files",
                         epilog=EPILOG_PLOT, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    pl.add_argument("run_dir")
+    pl.add_argument("run_dir", help="a run folder (mavlift mission run / simulate --out) holding CSV files")
     pl.add_argument("--out", help="where to write the PNGs (default: the run folder)")
     pl.set_defaults(fn=cmd_plot)
 
@@ -319,6 +345,16 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)  # fmt: skip
     e.add_argument("rest", nargs=argparse.REMAINDER)
     e.set_defaults(fn=cmd_emulate)
+
+    c = sub.add_parser("configs", help="list the shipped configs (paper groups, PX4 SITL, emulator); copy one out",
+                       epilog=EPILOG_CONFIGS, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    csub = c.add_subparsers(dest="configs_command", parser_class=_Parser)
+    csub.add_parser("list", help="the shipped configs with their one-line descriptions (the default)")
+    cc = csub.add_parser("copy", help="write a shipped config to a file to edit")
+    cc.add_argument("name", help="shipped config name, e.g. paper_group1")
+    cc.add_argument("dest", nargs="?", help="file or folder to write (default: ./NAME.toml)")
+    cc.add_argument("--force", action="store_true", help="replace the file if it exists")
+    c.set_defaults(fn=cmd_configs)
 
     from mavlift.cli_fly import add_fly_commands
 

@@ -22,6 +22,7 @@ from mavlift.link.urls import parse_url
 from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
 from mavlift.offboard.settings import default_url
 from mavlift.offboard.vehicle import Vehicle
+from mavlift.shipped_configs import resolve_config
 
 EPILOG_MISSION = """examples:
   mavlift mission run configs/paper_group1.toml --emulator
@@ -48,7 +49,9 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
     msub = m.add_subparsers(dest="mission_command", required=True, parser_class=parser_class)
     r = msub.add_parser("run", help="connect, arm, fly the law to the targets, settle, land", epilog=EPILOG_MISSION,
                         formatter_class=fmt)  # fmt: skip
-    r.add_argument("config", help="scenario TOML with optional [[vehicle]] and [mission] tables")
+    r.add_argument("config", type=resolve_config,
+                   help="scenario TOML with optional [[vehicle]] and [mission] tables, or a shipped name "
+                        "(mavlift configs)")  # fmt: skip
     r.add_argument("--emulator", action="store_true", help="start the bundled emulator (lockstep) and fly it")
     r.add_argument("--url", action="append", metavar="URL", help="vehicle URL (give twice: UAV 1, then UAV 2)")
     r.add_argument("--law", choices=LAW_NAMES, help="override mission.law")
@@ -72,7 +75,8 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
         who = p.add_mutually_exclusive_group()
         who.add_argument("--vehicle", type=int, choices=(1, 2), help="only this vehicle (1 or 2)")
         who.add_argument("--all", action="store_true", help="every vehicle (the default)")
-        p.add_argument("--config", help="take URLs and sysids from this config's [[vehicle]] tables")
+        p.add_argument("--config", type=resolve_config,
+                       help="take URLs and sysids from this config's [[vehicle]] tables")  # fmt: skip
         p.add_argument("--url", action="append", metavar="URL", help="vehicle URL (repeat for vehicle 2)")
         p.add_argument("--sysid", action="append", type=int, metavar="N", help="expected sysid (repeat)")
         p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a heartbeat (default 5)")
