@@ -17,7 +17,10 @@ The paper's gains need a loop above 100.6 Hz (docs/model.md); parts 1 and 2 fly 
 ``allow_low_rate`` because the issue's latency target is stated at 100 Hz: it measures the plumbing, not
 the control quality.
 
-Usage: python scripts/bench_bridge.py [--seconds 15]
+Every run prints the machine's conditions (CPUs, load average, busy polling) before and after: the figures
+depend on them. The run folders (about 80 MB of tlogs) are deleted at the end unless ``--keep``.
+
+Usage: python scripts/bench_bridge.py [--seconds 15] [--keep]
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shutil
 import sys
 import tempfile
 import threading
@@ -40,8 +44,10 @@ from mavlift.config import load_mission  # noqa: E402
 from mavlift.emulator_process import open_link_pair, start_emulator  # noqa: E402
 from mavlift.frames import quaternion_to_euler  # noqa: E402
 from mavlift.link.clock import MonotonicClock  # noqa: E402
+from mavlift.machine import conditions  # noqa: E402
 from mavlift.offboard.fleet import Fleet  # noqa: E402
 from mavlift.offboard.mission import Mission  # noqa: E402
+from mavlift.offboard.settings import MissionSettings  # noqa: E402
 from mavlift.offboard.step import ZERO_SWING, VehicleSnapshot, control_step  # noqa: E402
 from mavlift.offboard.vehicle import Vehicle  # noqa: E402
 from mavlift.runlog.run import RunFolder  # noqa: E402
@@ -179,10 +185,23 @@ def fly_mavsdk(tmp: Path, cfg_path: Path, seconds: float) -> list[float]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=15.0, help="real-time flight for the latency parts")
+    ap.add_argument("--keep", action="store_true", help="keep the run folders (tlogs, control.csv) and say where")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="mavlift-bench-"))
+    try:
+        return bench(args, tmp)
+    finally:
+        if args.keep:
+            print(f"run folders kept in {tmp}")
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def bench(args: argparse.Namespace, tmp: Path) -> int:
+    busy_us = MissionSettings().busy_poll_us  # the default of both ends (the emulator's lockstep_busy_poll_us too)
     rt = config(tmp, f"[mission]\nrate_hz = 100.0\nallow_low_rate = true\nsettle_hold_s = {args.seconds}\n")
     print("# bench_bridge: group 1, two vehicles, emulator on loopback")
+    print(f"conditions before: {conditions(busy_us).describe()}")
     a = fly_mavlift(tmp, rt, lockstep=False, speed=1.0)
     lat = a["loop_latency_ms"]
     print("\n## latency, telemetry received -> setpoints sent, 100 Hz, real time")
@@ -219,6 +238,7 @@ def main() -> int:
     base, asleep, new = walls.values()
     print(f"pipelined / plain wall time = {new / base:.2f} (below 1: the pipeline is faster)")
     print(f"busy polling / both ends asleep = {new / asleep:.2f} (below 1: busy polling is faster)")
+    print(f"conditions after: {conditions(busy_us).describe()}")
     return 0
 
 

@@ -31,8 +31,10 @@ sys.path.insert(0, str(REPO))
 
 from mavlift import frames  # noqa: E402
 from mavlift.config import load_scenario  # noqa: E402
+from mavlift.machine import conditions  # noqa: E402
 from mavlift.px4 import ATT_MASK_ATTITUDE_THRUST, Cmd, Px4Mode  # noqa: E402
 from sim_plant import wire  # noqa: E402
+from sim_plant.clock import ClockSettings  # noqa: E402
 
 SCENARIO = REPO / "configs" / "paper_group1.toml"
 # Messages whose first wire field is time_boot_ms (uint32) or time_usec (uint64).
@@ -223,6 +225,10 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = ap.parse_args()
     results: dict[str, object] = {"physics_rate_hz": args.physics_rate, "cpu_count": os.cpu_count()}
+    # The emulator's own lockstep busy polling (its default; this controller sleeps in select).
+    busy_us = ClockSettings().lockstep_busy_poll_s * 1e6
+    before = conditions(busy_us)
+    print(f"conditions before: {before.describe()} (the emulator's lockstep busy polling)")
     with tempfile.TemporaryDirectory() as d:
         results["baseline_plant"] = baseline(min(args.seconds, 3.0), args.physics_rate)
         results["lockstep"] = run_emulator_case("lockstep", args.seconds, args.physics_rate, Path(d))
@@ -236,6 +242,9 @@ def main() -> int:
             f"  {key:<26s}: {r['speedup']:8.1f} x real time  ({r['speedup'] / base:.3f} of bare plant; "  # type: ignore[index]
             f"{r['answers_per_emulated_s']:.0f} setpoints per emulated s)"
         )  # type: ignore[index]
+    after = conditions(busy_us)
+    print(f"conditions after: {after.describe()}")
+    results["conditions"] = {"before": before.describe(), "after": after.describe()}
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     return 0

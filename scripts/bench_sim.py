@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from mavlift.config import load_scenario  # noqa: E402
+from mavlift.machine import conditions  # noqa: E402
 from mavlift.model import coriolis_matrix, gravity_vector, regularised_mass_matrix  # noqa: E402
 from mavlift.model.params import PlantParams  # noqa: E402
 from mavlift.sim import simulate, simulate_batch  # noqa: E402
@@ -85,6 +86,7 @@ def main() -> int:
     duration = s.duration_s
     print(f"# bench_sim: group 1, improved law, {duration:g} s per run, dt = {s.dt_s * 1e3:g} ms; "
           f"{os.cpu_count()} CPUs")  # fmt: skip
+    print(f"conditions before: {conditions().describe()}")
     simulate(s, "energy")  # compile / load the cache outside the timing
 
     ref = simulate(s, "energy", method="DOP853", rtol=1e-12, atol=1e-12)
@@ -129,6 +131,7 @@ def main() -> int:
     print(f"{'simulate_batch (parallel)':<30} {t_batch:9.2f} {rate_batch:20.0f}")
     print(f"speed-up vs loop: {rate_batch / rate_loop:.2f}x;  {args.n} x {duration:g} s in {t_batch:.1f} s; "
           f"batch vs single runs max |diff| {agree:.1e}")  # fmt: skip
+    print(f"conditions after: {conditions().describe()}")
     return 0
 
 

@@ -36,3 +36,5 @@ def test_bench_sim_runs_headless_small() -> None:
     assert (
         "speed-up vs the numpy solve_ivp baseline" in r.stdout and "batch vs single runs max |diff| 0.0e+00" in r.stdout
     )
+    # The figures come with the conditions they were measured under (issue 13).
+    assert "conditions before:" in r.stdout and "conditions after:" in r.stdout and "load average" in r.stdout
