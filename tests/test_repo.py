@@ -38,3 +38,17 @@ def test_bench_sim_runs_headless_small() -> None:
     )
     # The figures come with the conditions they were measured under (issue 13).
     assert "conditions before:" in r.stdout and "conditions after:" in r.stdout and "load average" in r.stdout
+
+
+def test_readme_layout_names_every_module_package_script_and_doc() -> None:
+    text = (ROOT / "README.md").read_text()
+    layout = re.search(r"## Layout\n\n```\n(.*?)```", text, flags=re.S)
+    assert layout, "README has a Layout block"
+    named = set(re.findall(r"[\w.]+/?", layout.group(1)))
+    pkg = ROOT / "src" / "mavlift"
+    want = [p.name for p in pkg.glob("*.py") if p.name not in ("__init__.py", "__main__.py")]
+    want += [f"{p.name}/" for p in pkg.iterdir() if p.is_dir() and p.name != "__pycache__"]
+    want += [p.name for p in (ROOT / "scripts").iterdir() if p.is_file()]
+    want += [p.name for p in (ROOT / "docs").glob("*.md")] + ["results/", "sim_plant/", "configs/", "tests/"]
+    missing = sorted(w for w in want if w not in named)
+    assert not missing, f"README's Layout omits {missing}"
