@@ -1,5 +1,6 @@
 """Helpers for the emulator's tests: start ``python -m sim_plant`` as a real subprocess on loopback ports
-chosen at run time, and talk to it as a client would (pymavlink over UDP) or through its JSON control socket.
+chosen at run time (with mavlift's one launcher, ``mavlift.emulator_process``), and talk to it as a client
+would (pymavlink over UDP) or through its JSON control socket (the launcher's one sim-control client).
 
 No port is assumed free: the clients bind first (port 0, the OS picks) and the emulator is told to send to
 them; the emulator binds its own ports as 0 too and prints them, and the tests read them from its ready
@@ -8,14 +9,10 @@ lines. Nothing is mocked: every test talks to the real process over real sockets
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import re
 import signal
 import socket
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -24,16 +21,13 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavlift.emulator_process import EmulatorError, EmulatorProcess, emulator_config_toml
+from mavlift.emulator_process import free_udp_port as free_udp_port  # re-exported: tests import it from here
+from mavlift.emulator_process import start_emulator as launch
+
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "configs" / "paper_group1.toml"
 GCS_SYSID, GCS_COMPID = 245, 190  # MAVSDK's defaults, which the emulator's ACKs must address
-
-
-def free_udp_port() -> int:
-    """A UDP port free right now (for clients such as MAVSDK that must bind it themselves)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Client:
@@ -161,22 +155,28 @@ def _stamp_ms(m: Any) -> int | None:
 
 @dataclass
 class Emulator:
-    """A running ``python -m sim_plant`` and the two API clients it sends to."""
+    """A running ``python -m sim_plant`` (the library's launcher, ``mavlift.emulator_process``) and the two API
+    clients it sends to."""
 
-    proc: subprocess.Popen[str]
+    process: EmulatorProcess
     clients: tuple[Client, Client]
-    lines: list[str]
-    control_port: int | None
-    api_ports: tuple[int, int]
-    stderr_path: Path
     extra_clients: list[Client] = field(default_factory=list)
 
+    @property
+    def proc(self) -> subprocess.Popen[str]:
+        return self.process.proc
+
+    @property
+    def lines(self) -> list[str]:
+        """Its output up to its ready line."""
+        return self.process.wait_ready()
+
+    @property
+    def api_ports(self) -> tuple[int, int]:
+        return self.process.api_port(0), self.process.api_port(1)
+
     def control(self, **req: Any) -> dict[str, Any]:
-        assert self.control_port is not None
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.settimeout(3.0)
-            s.sendto(json.dumps(req).encode(), ("127.0.0.1", self.control_port))
-            return json.loads(s.recv(1 << 20))
+        return self.process.control(req, timeout_s=3.0)
 
     def state(self) -> dict[str, Any]:
         return self.control(cmd="state")
@@ -190,39 +190,21 @@ class Emulator:
             c.wait_connected(timeout)
 
     def stderr(self) -> str:
-        try:
-            return self.stderr_path.read_text(errors="replace")
-        except OSError:
-            return ""
+        return self.process.stderr()
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 5.0) -> tuple[int, float]:
         """Signal the process and wait; returns (exit code, seconds it took)."""
         t0 = time.monotonic()
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout)
+        code = self.process.stop(timeout, sig)
         for c in (*self.clients, *self.extra_clients):
             c.close()
-        return int(self.proc.returncode), time.monotonic() - t0
+        return code, time.monotonic() - t0
 
 
 def emulator_config(api_remote: tuple[int, int], *, gcs: bool = False, gcs_remote: int | None = None,
                     extra: str = "") -> str:  # fmt: skip
     """TOML for an emulator bound to any free ports, sending vehicle i's API link to ``api_remote[i]``."""
-    net = (
-        "[network]\n"
-        "api_bind_port = 0\n"
-        f"api_remote_port = [{api_remote[0]}, {api_remote[1]}]\n"
-        f"gcs_enabled = {'true' if gcs else 'false'}\n"
-        "gcs_bind_port = 0\n"
-        f"gcs_remote_port = {gcs_remote if gcs_remote is not None else 14550}\n"
-        "control_port = 0\n"
-    )
-    return net + extra
+    return emulator_config_toml(api_remote, gcs_remote=(gcs_remote or 14550) if gcs else None, extra=extra)
 
 
 def start_emulator(tmp_path: Path, *, clock: str | float = "lockstep", extra: str = "",
@@ -235,42 +217,21 @@ def start_emulator(tmp_path: Path, *, clock: str | float = "lockstep", extra: st
     """
     clients = (Client(), Client())
     remote = api_remote if api_remote is not None else (clients[0].port, clients[1].port)
-    cfg = tmp_path / f"emulator_{time.monotonic_ns()}.toml"
-    cfg.write_text(emulator_config(remote, gcs=gcs_client is not None,
-                                   gcs_remote=gcs_client.port if gcs_client else None, extra=extra))  # fmt: skip
-    args = [sys.executable, "-m", "sim_plant", "--scenario", str(scenario), "--config", str(cfg)]
-    if clock == "lockstep":
-        args.append("--lockstep")
-    elif clock != "realtime":
-        args += ["--speed", str(clock)]
-    err = tmp_path / f"emulator_{time.monotonic_ns()}.err"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    with open(err, "w") as err_fh:
-        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=err_fh, text=True, cwd=REPO, env=env)
-    lines: list[str] = []
-    deadline = time.monotonic() + timeout
-    assert proc.stdout is not None
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            raise RuntimeError(f"emulator exited ({proc.wait()}): {err.read_text()}")
-        lines.append(line.strip())
-        if line.startswith("ready"):
-            break
-    else:
-        proc.kill()
-        raise RuntimeError("emulator did not get ready")
-    control = None
-    api_ports = [0, 0]
-    for ln in lines:
-        m = re.match(r"vehicle (\d): .* api udp [\d.]+:(\d+) ", ln)
-        if m:
-            api_ports[int(m.group(1))] = int(m.group(2))
-        m = re.match(r"control: udp [\d.]+:(\d+)", ln)
-        if m:
-            control = int(m.group(1))
+    out = tmp_path / f"emulator_{time.monotonic_ns()}"  # kept after stop: a failing test shows its stderr
+    out.mkdir()
+    process = launch(scenario, remote, lockstep=clock == "lockstep",
+                     speed=None if clock in ("lockstep", "realtime") else float(clock), extra_toml=extra,
+                     log_dir=out, gcs_remote=gcs_client.port if gcs_client else None, separate_stderr=True,
+                     cwd=REPO)  # fmt: skip
+    try:
+        process.wait_ready(timeout)
+    except EmulatorError as exc:
+        process.stop()
+        for c in clients:
+            c.close()
+        raise RuntimeError(f"emulator did not get ready: {exc}: {process.stderr()}") from None
     extra_clients = [gcs_client] if gcs_client else []
-    return Emulator(proc, clients, lines, control, (api_ports[0], api_ports[1]), err, extra_clients)
+    return Emulator(process, clients, extra_clients)
 
 
 def rate_hz(msgs: list[Any]) -> float:

@@ -54,64 +54,104 @@ def open_link_pair(*, host: str = "127.0.0.1", tlog: TlogWriter | None = None,
     raise EmulatorError("no two consecutive free UDP ports found on the loopback interface")
 
 
+_VEHICLE_LINE = re.compile(r"vehicle (\d): .* api udp [\d.]+:(\d+) ")
+_CONTROL_LINE = re.compile(r"control: udp [\d.]+:(\d+)")
+
+
 @dataclass
 class EmulatorProcess:
+    """A running emulator: its process (a process group of its own), config, output and sim-control socket.
+
+    Its stdout goes to ``log_path`` (with stderr, unless ``stderr_path`` names a file of its own). The ports it
+    bound are the OS's pick: they are read from its ready lines (``wait_ready``), never assumed.
+    """
+
     proc: subprocess.Popen[str]
     config_path: Path
-    control_port: int
     log_path: Path
+    stderr_path: Path | None = None  # None: stderr is in log_path
     _tmp: tempfile.TemporaryDirectory[str] | None = field(default=None, repr=False)
+    _ready: list[str] | None = field(default=None, repr=False)
 
     def check_alive(self) -> None:
         if self.proc.poll() is not None:
             raise EmulatorError(f"the emulator exited with code {self.proc.returncode}: {self.last_words()}")
 
-    def control(self, req: dict[str, Any], timeout_s: float = 2.0) -> dict[str, Any]:
-        """One sim-control request (JSON over UDP, docs/emulator.md) and its reply; raises OSError (a timeout
-        among them) when no reply comes."""
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.settimeout(timeout_s)
-            s.sendto(json.dumps(req).encode(), ("127.0.0.1", self.control_port))
-            reply: dict[str, Any] = json.loads(s.recv(1 << 20))
-        return reply
-
-    def api_port(self, i: int, timeout_s: float = 20.0) -> int:
-        """The UDP port vehicle ``i``'s API link bound (from its ready line), e.g. for a second client."""
+    def wait_ready(self, timeout_s: float = 60.0) -> list[str]:
+        """The lines it printed up to and with its ``ready`` line (ports, sysids, signing), waiting for them;
+        EmulatorError if it exits first or takes longer than ``timeout_s``."""
+        if self._ready is not None:
+            return self._ready
         deadline = time.monotonic() + timeout_s
         while True:
             with contextlib.suppress(OSError):
-                for line in self.log_path.read_text(errors="replace").splitlines():
-                    m = re.match(rf"vehicle {i}: .* api udp [\d.]+:(\d+) ", line)
-                    if m:
-                        return int(m.group(1))
+                lines = self.log_path.read_text(errors="replace").splitlines()
+                for k, line in enumerate(lines):
+                    if line.startswith("ready"):
+                        self._ready = [ln.strip() for ln in lines[: k + 1]]
+                        return self._ready
             self.check_alive()
             if time.monotonic() > deadline:
-                raise EmulatorError(f"no ready line for vehicle {i} within {timeout_s:g} s: {self.last_words()}")
+                raise EmulatorError(f"the emulator was not ready within {timeout_s:g} s: {self.last_words()}")
             time.sleep(0.02)
 
-    def last_words(self) -> str:
+    def api_port(self, i: int, timeout_s: float = 20.0) -> int:
+        """The UDP port vehicle ``i``'s API link bound (from its ready line), e.g. for a second client."""
+        for line in self.wait_ready(timeout_s):
+            m = _VEHICLE_LINE.match(line)
+            if m and int(m.group(1)) == i:
+                return int(m.group(2))
+        raise EmulatorError(f"no ready line for vehicle {i}: {self.last_words()}")
+
+    @property
+    def control_port(self) -> int:
+        """The sim-control socket's UDP port (from its ready lines); EmulatorError if it has none."""
+        for line in self.wait_ready():
+            m = _CONTROL_LINE.match(line)
+            if m:
+                return int(m.group(1))
+        raise EmulatorError("the emulator has no sim-control socket (network.control_port = -1)")
+
+    def control(self, req: dict[str, Any], timeout_s: float = 2.0) -> dict[str, Any]:
+        """One sim-control request (JSON over UDP, docs/emulator.md) and its reply; raises OSError (a timeout
+        among them) when no reply comes. The one sim-control client of the project: tests and scripts use it."""
+        port = self.control_port
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(timeout_s)
+            s.sendto(json.dumps(req).encode(), ("127.0.0.1", port))
+            reply: dict[str, Any] = json.loads(s.recv(1 << 20))
+        return reply
+
+    def stderr(self) -> str:
+        """What it wrote to stderr (with its stdout when the two share the log)."""
         try:
-            lines = [ln for ln in self.log_path.read_text(errors="replace").splitlines() if ln.strip()]
+            return (self.stderr_path or self.log_path).read_text(errors="replace")
         except OSError:
-            return "(no output)"
+            return ""
+
+    def last_words(self) -> str:
+        lines = [ln for ln in self.stderr().splitlines() if ln.strip()]
+        if not lines and self.stderr_path is not None:
+            with contextlib.suppress(OSError):
+                lines = [ln for ln in self.log_path.read_text(errors="replace").splitlines() if ln.strip()]
         return lines[-1] if lines else "(no output)"
 
-    def stop(self, timeout_s: float = 5.0) -> int:
-        """SIGTERM to the emulator's process group, SIGKILL after ``timeout_s``; returns its exit code."""
-        stop_process_group(self.proc, timeout_s)
+    def stop(self, timeout_s: float = 5.0, sig: int = signal.SIGTERM) -> int:
+        """``sig`` (SIGTERM) to the emulator's process group, SIGKILL after ``timeout_s``; its exit code."""
+        stop_process_group(self.proc, timeout_s, sig)
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None
         return int(self.proc.returncode)
 
 
-def stop_process_group(proc: subprocess.Popen[Any], timeout_s: float = 5.0) -> None:
-    """Stop a backend started with ``start_new_session=True`` (its pid is its group's id): SIGTERM to the group,
+def stop_process_group(proc: subprocess.Popen[Any], timeout_s: float = 5.0, sig: int = signal.SIGTERM) -> None:
+    """Stop a backend started with ``start_new_session=True`` (its pid is its group's id): ``sig`` to the group,
     SIGKILL to it if the leader has not exited within ``timeout_s``."""
     if proc.poll() is not None:
         return
     with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGTERM)
+        os.killpg(proc.pid, sig)
     try:
         proc.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
@@ -134,34 +174,48 @@ def die_with_parent() -> None:
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port free right now (for a client such as MAVSDK that must bind it itself)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
 
 
-def start_emulator(scenario: Path, api_remote_base: int, *, lockstep: bool = True, speed: float | None = None,
-                   extra_toml: str = "", log_dir: Path | None = None,
-                   signing_key_files: tuple[str | None, str | None] = (None, None)) -> EmulatorProcess:  # fmt: skip
-    """Run ``python -m sim_plant`` for ``scenario``, sending vehicle i's API traffic to api_remote_base + i.
-
-    Its own ports are left to the OS (0), the GCS link off (another emulator or a QGC on this machine must
-    not see test vehicles), and a sim-control port chosen free for fault injection. ``extra_toml`` is
-    appended to the generated emulator config (e.g. a ``[faults]`` table). ``signing_key_files``: each
-    vehicle's signing key file (docs/signing.md), None for none.
-    """
-    tmp = tempfile.TemporaryDirectory(prefix="mavlift-emu-")
-    control_port = free_udp_port()
-    cfg = Path(tmp.name) / "emulator.toml"
-    cfg.write_text(
+def emulator_config_toml(api_remote: int | tuple[int, int], *, gcs_remote: int | None = None, control: bool = True,
+                         extra: str = "") -> str:  # fmt: skip
+    """The emulator config for a run on loopback: its own ports left to the OS (0), vehicle i's API link sent to
+    ``api_remote + i`` (an int) or ``api_remote[i]`` (a pair), the GCS link off unless ``gcs_remote`` names the
+    port to send it to (another emulator or a QGC on this machine must not see test vehicles), a sim-control
+    socket on a port the OS picks (``control``; -1 = none). ``extra``: more TOML, e.g. a ``[faults]`` table."""
+    remote = str(api_remote) if isinstance(api_remote, int) else f"[{api_remote[0]}, {api_remote[1]}]"
+    return (
         "[network]\n"
         'bind = "127.0.0.1"\n'
         'remote_host = "127.0.0.1"\n'
         "api_bind_port = 0\n"
-        f"api_remote_port = {api_remote_base}\n"
-        "gcs_enabled = false\n"
+        f"api_remote_port = {remote}\n"
+        f"gcs_enabled = {'false' if gcs_remote is None else 'true'}\n"
         "gcs_bind_port = 0\n"
-        f"control_port = {control_port}\n" + extra_toml
+        f"gcs_remote_port = {14550 if gcs_remote is None else gcs_remote}\n"
+        f"control_port = {0 if control else -1}\n" + extra
     )
+
+
+def start_emulator(scenario: Path, api_remote: int | tuple[int, int], *, lockstep: bool = True,
+                   speed: float | None = None, extra_toml: str = "", log_dir: Path | None = None,
+                   signing_key_files: tuple[str | None, str | None] = (None, None),
+                   gcs_remote: int | None = None, control: bool = True, separate_stderr: bool = False,
+                   cwd: Path | None = None) -> EmulatorProcess:  # fmt: skip
+    """Run ``python -m sim_plant`` for ``scenario`` in a process group of its own, sending vehicle i's API traffic
+    to ``api_remote + i`` (or ``api_remote[i]``); the config is ``emulator_config_toml``'s.
+
+    ``lockstep``, else ``speed`` times real time (None: real time). ``signing_key_files``: each vehicle's signing
+    key file (docs/signing.md), None for none. Output goes to ``log_dir/emulator.log`` (a temporary folder's
+    when None, removed by ``stop``), stderr to ``emulator.err`` beside it with ``separate_stderr``. Returns at
+    once; ``wait_ready`` waits for the ready line.
+    """
+    tmp = tempfile.TemporaryDirectory(prefix="mavlift-emu-")
+    cfg = Path(tmp.name) / "emulator.toml"
+    cfg.write_text(emulator_config_toml(api_remote, gcs_remote=gcs_remote, control=control, extra=extra_toml))
     if any(signing_key_files):
         names = [json.dumps(str(Path(f).resolve())) if f else '""' for f in signing_key_files]
         with cfg.open("a") as fh:
@@ -172,12 +226,15 @@ def start_emulator(scenario: Path, api_remote_base: int, *, lockstep: bool = Tru
     elif speed is not None:
         args += ["--speed", f"{speed:g}"]
     log_path = (log_dir or Path(tmp.name)) / "emulator.log"
-    log_fh = open(log_path, "w")  # noqa: SIM115 - handed to the child process
-    # Its own session: out of reach of the terminal's Ctrl-C, which mavlift answers by landing (module docstring).
-    proc = subprocess.Popen(args, stdout=log_fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
-                            start_new_session=True, preexec_fn=die_with_parent)  # fmt: skip
-    log_fh.close()
-    emu = EmulatorProcess(proc, cfg, control_port, log_path, tmp)
+    err_path = log_path.with_suffix(".err") if separate_stderr else None
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # every line in the log as it is written
+    with open(log_path, "w") as log_fh, open(err_path or os.devnull, "w") as err_fh:
+        # Its own session: out of reach of the terminal's Ctrl-C, which mavlift answers by landing (module
+        # docstring); and it dies with its parent.
+        proc = subprocess.Popen(args, stdout=log_fh, stderr=err_fh if err_path else subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, text=True, cwd=cwd, env=env, start_new_session=True,
+                                preexec_fn=die_with_parent)  # fmt: skip
+    emu = EmulatorProcess(proc, cfg, log_path, err_path, tmp)
     time.sleep(0.05)
     emu.check_alive()
     return emu
