@@ -164,14 +164,27 @@ def stop_process_group(proc: subprocess.Popen[Any], timeout_s: float = 5.0, sig:
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
+def _find_prctl() -> Any:
+    # Looked up here, in the parent: the forked child must not import or load anything (another thread may
+    # have held the import lock at the fork).
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+_PRCTL = _find_prctl()
+
+
 def die_with_parent() -> None:
     """``preexec_fn`` for a backend in a session of its own: on Linux, SIGTERM when the process that started it
     dies (a SIGKILLed mavlift leaves no emulator behind, which its own session would otherwise keep alive)."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if _PRCTL is not None:
+        _PRCTL(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
