@@ -226,6 +226,9 @@ def bench(args: argparse.Namespace, tmp: Path) -> int:
         cfg_path = config(tmp, hold + mission_extra) if mission_extra else ls
         b = fly_mavlift(tmp, cfg_path, lockstep=True, extra_toml=extra)
         f = b["flight"]
+        if f is None:  # e.g. OFFBOARD refused on a loaded machine: say so, measure the others
+            print(f"{label:<30} never flew: {b['status']} ({b.get('reason', '')})")
+            continue
         sim_s = f["steps"] / 250.0  # control steps at 250 Hz: seconds of flight
         per100 = f["wall_s"] * 100.0 / sim_s
         walls[label] = per100
@@ -235,9 +238,10 @@ def bench(args: argparse.Namespace, tmp: Path) -> int:
               f"{f['bridge_cpu_us']:.0f} us, emulator {f['emulator_cpu_us']:.0f} us; whole mission "
               f"{b['wall_time_s']:.1f} s wall, {b['status']}; loop latency p50 {b['loop_latency_ms']['p50']:.3f} "
               f"p99 {b['loop_latency_ms']['p99']:.3f} ms")  # fmt: skip
-    base, asleep, new = walls.values()
-    print(f"pipelined / plain wall time = {new / base:.2f} (below 1: the pipeline is faster)")
-    print(f"busy polling / both ends asleep = {new / asleep:.2f} (below 1: busy polling is faster)")
+    if len(walls) == 3:
+        base, asleep, new = walls.values()
+        print(f"pipelined / plain wall time = {new / base:.2f} (below 1: the pipeline is faster)")
+        print(f"busy polling / both ends asleep = {new / asleep:.2f} (below 1: busy polling is faster)")
     print(f"conditions after: {conditions(busy_us).describe()}")
     return 0
 
