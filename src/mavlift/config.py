@@ -21,7 +21,8 @@ import numpy as np
 
 from mavlift.configfile import REQUIRED, ConfigError, Table, build, defaults_of, key_file, read_toml
 from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
-from mavlift.control.laws import LAW_NAMES, Target
+from mavlift.control.laws import Target
+from mavlift.control.registry import UnknownLawError, check_law_name
 from mavlift.control.remarks import ActuatorLimits, min_loop_rate_hz, remark2
 from mavlift.errors import FieldError
 from mavlift.frames import PlaneMapping, ThrustMap
@@ -101,7 +102,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def _params(t: Table) -> PlantParams:
-    kw = {k: t.number(k, positive=True) for k in PARAMS_KEYS}
+    kw: dict[str, Any] = {k: t.number(k, positive=True) for k in PARAMS_KEYS}
     t.done()
     return build(t, PlantParams, **kw)
 
@@ -129,11 +130,9 @@ def _gains(root: Table) -> tuple[GainSet, bool, str]:
     """The three laws' gains, whether a Remark-2 violation is acknowledged, and where the LQR gains come from."""
     gt = _sub(root, "gains", GAINS_KEYS)
     et = _sub(gt, "energy", ENERGY_KEYS)
-    energy = build(
-        et, EnergyGains,
-        k_p=et.numbers("k_p", 4), k_d=et.numbers("k_d", 4), k=et.numbers("k", 4),
-        **{k: et.number(k) for k in ("k_y", "k_y1", "k_y2", "k_z", "k_z1", "k_z2")},
-    )  # fmt: skip
+    scalars: dict[str, Any] = {k: et.number(k) for k in ("k_y", "k_y1", "k_y2", "k_z", "k_z1", "k_z2")}
+    energy = build(et, EnergyGains, k_p=et.numbers("k_p", 4), k_d=et.numbers("k_d", 4), k=et.numbers("k", 4),
+                   **scalars)  # fmt: skip
     ack = et.boolean("acknowledge_remark2")
     et.done()
     pdt = _sub(gt, "pd", PD_KEYS)
@@ -310,7 +309,10 @@ def _settings(root: Table) -> MissionSettings:
     if mt.has("saturation_share"):
         kw["saturation_share"] = mt.number("saturation_share", positive=True)
     if mt.has("law"):
-        kw["law"] = mt.string("law", LAW_NAMES)
+        try:  # the one check of a law name (control.registry): built-in, registered or module:Class
+            kw["law"] = check_law_name(mt.raw("law"))
+        except UnknownLawError as exc:
+            raise mt.err("law", str(exc)) from None
     for name in ("allow_low_rate", "quiet_streams"):
         if mt.has(name):
             kw[name] = mt.boolean(name)
