@@ -56,7 +56,7 @@ def add_px4_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
     s.add_argument("--timeout", type=float, default=90.0, help="seconds to wait until ready (default 90)")
     s.set_defaults(fn=cmd_px4_start)
     t = psub.add_parser("stop", help="stop the instances `px4 start` started in DIR; collect their logs")
-    t.add_argument("dir")
+    t.add_argument("dir", help="the folder `mavlift px4 start --dir` started the instances in")
     t.set_defaults(fn=cmd_px4_stop)
 
 
