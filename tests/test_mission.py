@@ -174,6 +174,26 @@ def test_frozen_telemetry_sends_both_to_hold_link_lost(flight: Callable[..., Fli
     assert state["t_s"] - fired["t"] < 5.0
 
 
+def test_a_failsafe_landing_is_logged_to_the_disarm(flight: Callable[..., Flight]) -> None:
+    """Issue 13.2: whatever ended the flight, control.csv goes on through the landing and the disarm. Here the
+    swing sensor stops (SWING_LOST) with ``on_failsafe = "land"``: the rows go on, on the last estimate."""
+    f = flight(CONFIGS / "paper_group1.toml", mission_toml='[mission]\non_failsafe = "land"\n')
+
+    def stop(m: Mission) -> None:  # 6 s into the flight: up near the 10 m targets
+        if m.phase == "fly" and m.vehicle_now() - (m._offboard_t or 0) > 6.0 and not getattr(m, "_stopped", False):
+            control(f.emu, {"cmd": "fault", "swing_sensor_stopped": True})
+            m._stopped = True  # type: ignore[attr-defined]
+
+    f.hook(stop)
+    result = f.fly()
+    assert result.status is MissionStatus.SWING_LOST, result.reason
+    state = control(f.emu, {"cmd": "state"})
+    assert all(not v["armed"] and v["on_support"] for v in state["vehicles"]), state["vehicles"]
+    summary = json.loads((f.run.path / "summary.json").read_text())
+    assert len((f.run.path / "control.csv").read_text().splitlines()) - 1 == summary["steps"]
+    assert_landing_logged(f.run.path / "control.csv")
+
+
 def test_swing_sensor_loss_aborts(flight: Callable[..., Flight]) -> None:
     f = flight(CONFIGS / "paper_group1.toml")
 
@@ -232,6 +252,24 @@ def test_sigint_during_flight_lands_both_and_keeps_the_log(tmp_path: Path) -> No
     lines = (out / "control.csv").read_text().splitlines()
     assert len(lines) - 1 == summary["steps"], "the log holds every step"
     assert "landing both vehicles" in stderr
+    # Issue 13.2: the log goes on through the landing to the disarm (it once stopped at the last `fly` row).
+    assert_landing_logged(out / "control.csv")
+
+
+def assert_landing_logged(path: Path) -> None:
+    """control.csv has the landing: `land` rows after the flight, down to the 8 m supports (landed) at its end."""
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    phases = [r["phase"] for r in rows]
+    assert "fly" in phases and phases[-1] == "land", phases[-1]
+    land = [r for r in rows[phases.index("fly") :] if r["phase"] == "land"]
+    z = [(float(r["z1"]), float(r["z2"])) for r in land]
+    # In the air when it began (the flight climbs from the supports at 8 m), logged down to the supports; at
+    # MPC_LAND_SPEED = 0.7 m/s that is many rows (the free-running emulator outside OFFBOARD may send fewer
+    # than 250 positions per vehicle second under load, so only a floor is asserted).
+    assert min(z[0]) > 8.5, f"the landing starts in the air: {z[0]}"
+    assert max(z[-1]) < 8.2, f"and is logged down to the supports: {z[-1]}"
+    assert len(land) > 100, len(land)
 
 
 def test_second_sigint_kills_the_motors(tmp_path: Path) -> None:
@@ -239,7 +277,9 @@ def test_second_sigint_kills_the_motors(tmp_path: Path) -> None:
     p = _start_and_wait_for_flight(out)
     try:
         p.send_signal(signal.SIGINT)
-        time.sleep(0.3)
+        # The landing is logged now (issue 13.2), so the last row is the moment of the kill, not the last
+        # flight row: the second interrupt comes soon after the first, while both are still well up.
+        time.sleep(0.1)
         p.send_signal(signal.SIGINT)
         _stdout, stderr = p.communicate(timeout=60)
     finally:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Callable, Sequence
+from typing import TextIO
 
 from mavlift import px4
 from mavlift.link.busy import wait_readable
@@ -114,7 +115,8 @@ class Fleet:
             ready = self.idle()
 
     def command(self, v: Vehicle, cmd: int, params: tuple[float, ...] = (), *, label: str | None = None,
-                timeout_s: float = 0.5, retries: int = 5, done: Callable[[], bool] | None = None) -> None:  # fmt: skip
+                timeout_s: float = 0.5, retries: int = 5, done: Callable[[], bool] | None = None,
+                stop_if: Callable[[], bool] | None = None) -> None:  # fmt: skip
         """Send COMMAND_LONG and wait for its COMMAND_ACK; retry on silence (confirmation counts up).
 
         ``done``: the vehicle's own state already shows the command took effect (its HEARTBEAT says armed, or
@@ -125,17 +127,21 @@ class Fleet:
         no ACK comes after ``retries`` sends and ``done`` does not hold.
         """
         self.command_all([v], cmd, params, label=label, timeout_s=timeout_s, retries=retries,
-                         done=None if done is None else (lambda _v: done()))  # fmt: skip
+                         done=None if done is None else (lambda _v: done()), stop_if=stop_if)  # fmt: skip
 
     def command_all(self, vehicles: Sequence[Vehicle], cmd: int, params: tuple[float, ...] = (), *,
                     label: str | None = None, timeout_s: float = 0.5, retries: int = 5,
-                    done: Callable[[Vehicle], bool] | None = None) -> None:  # fmt: skip
+                    done: Callable[[Vehicle], bool] | None = None,
+                    stop_if: Callable[[], bool] | None = None) -> None:  # fmt: skip
         """``command`` to several vehicles at once: each try goes to every vehicle still unanswered before any
         answer is awaited, so a lost ACK of one vehicle does not hold back the others. Two vehicles sharing a
         payload switch to OFFBOARD together; one after the other, a lost ACK left the second on the ground
         for the 0.5 s retry (seconds of a lockstep emulator's time) while the first climbed. ``done(v)``: as
         in ``command``. Raises CommandError for the first vehicle (in order) that refused or never answered;
-        a refusal is raised once every vehicle has answered or run out of tries."""
+        a refusal is raised once every vehicle has answered or run out of tries.
+
+        ``stop_if()``: the caller has a reason to stop that outranks the answers (the mission's safety verdict):
+        once it holds, the command stops waiting and returns without a verdict of its own; the caller acts."""
         name = label or _cmd_name(cmd)
         pending = list(vehicles)
         for v in pending:
@@ -155,10 +161,12 @@ class Fleet:
                 return final_ack(v) is not None or (done is not None and done(v))
 
             def all_answered(waiting: list[Vehicle] = pending) -> bool:
-                return all(answered(v) for v in waiting)
+                return all(answered(v) for v in waiting) or (stop_if is not None and stop_if())
 
             with contextlib.suppress(WaitTimeoutError):
                 self.wait_until(all_answered, timeout_s, name)
+            if stop_if is not None and stop_if():
+                return
             still = []
             for v in pending:
                 a = final_ack(v)
@@ -176,6 +184,34 @@ class Fleet:
         for v in vehicles:
             if v.index in failed:
                 raise failed[v.index]
+
+
+def wait_for_heartbeats(fleet: Fleet, timeout_s: float, out: TextIO, *, every_s: float = 2.0,
+                        stop_if: Callable[[], bool] | None = None) -> list[Vehicle]:  # fmt: skip
+    """Wait until every vehicle of ``fleet`` has sent a HEARTBEAT, at most ``timeout_s`` (bridge clock); every
+    ``every_s`` say on ``out`` which vehicles it still waits for. Returns the vehicles that never answered
+    (empty: all did); ``stop_if()`` ends the wait early (the caller knows why)."""
+    t0 = fleet.clock.now()
+    next_say = t0 + every_s
+
+    def silent() -> list[Vehicle]:
+        return [v for v in fleet.vehicles if v.cache.heartbeat is None]
+
+    def done() -> bool:
+        nonlocal next_say
+        if not silent() or (stop_if is not None and stop_if()):
+            return True
+        now = fleet.clock.now()
+        if now >= next_say:
+            names = " and ".join(v.name for v in silent())
+            out.write(f"mavlift: waiting for HEARTBEAT from {names}: {now - t0:.0f} s of {timeout_s:g}\n")
+            out.flush()
+            next_say = now + every_s
+        return False
+
+    with contextlib.suppress(WaitTimeoutError):
+        fleet.wait_until(done, timeout_s, "HEARTBEAT")
+    return silent()
 
 
 def _cmd_name(cmd: int) -> str:

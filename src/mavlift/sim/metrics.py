@@ -9,12 +9,16 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mavlift.model.params import FloatArray
-from mavlift.sim.result import Result
+from mavlift.sim.result import CSV_COLUMNS, Result
 from mavlift.sim.scenario import Scenario
+
+if TYPE_CHECKING:
+    from mavlift.offboard.settings import MissionConfig
 
 #: Swing level for "recovered" after a disturbance [deg] and the start of "residual" swing [s].
 TH3_RECOVERY_DEG = 0.5
@@ -132,6 +136,20 @@ def result_metrics(r: Result, s: Scenario) -> Metrics:
     return compute_metrics(
         r.t, r.q, s.target_state(), s.start.q[:4], f=r.f, phi=r.phi, a=r.a, clip=r.clip, V=r.V,
         disturbances=[(d.start_s, d.end_s) for d in s.disturbances], exit_status=r.status.name,
+    )  # fmt: skip
+
+
+def mission_metrics(rows: FloatArray, cfg: MissionConfig, exit_status: str) -> Metrics:
+    """Metrics of a flown mission from control.csv's flight rows (the simulator's columns, ``CSV_COLUMNS``):
+    scored like the simulator, from the switch to OFFBOARD (t = 0) to the start of the landing."""
+    s = cfg.scenario
+    col = {name: k for k, name in enumerate(CSV_COLUMNS)}
+    t = rows[:, col["t"]] - rows[0, col["t"]]
+    return compute_metrics(
+        t, rows[:, col["y1"] : col["theta3"] + 1], s.target_state(), s.start.q[:4],
+        f=rows[:, [col["f1"], col["f2"]]], phi=rows[:, [col["phi1"], col["phi2"]]],
+        a=rows[:, [col["a1"], col["a2"]]], clip=rows[:, col["clip_flags"]].astype(int), V=rows[:, col["V"]],
+        exit_status=exit_status,
     )  # fmt: skip
 
 

@@ -1,0 +1,348 @@
+"""The mission's procedures, each one step of the sequence: connect, preflight, origins, arm and OFFBOARD,
+take-over (``--resume``), land, hold, disarm on the ground, kill.
+
+A procedure waits through the fleet (every link pumped, the control loop ticking) and raises
+``MissionAbortError`` when it cannot go on, or when the control loop has a verdict: the waits of the normal
+sequence end on a verdict (``wait``, ``command_all``), and the procedure raises it, here, not from inside
+the fleet. The procedures of the abort policy (land, hold, disarm, kill) wait without that, to the end.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from functools import partial
+from typing import TextIO
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from mavlift import px4
+from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError, wait_for_heartbeats
+from mavlift.offboard.loop import ControlLoop
+from mavlift.offboard.settings import MissionConfig
+from mavlift.offboard.status import MissionAbortError, MissionStatus, Phase
+from mavlift.offboard.supervisor import not_flying
+from mavlift.offboard.vehicle import Vehicle
+
+#: Streams of PX4's onboard (API) link the bridge never reads; ``mission.quiet_streams`` turns them off on
+#: that link (SET_MESSAGE_INTERVAL -1), which spares the link and both ends' CPU. The GCS link keeps them.
+UNUSED_STREAMS: tuple[int, ...] = tuple(
+    getattr(mavlink2, f"MAVLINK_MSG_ID_{n}")
+    for n in ("ATTITUDE", "HIGHRES_IMU", "GLOBAL_POSITION_INT", "ODOMETRY", "ATTITUDE_TARGET",
+              "POSITION_TARGET_LOCAL_NED", "VFR_HUD", "ALTITUDE", "GPS_RAW_INT", "TIMESYNC")
+)  # fmt: skip
+
+_NAN4 = (math.nan, math.nan, math.nan, math.nan)
+
+
+def shows(v: Vehicle, mode: px4.Px4Mode | None = None, *, armed: bool | None = True) -> bool:
+    """Whether ``v``'s latest HEARTBEAT shows it armed (``armed``; None: either) and in ``mode`` (None: any):
+    proof that a command whose ACK was lost took effect."""
+    hb = v.cache.heartbeat
+    if hb is None or (armed is not None and hb.value.armed != armed):
+        return False
+    return mode is None or hb.value.mode is mode
+
+
+class Procedures:
+    """The steps of one mission on ``fleet``, driven by ``Mission.run``; ``loop`` ticks through their waits."""
+
+    def __init__(self, cfg: MissionConfig, fleet: Fleet, loop: ControlLoop, *, out: TextIO, resume: bool) -> None:
+        self.cfg = cfg
+        self.m = cfg.mission
+        self.fleet = fleet
+        self.loop = loop
+        self.out = out
+        self.resume = resume
+        self.killed = False
+
+    @property
+    def vehicles(self) -> list[Vehicle]:
+        return self.fleet.vehicles
+
+    # --- waits that end on the loop's verdict ------------------------------------------------------------------
+
+    def raise_verdict(self) -> None:
+        if (v := self.loop.verdict) is not None:
+            raise v.error()
+
+    def wait(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """``fleet.wait_until`` that also ends on a verdict of the loop, and raises it."""
+        loop = self.loop
+        try:
+            self.fleet.wait_until(lambda: loop.verdict is not None or predicate(), timeout_s, what)
+        finally:
+            self.raise_verdict()
+
+    def command_all(self, vehicles: list[Vehicle], cmd: int, params: tuple[float, ...], **kw: object) -> None:
+        """``fleet.command_all`` that gives up waiting on a verdict of the loop, and raises it."""
+        try:
+            self.fleet.command_all(vehicles, cmd, params, stop_if=lambda: self.loop.verdict is not None,
+                                   **kw)  # type: ignore[arg-type]  # fmt: skip
+        finally:
+            self.raise_verdict()
+
+    # --- the sequence ------------------------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        """A HEARTBEAT from every vehicle within ``connect_timeout_s``, saying what it waits for meanwhile."""
+        self.loop.phase = Phase.CONNECT
+        silent = wait_for_heartbeats(self.fleet, self.m.connect_timeout_s, self.out,
+                                     stop_if=lambda: self.loop.verdict is not None)  # fmt: skip
+        self.raise_verdict()
+        if silent:
+            names = ", ".join(v.name for v in silent)
+            raise MissionAbortError(MissionStatus.CONNECT_FAILED,
+                                    f"{names}: no HEARTBEAT within {self.m.connect_timeout_s:g} s")  # fmt: skip
+        self.check_armed_state()
+
+    def check_armed_state(self) -> None:
+        """Armed vehicles only with ``resume``, and then both. Checked before the bridge sends a vehicle anything
+        (no stream-rate request either), so a refused run has changed nothing."""
+        armed = [v.cache.heartbeat is not None and v.cache.heartbeat.value.armed for v in self.vehicles]
+        if not self.resume and any(armed):
+            names = ", ".join(v.name for v, a in zip(self.vehicles, armed, strict=True) if a)
+            why = f"{names}: already armed (land it first: mavlift land; or take it over in the air: --resume)"
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, why)
+        if self.resume and not all(armed):
+            names = ", ".join(v.name for v, a in zip(self.vehicles, armed, strict=True) if not a)
+            why = f"--resume: {names}: not armed, nothing to resume (run without --resume)"
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, why)
+
+    def preflight(self) -> None:
+        self.loop.phase = Phase.PREFLIGHT
+        m = self.m
+        problems = []
+        for v in self.vehicles:
+            hb = v.cache.heartbeat
+            assert hb is not None
+            if hb.value.autopilot != mavlink2.MAV_AUTOPILOT_PX4:
+                problems.append(f"{v.name}: autopilot {hb.value.autopilot} is not PX4")
+        if problems:
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, "; ".join(problems))
+        # Position at the loop rate: the loop steps on every new pair of positions. Confirmed, with retries:
+        # a request lost on a lossy link left that vehicle at PX4's default rate (30 Hz), below what the law
+        # needs, and the loop stepping on the other's positions alone.
+        try:
+            self.command_all(self.vehicles, px4.Cmd.SET_MESSAGE_INTERVAL,
+                             (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e6 / m.rate_hz),
+                             label=f"LOCAL_POSITION_NED at {m.rate_hz:g} Hz")  # fmt: skip
+        except CommandError as exc:
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, str(exc)) from None
+        if m.quiet_streams:  # best effort: a stream left on costs CPU, not control
+            for v in self.vehicles:
+                for msg_id in UNUSED_STREAMS:
+                    v.send_command(px4.Cmd.SET_MESSAGE_INTERVAL, (msg_id, -1.0))
+        try:
+            self.wait(lambda: all(v.cache.local_position is not None for v in self.vehicles), 3.0, "local position")
+        except WaitTimeoutError:
+            missing = [v.name for v in self.vehicles if v.cache.local_position is None]
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, f"no LOCAL_POSITION_NED from {missing}") from None
+        for v in self.vehicles:  # one moment for both: see Vehicle.sync_time_base
+            v.sync_time_base()
+        if any(v.origin_from_home for v in self.cfg.vehicles):
+            self.resolve_origins()
+        if m.swing == "required":
+            try:
+                self.wait(lambda: self.loop.swing_entry() is not None, 3.0, "swing estimate")
+            except WaitTimeoutError:
+                raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED,
+                                        "no swing estimate (DEBUG_FLOAT_ARRAY 'SWING'); "
+                                        "set mission.swing = 'disabled' to fly without one") from None  # fmt: skip
+        self.loop.stepping = True
+
+    def resolve_origins(self) -> None:
+        """Place each ``origin = "home"`` vehicle's local NED origin in the paper's plane from the vehicles'
+        GPS_GLOBAL_ORIGIN: its offset from vehicle 1's origin (PX4's map projection, ``px4.global_to_ned``),
+        taken along the plane's axes, added to vehicle 1's configured origin."""
+        try:
+            self.wait(lambda: all(v.cache.global_origin is not None for v in self.vehicles), 3.0, "GPS_GLOBAL_ORIGIN")
+        except WaitTimeoutError:
+            missing = [v.name for v in self.vehicles if v.cache.global_origin is None]
+            why = f"origin = 'home' needs GPS_GLOBAL_ORIGIN; none from {missing}"
+            raise MissionAbortError(MissionStatus.PREFLIGHT_FAILED, why) from None
+        ref = self.vehicles[0].cache.global_origin
+        assert ref is not None
+        lat0, lon0, alt0 = ref.value
+        anchor = self.loop.mappings[0]
+        out = list(self.loop.mappings)
+        for i, (v, link) in enumerate(zip(self.vehicles, self.cfg.vehicles, strict=True)):
+            if not link.origin_from_home:
+                continue
+            go = v.cache.global_origin
+            assert go is not None
+            n, e = px4.global_to_ned(go.value[0], go.value[1], lat0, lon0)
+            d_ned = np.array([n, e, -(go.value[2] - alt0)])
+            dy = float(d_ned @ anchor.y_unit_ned)
+            out[i] = dataclasses.replace(link.mapping, origin_y_m=anchor.origin_y_m + dy,
+                                         origin_z_m=anchor.origin_z_m - float(d_ned[2]))  # fmt: skip
+            self.out.write(f"mavlift: {v.name}: origin from its home: paper ({out[i].origin_y_m:.3f}, "
+                           f"{out[i].origin_z_m:.3f}) m\n")  # fmt: skip
+        self.loop.mappings = (out[0], out[1])
+
+    def arm_and_offboard(self) -> None:
+        """Stream first, then arm both and switch both to OFFBOARD at once.
+
+        PX4 wants the stream live before OFFBOARD (px4-facts §2.1); arming last keeps the time a vehicle sits
+        armed on the ground short (PX4 disarms an armed vehicle that does not take off: COM_DISARM_PRFLT).
+        The stream is timed in vehicle time, so a sped-up emulator does not stretch it.
+        """
+        m = self.m
+        loop = self.loop
+        if self.resume:
+            self.take_over_in_hold()
+        loop.phase = Phase.STREAM
+        loop.streamer.active = True
+        t_stream = loop.vehicle_now()
+        self.wait(lambda: loop.vehicle_now() - t_stream >= m.stream_before_offboard_s,
+                  10 * m.stream_before_offboard_s + 5.0, "setpoint stream")  # fmt: skip
+        if not self.resume:  # resumed vehicles are armed (check_armed_state)
+            try:
+                self.command_all(self.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", done=shows)
+            except CommandError as exc:
+                raise MissionAbortError(MissionStatus.ARM_REJECTED, str(exc)) from None
+        off = px4.Px4Mode.OFFBOARD
+        try:
+            self.command_all(self.vehicles, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, off.main, off.sub),
+                             label="set mode OFFBOARD", done=lambda v: shows(v, off))  # fmt: skip
+        except CommandError as exc:
+            raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, str(exc)) from None
+        # An ACK is not the state: believe the HEARTBEATs (PX4 sends one right after a mode change).
+        try:
+            self.wait(lambda: not self.not_flying(), 2.0, "both vehicles armed in OFFBOARD")
+        except WaitTimeoutError:
+            raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, "; ".join(self.not_flying())) from None
+        loop.start_flight()
+
+    def take_over_in_hold(self) -> None:
+        """Resume: put each vehicle in Hold first. A user mode change ends a pending offboard-loss failsafe
+        (PX4 failsafe.cpp: the user takes over); left pending, the first setpoint would clear it and fly
+        OFFBOARD at once, without the > 1 s stream PX4 asks for. Hold also stops a landing in progress."""
+        self.loop.phase = Phase.TAKEOVER
+        hold = px4.Px4Mode.AUTO_LOITER
+        for v in self.vehicles:
+            try:
+                self.command_all([v], px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, hold.main, hold.sub),
+                                 label="set mode Hold")  # fmt: skip
+            except CommandError as exc:
+                raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, f"--resume: {exc}") from None
+
+    def not_flying(self) -> list[str]:
+        """Vehicles whose latest HEARTBEAT is not 'armed in OFFBOARD', with what it says instead."""
+        return not_flying([(v.name, None if v.cache.heartbeat is None else v.cache.heartbeat.value)
+                           for v in self.vehicles])  # fmt: skip
+
+    def fly(self) -> None:
+        """Until settled at the targets (the loop judges the flight: a verdict ends it)."""
+        self.wait(lambda: self.loop.settled, self.m.timeout_s * 10 + 60, "settling")
+
+    # --- ending the flight (no verdicts: these run to their end) ---------------------------------------------
+
+    def land_all(self, *, timeout_s: float | None = None) -> list[str]:
+        """NAV_LAND to every reachable vehicle (leaving OFFBOARD), then wait for touchdown and disarm."""
+        self.loop.phase = Phase.LAND  # first: leaving OFFBOARD is now intended, not a fault for the loop
+        problems = self.leave_offboard(px4.Px4Mode.AUTO_LAND)
+        limit = self.m.land_timeout_s if timeout_s is None else timeout_s
+        loop = self.loop
+
+        def down() -> bool:
+            if loop.interrupts >= 2:
+                return True
+            return all(v.cache.heartbeat is not None and not v.cache.heartbeat.value.armed for v in self.vehicles
+                       if v.name not in problems)  # fmt: skip
+
+        try:
+            self.fleet.wait_until(down, limit, "landing")
+        except WaitTimeoutError:
+            problems.append(f"not landed and disarmed within {limit:g} s")
+        if loop.interrupts >= 2:
+            self.kill_all()
+        return problems
+
+    def leave_offboard(self, mode: px4.Px4Mode) -> list[str]:
+        """Switch every vehicle to ``mode`` while still streaming; stop the stream once all have answered."""
+        failed = []
+        for v in self.vehicles:
+            try:
+                if mode is px4.Px4Mode.AUTO_LAND:
+                    self.fleet.command(v, px4.Cmd.NAV_LAND, (0, 0, 0, *_NAN4), label="land",
+                                       done=partial(shows, v, mode, armed=None))  # fmt: skip
+                else:
+                    self.fleet.command(v, px4.Cmd.DO_SET_MODE, (px4.MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub),
+                                       label=f"set mode {mode.label}",
+                                       done=partial(shows, v, mode, armed=None))  # fmt: skip
+            except (CommandError, MissionAbortError) as exc:
+                failed.append(v.name)
+                self.out.write(f"mavlift: warning: {exc}\n")
+        self.loop.streamer.active = False
+        return failed
+
+    def hold_all(self) -> list[str]:
+        """The failsafe in Hold: every vehicle out of OFFBOARD into AUTO.LOITER, where it stays."""
+        self.loop.phase = Phase.HOLD
+        return self.leave_offboard(px4.Px4Mode.AUTO_LOITER)
+
+    def kill_all(self) -> None:
+        self.killed = True
+        self.loop.phase = Phase.KILL
+        self.out.write("mavlift: second interrupt: KILL, forced disarm of every vehicle\n")
+        for v in self.vehicles:
+            try:  # short: a kill that waits is no kill; but its ACK says whether the motors stopped
+                self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (0.0, float(px4.FORCE_ARM_DISARM_MAGIC)),
+                                   label="kill", timeout_s=0.2, retries=5)  # fmt: skip
+            except CommandError as exc:
+                self.out.write(f"mavlift: warning: {exc}\n")
+
+    def disarm_on_ground(self) -> list[str]:
+        """Nothing took off: leave OFFBOARD if any got there, then disarm each armed vehicle (land it if the
+        autopilot refuses, e.g. because it already left the ground)."""
+        self.loop.phase = Phase.DISARM
+        any_offboard = any(shows(v, px4.Px4Mode.OFFBOARD, armed=None) for v in self.vehicles)
+        problems = self.leave_offboard(px4.Px4Mode.AUTO_LOITER) if any_offboard else []
+        self.loop.streamer.active = False
+        landing = []
+        for v in self.vehicles:
+            hb = v.cache.heartbeat
+            if hb is None or not hb.value.armed:
+                continue
+            try:
+                self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (0.0,), label="disarm")
+            except CommandError:
+                # Refused: it already left the ground (in OFFBOARD before the other vehicle refused). Land it.
+                try:
+                    self.fleet.command(v, px4.Cmd.NAV_LAND, (0, 0, 0, *_NAN4), label="land")
+                    landing.append(v)
+                except CommandError as exc:
+                    problems.append(str(exc))
+        if landing:
+            limit = self.m.land_timeout_s
+
+            def down() -> bool:
+                return all(v.cache.heartbeat is not None and not v.cache.heartbeat.value.armed for v in landing)
+
+            try:
+                self.fleet.wait_until(down, limit, "landing")
+            except WaitTimeoutError:
+                problems.append(f"not landed and disarmed within {limit:g} s")
+        return problems
+
+    def print_dry_run(self, n: int = 5) -> None:
+        """Compute setpoints from live telemetry and print them; nothing is armed and nothing is sent."""
+        printed = 0
+        loop = self.loop
+        loop.phase = Phase.DRY_RUN
+
+        def collect() -> bool:
+            nonlocal printed
+            if loop.last_step is not None and loop.steps > printed:
+                sp1, sp2 = loop.last_step.setpoints
+                self.out.write(
+                    f"setpoint {printed + 1}: UAV1 q={np.round(sp1.q, 4).tolist()} thrust={sp1.thrust_norm:.3f} | "
+                    f"UAV2 q={np.round(sp2.q, 4).tolist()} thrust={sp2.thrust_norm:.3f}\n"
+                )
+                printed = loop.steps
+            return printed >= n
+
+        self.wait(collect, 5.0, "telemetry for the dry run")
