@@ -19,7 +19,7 @@ from mavlift.control.laws import LAW_NAMES
 from mavlift.link.clock import MonotonicClock
 from mavlift.link.transport import MavlinkLink
 from mavlift.link.urls import parse_url
-from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
+from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError, wait_for_heartbeats
 from mavlift.offboard.settings import default_url
 from mavlift.offboard.vehicle import Vehicle
 
@@ -211,16 +211,11 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     vehicles = [Vehicle(i, sid, link) for link, (i, _, sid, _) in zip(links, targets, strict=True)]
     fleet = Fleet(vehicles, MonotonicClock())
     try:
-        for v in vehicles:
-
-            def seen(v: Vehicle = v) -> bool:
-                return v.cache.heartbeat is not None
-
-            try:
-                fleet.wait_until(seen, args.timeout, v.name)
-            except WaitTimeoutError:
-                sys.stderr.write(f"mavlift: error: {v.name}: no HEARTBEAT within {args.timeout:g} s\n")
-                return 2
+        silent = wait_for_heartbeats(fleet, args.timeout, sys.stderr)
+        if silent:
+            names = ", ".join(v.name for v in silent)
+            sys.stderr.write(f"mavlift: error: {names}: no HEARTBEAT within {args.timeout:g} s\n")
+            return 2
         if args.action == "status":
             return _status(fleet, watch=args.watch)
         failed = 0
