@@ -42,7 +42,8 @@ def heartbeats_to() -> Iterator[list[int]]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             while not stop.is_set():
                 msg = mavlink2.MAVLink_heartbeat_message(
-                    mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, mavlink2.MAV_STATE_STANDBY, 3)
+                    mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, mavlink2.MAV_STATE_STANDBY, 3
+                )
                 buf = msg.pack(mav)
                 for p in ports:
                     s.sendto(buf, ("127.0.0.1", p))
