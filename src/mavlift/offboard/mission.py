@@ -39,7 +39,7 @@ from mavlift.frames import PlaneMapping
 from mavlift.offboard.fleet import Fleet, WaitTimeoutError
 from mavlift.offboard.flightlog import EXTRA_COLUMNS, FlightLog, resolved_config
 from mavlift.offboard.loop import ControlLoop
-from mavlift.offboard.procedures import UNUSED_STREAMS, Procedures
+from mavlift.offboard.procedures import UNUSED_STREAMS, Procedures, shows
 from mavlift.offboard.settings import MissionConfig
 from mavlift.offboard.status import MissionAbortError, MissionStatus, Phase
 from mavlift.offboard.step import N_SNAPSHOT, run_step
@@ -47,6 +47,8 @@ from mavlift.offboard.streamer import SetpointStreamer
 from mavlift.offboard.vehicle import Vehicle
 from mavlift.runlog.run import RunFolder
 from mavlift.sim.metrics import Metrics, mission_metrics
+
+_shows = shows  # its old name here (tests/test_fleet.py); it lives in procedures now
 
 __all__ = ["EXTRA_COLUMNS", "UNUSED_STREAMS", "Mission", "MissionAbortError", "MissionResult", "MissionStatus", "Phase"]
 
