@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from mavlift.sim.metrics import compute_metrics, metrics_table, settle_time, storage_monotonic
+from mavlift.sim.metrics import compute_metrics, metrics_table, settle_time, storage_monotonic, storage_rise
 
 
 def test_settle_time_is_first_time_inside_band_for_good() -> None:
@@ -51,3 +54,45 @@ def test_compute_metrics_on_a_known_trajectory() -> None:
     assert m.final_error_m[0] < 1e-7
     table = metrics_table({"a": m, "b": m}, markdown=True)
     assert "not settled" in table and "\\|th3\\|" in table
+
+
+def test_storage_rise_tolerates_sampling_noise_but_not_a_real_rise() -> None:
+    """Issue 13.6: "V non-increasing" means the same flown and offline: V never rises more than 0.1 % of its
+    scale above its lowest earlier value. A flown energy-law run rises ~1e-5 of its scale (a 50 ms inner loop
+    and a 250 Hz step); PD and LQR rise 1.5-11 % offline."""
+    t = np.arange(0.0, 10.0, 0.004)
+    V = 28.0 * np.exp(-t)
+    noisy = V + 28.0 * 5e-6 * np.sin(40.0 * t)  # ripples of 1e-5 of the scale, up and down
+    assert storage_rise(t, V) == 0.0 and storage_monotonic(t, noisy) and storage_rise(t, noisy) < 1e-4
+    bump = V.copy()
+    bump[t > 5.0] += 0.28  # 1 % of the scale
+    assert not storage_monotonic(t, bump) and storage_rise(t, bump) == pytest.approx(0.01, rel=1e-2)
+    assert storage_monotonic(t, bump, breaks=[(4.99, 5.01)]), "a disturbance's steps are excused"
+
+
+def test_a_short_run_says_why_the_residual_swing_is_missing() -> None:
+    t = np.linspace(0.0, 6.0, 601)
+    q = np.zeros((t.size, 7))
+    m = compute_metrics(t, q, np.zeros(4), np.zeros(4), V=np.zeros(t.size))
+    assert m.residual_swing_deg is None and m.not_available["residual_swing_deg"] == "the run lasted 6.0 s, not 10"
+    d = json.loads(json.dumps(m.as_dict()))
+    assert d["residual_swing_deg"] is None and "residual_swing_deg" in d["not_available"]
+    table = metrics_table({"energy": m})
+    assert "n/a (the run lasted 6.0 s, not 10)" in table and "nan" not in table
+    assert "settling: from the law's start" in table
+
+
+def test_flown_rows_and_an_offline_result_are_scored_by_one_definition() -> None:
+    """The mission scores control.csv's flight rows with the same function as ``simulate`` scores a Result:
+    an offline run written out as flight rows gives the same metrics."""
+    from mavlift.config import load_mission
+    from mavlift.sim import simulate
+    from mavlift.sim.metrics import mission_metrics, result_metrics
+
+    cfg = load_mission(Path(__file__).resolve().parents[1] / "configs" / "paper_group3.toml")
+    s = cfg.scenario
+    r = simulate(s, "energy")
+    offline = result_metrics(r, s, cfg.mission)
+    flown = mission_metrics(r.table(), cfg, r.status.name, [(d.start_s, d.end_s) for d in s.disturbances])
+    assert flown == offline
+    assert offline.v_monotonic is True and offline.would_stop == "none"

@@ -130,6 +130,10 @@ def test_group1_mission_completes_like_the_offline_run(flight: Callable[..., Fli
     summary = json.loads((f.run.path / "summary.json").read_text())
     assert summary["exit_status"] == "COMPLETE"
     assert max(summary["final_error_m"]) < 0.05
+    # Issue 13.6: judged like the offline run (same window, same tolerance), the energy law keeps V
+    # non-increasing in flight too (it printed False: a 1e-9 tolerance per sample against a 250 Hz loop).
+    assert summary["metrics"]["v_monotonic"] is True, summary["metrics"]["v_max_rise"]
+    assert summary["metrics"]["would_stop"] == "none"
     hb = final_heartbeats(f.run.path / "flight.tlog")
     assert set(hb) == {1, 2}
     for m in hb.values():
@@ -192,6 +196,9 @@ def test_a_failsafe_landing_is_logged_to_the_disarm(flight: Callable[..., Flight
     summary = json.loads((f.run.path / "summary.json").read_text())
     assert len((f.run.path / "control.csv").read_text().splitlines()) - 1 == summary["steps"]
     assert_landing_logged(f.run.path / "control.csv")
+    # Issue 13.6: a flight shorter than 10 s has no residual swing: null with the reason, never NaN.
+    metrics = summary["metrics"]
+    assert metrics["residual_swing_deg"] is None and "not 10" in metrics["not_available"]["residual_swing_deg"]
 
 
 def test_swing_sensor_loss_aborts(flight: Callable[..., Flight]) -> None:

@@ -214,6 +214,16 @@ class Mission:
         for msg in problems:
             self.out.write(f"mavlift: warning: {msg}\n")
 
+    def _flight_disturbances(self, fly_rows: np.ndarray) -> list[tuple[float, float]]:
+        """The scenario's disturbance windows on the flight's time axis (t = 0 at the first ``fly`` row): the
+        emulator applies them in its own time, which each vehicle's time base maps to the bridge clock."""
+        v0, t0 = self.vehicles[0], self.log.t0_vehicle_s
+        if t0 is None or v0.time_base_s is None:
+            return []
+        start = t0 + float(fly_rows[0, 0])  # bridge-clock vehicle time of the first flight row
+        return [(v0.to_bridge_time(d.start_s) - start, v0.to_bridge_time(d.end_s) - start)
+                for d in self.cfg.scenario.disturbances]  # fmt: skip
+
     def summary(self, status: MissionStatus, reason: str, wall_s: float) -> dict[str, Any]:
         from mavlift.runlog.run import software_versions
 
@@ -236,7 +246,7 @@ class Mission:
                       for v in self.vehicles},
         }  # fmt: skip
         arr = log.phase_rows(Phase.FLY)
-        m = mission_metrics(arr, self.cfg, status.name) if len(arr) else None
+        m = mission_metrics(arr, self.cfg, status.name, self._flight_disturbances(arr)) if len(arr) else None
         self.metrics = m
         out["metrics"] = None if m is None else m.as_dict()
         out["final_error_m"] = None if m is None else list(m.final_error_m)

@@ -1,14 +1,17 @@
 """Performance metrics of one run (offline or flown): the same function serves ``mavlift simulate`` and the
-offboard bridge, so their tables and ``metrics.json`` share keys.
+offboard bridge, so their tables and ``metrics.json`` share keys, and each metric means the same in both.
 
 All inputs are plain arrays (the ``Result`` fields), so a flight log can be scored as well as a simulation.
+The window is the law's: offline from t = 0 to the end of the run; flown, from the switch to OFFBOARD
+(t = 0) to the start of the landing (control.csv's ``fly`` rows). A metric the window cannot give (the
+residual swing of a flight shorter than 10 s) is None, with the reason in ``Metrics.not_available``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,11 +21,22 @@ from mavlift.sim.result import CSV_COLUMNS, Result
 from mavlift.sim.scenario import Scenario
 
 if TYPE_CHECKING:
-    from mavlift.offboard.settings import MissionConfig
+    from mavlift.offboard.settings import MissionConfig, MissionSettings
 
 #: Swing level for "recovered" after a disturbance [deg] and the start of "residual" swing [s].
 TH3_RECOVERY_DEG = 0.5
 RESIDUAL_AFTER_S = 10.0
+#: "V non-increasing": V never rises more than this share of its scale (max |V|, at least 1 J) above its lowest
+#: earlier value. The energy laws keep it to 1e-15 offline and ~1e-5 flown (a 50 ms inner loop and a 250 Hz
+#: step are not the paper's continuous law); PD and LQR rise 1.5-11 % on the paper's groups.
+V_RISE_TOL = 1e-3
+
+#: What the settling times mean, printed under the table.
+SETTLING_NOTE = (
+    "settling: from the law's start (offline t = 0; flown: the switch to OFFBOARD) until every axis is in the "
+    "band for good (offline: to the end of the run; flown: to the start of the landing, which comes "
+    "mission.settle_hold_s after entering the 5 cm band)"
+)
 
 
 @dataclass(frozen=True)
@@ -34,13 +48,16 @@ class Metrics:
     settling_time_5cm_s: float | None
     final_error_m: tuple[float, float]
     peak_theta_deg: tuple[float, float, float]
-    residual_swing_deg: tuple[float, float, float]
+    residual_swing_deg: tuple[float, float, float] | None
     th3_recovery_s: tuple[float | None, ...]
-    peak_thrust_n: tuple[float, float]
-    peak_tilt_deg: tuple[float, float]
-    min_remark1_margin_n: tuple[float, float]
+    peak_thrust_n: tuple[float, float] | None
+    peak_tilt_deg: tuple[float, float] | None
+    min_remark1_margin_n: tuple[float, float] | None
     clipped_fraction: float
-    v_monotonic: bool
+    v_monotonic: bool | None
+    v_max_rise: float | None = None  # the largest rise of V above its lowest earlier value, share of its scale
+    would_stop: str | None = None  # the mission's in-flight rules over this run (supervisor.judge_run)
+    not_available: dict[str, str] = field(default_factory=dict)  # key -> why it is None
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -58,18 +75,30 @@ def settle_time(t: FloatArray, err: FloatArray, band: FloatArray | float) -> flo
     return float(t[last + 1])
 
 
-def storage_monotonic(t: FloatArray, V: FloatArray, breaks: Sequence[tuple[float, float]] = (),
-                      rel_tol: float = 1e-9) -> bool:  # fmt: skip
-    """V non-increasing (to ``rel_tol`` of its scale per sample), ignoring steps that touch a disturbance window."""
+def storage_rise(t: FloatArray, V: FloatArray, breaks: Sequence[tuple[float, float]] = ()) -> float:
+    """The largest rise of V above its lowest earlier value, as a share of its scale (max |V|, at least 1),
+    excusing steps that touch a disturbance window (the lowest value restarts after them)."""
+    t, V = np.asarray(t, dtype=np.float64), np.asarray(V, dtype=np.float64)
     if V.size < 2:
-        return True
-    dV = np.diff(V)
-    ok = np.ones(dV.size, dtype=bool)
+        return 0.0
+    excused = np.zeros(V.size - 1, dtype=bool)
     for a, b in breaks:
         # A step from t[k] to t[k+1] is excused if it overlaps [a, b] (a kick at a, a force over [a, b]).
-        ok &= ~((t[1:] >= a - 1e-12) & (t[:-1] <= b + 1e-12))
-    scale = max(float(np.max(np.abs(V))), 1.0)
-    return bool(np.all(dV[ok] <= rel_tol * scale))
+        excused |= (t[1:] >= a - 1e-12) & (t[:-1] <= b + 1e-12)
+    # Segments between excused steps: within each, V against its running minimum.
+    cuts = np.nonzero(excused)[0] + 1
+    rise = 0.0
+    for seg in np.split(V, cuts):
+        if seg.size > 1:
+            rise = max(rise, float(np.max(seg - np.minimum.accumulate(seg))))
+    return rise / max(float(np.max(np.abs(V))), 1.0)
+
+
+def storage_monotonic(t: FloatArray, V: FloatArray, breaks: Sequence[tuple[float, float]] = (),
+                      rel_tol: float = V_RISE_TOL) -> bool:  # fmt: skip
+    """V non-increasing: it never rises more than ``rel_tol`` of its scale above its lowest earlier value,
+    ignoring steps that touch a disturbance window (``storage_rise``)."""
+    return storage_rise(t, V, breaks) <= rel_tol
 
 
 def compute_metrics(
@@ -85,12 +114,14 @@ def compute_metrics(
     V: FloatArray | None = None,
     disturbances: Sequence[tuple[float, float]] = (),
     exit_status: str = "COMPLETE",
+    rules: MissionSettings | None = None,
 ) -> Metrics:
     """Metrics from time ``t`` (n,), positions/angles ``q`` (n, 7), target and start positions (4,).
 
     The 2 % band is 2 % of each axis's commanded step |target - start| (axes without a step use the 5 cm
     band); ``disturbances`` are (start_s, end_s) windows: th3 recovery is timed from each start until
     |th3| stays under 0.5 deg, within the time before the next disturbance (None if it never does).
+    ``rules``: the mission's settings to replay its in-flight safety rules with (``would_stop``).
     """
     t = np.asarray(t, dtype=np.float64)
     q = np.asarray(q, dtype=np.float64)
@@ -98,8 +129,14 @@ def compute_metrics(
     step = np.abs(np.asarray(target) - np.asarray(start))
     band2 = np.where(step > 0, 0.02 * step, 0.05)
     th_deg = np.degrees(np.abs(q[:, 4:7]))
+    na: dict[str, str] = {}
     late = t >= RESIDUAL_AFTER_S
-    residual = tuple(float(v) for v in (th_deg[late].max(axis=0) if late.any() else np.full(3, math.nan)))
+    residual: tuple[float, float, float] | None = None
+    if late.any():
+        r = th_deg[late].max(axis=0)
+        residual = (float(r[0]), float(r[1]), float(r[2]))
+    else:
+        na["residual_swing_deg"] = f"the run lasted {t[-1] - t[0]:.1f} s, not {RESIDUAL_AFTER_S:g}"
     recov: list[float | None] = []
     starts = sorted(d[0] for d in disturbances)
     for j, t0 in enumerate(starts):
@@ -109,39 +146,60 @@ def compute_metrics(
         rel = settle_time(t[win], th_deg[win, 2:3], TH3_RECOVERY_DEG)
         recov.append(None if rel is None else max(rel - t0, 0.0))
 
-    def pair(x: FloatArray | None, fn: str) -> tuple[float, float]:
+    def pair(x: FloatArray | None, fn: str, key: str) -> tuple[float, float] | None:
         if x is None or x.size == 0:
-            return (math.nan, math.nan)
+            na[key] = "not logged"
+            return None
         v = getattr(np, fn)(x, axis=0)
         return (float(v[0]), float(v[1]))
 
+    rise = None
+    if V is None:
+        na["v_monotonic"] = na["v_max_rise"] = "V not logged"
+    else:
+        rise = storage_rise(t, V, disturbances)
+    would_stop = None
+    if rules is not None:
+        from mavlift.offboard.supervisor import judge_run
+
+        would_stop = judge_run(t, q, np.zeros(t.size) if clip is None else clip, target, rules).describe()
     return Metrics(
         exit_status=exit_status,
         settling_time_2pct_s=settle_time(t, e, band2),
         settling_time_5cm_s=settle_time(t, e, 0.05),
         final_error_m=(float(np.hypot(*e[-1, 0:2])), float(np.hypot(*e[-1, 2:4]))),
         peak_theta_deg=(float(th_deg[:, 0].max()), float(th_deg[:, 1].max()), float(th_deg[:, 2].max())),
-        residual_swing_deg=residual,  # type: ignore[arg-type]
+        residual_swing_deg=residual,
         th3_recovery_s=tuple(recov),
-        peak_thrust_n=pair(f, "max"),
-        peak_tilt_deg=pair(None if phi is None else np.degrees(np.abs(phi)), "max"),
-        min_remark1_margin_n=pair(a, "min"),
+        peak_thrust_n=pair(f, "max", "peak_thrust_n"),
+        peak_tilt_deg=pair(None if phi is None else np.degrees(np.abs(phi)), "max", "peak_tilt_deg"),
+        min_remark1_margin_n=pair(a, "min", "min_remark1_margin_n"),
         clipped_fraction=float(np.mean(clip != 0)) if clip is not None and clip.size else 0.0,
-        v_monotonic=storage_monotonic(t, V, disturbances) if V is not None else False,
+        v_monotonic=None if rise is None else rise <= V_RISE_TOL,
+        v_max_rise=rise,
+        would_stop=would_stop,
+        not_available=na,
     )
 
 
-def result_metrics(r: Result, s: Scenario) -> Metrics:
-    """Metrics of an offline run of scenario ``s``."""
+def result_metrics(r: Result, s: Scenario, rules: MissionSettings | None = None) -> Metrics:
+    """Metrics of an offline run of scenario ``s``; ``would_stop`` by ``rules`` (default: the mission's
+    default settings, ``MissionSettings()``)."""
+    if rules is None:
+        from mavlift.offboard.settings import MissionSettings
+
+        rules = MissionSettings()
     return compute_metrics(
         r.t, r.q, s.target_state(), s.start.q[:4], f=r.f, phi=r.phi, a=r.a, clip=r.clip, V=r.V,
-        disturbances=[(d.start_s, d.end_s) for d in s.disturbances], exit_status=r.status.name,
+        disturbances=[(d.start_s, d.end_s) for d in s.disturbances], exit_status=r.status.name, rules=rules,
     )  # fmt: skip
 
 
-def mission_metrics(rows: FloatArray, cfg: MissionConfig, exit_status: str) -> Metrics:
+def mission_metrics(rows: FloatArray, cfg: MissionConfig, exit_status: str,
+                    disturbances: Sequence[tuple[float, float]] = ()) -> Metrics:  # fmt: skip
     """Metrics of a flown mission from control.csv's flight rows (the simulator's columns, ``CSV_COLUMNS``):
-    scored like the simulator, from the switch to OFFBOARD (t = 0) to the start of the landing."""
+    scored like the simulator, from the switch to OFFBOARD (t = 0) to the start of the landing, with the
+    mission's own rules for ``would_stop``. ``disturbances``: (start_s, end_s) on that same time axis."""
     s = cfg.scenario
     col = {name: k for k, name in enumerate(CSV_COLUMNS)}
     t = rows[:, col["t"]] - rows[0, col["t"]]
@@ -149,7 +207,7 @@ def mission_metrics(rows: FloatArray, cfg: MissionConfig, exit_status: str) -> M
         t, rows[:, col["y1"] : col["theta3"] + 1], s.target_state(), s.start.q[:4],
         f=rows[:, [col["f1"], col["f2"]]], phi=rows[:, [col["phi1"], col["phi2"]]],
         a=rows[:, [col["a1"], col["a2"]]], clip=rows[:, col["clip_flags"]].astype(int), V=rows[:, col["V"]],
-        exit_status=exit_status,
+        disturbances=disturbances, exit_status=exit_status, rules=cfg.mission,
     )  # fmt: skip
 
 
@@ -169,12 +227,22 @@ TABLE_ROWS: tuple[tuple[str, str, int | None, str], ...] = (
     ("peak tilt [deg]", "peak_tilt_deg", None, "{:.2f}"),
     ("min Remark-1 margin [N]", "min_remark1_margin_n", None, "{:.1f}"),
     ("clipped samples", "clipped_fraction", None, "{:.1%}"),
-    ("V non-increasing", "v_monotonic", None, "{}"),
+    ("V non-increasing (to 0.1 %)", "v_monotonic", None, "{}"),
+    ("V largest rise [% of its scale]", "v_max_rise", None, "{:.1e}"),
+    ("mission rules would stop", "would_stop", None, "{}"),
 )
+
+#: Keys whose None means "never settled" (every other None is "n/a" with its reason).
+_SETTLING_KEYS = ("settling_time_2pct_s", "settling_time_5cm_s")
 
 
 def _cell(m: dict[str, object], key: str, idx: int | None, fmt: str) -> str:
     v = m[key]
+    if v is None and key not in _SETTLING_KEYS:
+        why = m.get("not_available", {}).get(key)  # type: ignore[attr-defined]
+        return f"n/a ({why})" if why else "n/a"
+    if key == "v_max_rise" and isinstance(v, float):
+        v = 100.0 * v
     if isinstance(v, tuple | list) and idx is None:
         vals = [x for x in v if x is not None]
         if not vals:
@@ -208,4 +276,4 @@ def metrics_table(by_law: dict[str, Metrics], *, markdown: bool = False, title: 
     w = [max(len(law), *(len(r[1][i]) for r in rows)) for i, law in enumerate(laws)]
     lines = [f"{title:<{w0}}  " + "  ".join(f"{law:>{w[i]}}" for i, law in enumerate(laws))]
     lines += [f"{label:<{w0}}  " + "  ".join(f"{c:>{w[i]}}" for i, c in enumerate(cells)) for label, cells in rows]
-    return "\n".join(lines)
+    return "\n".join([*lines, SETTLING_NOTE])
