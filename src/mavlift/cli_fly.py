@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
 import math
 import sys
 import time
@@ -109,11 +110,16 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     for w in cfg.rate_warnings():
         sys.stderr.write(f"mavlift: warning: {w}\n")
     run = None
+    created = False
+    if args.dry_run and args.out:
+        sys.stderr.write(f"mavlift: --dry-run writes nothing: --out {args.out} is not used\n")
     if not args.dry_run:
         out = Path(args.out) if args.out else default_run_dir(cfg.scenario.name)
         # A killed run's folder is the record of what happened: a new run (a --resume too) never writes into it.
-        if (out / "control.csv").exists() or (out / "flight.tlog").exists():
+        # A folder that records no flight (a connect that failed, nothing armed) may be flown into again.
+        if holds_a_flight(out):
             raise FlyUsageError(f"--out {out}: already holds a run; give a new folder")
+        created = not out.exists()
         run = RunFolder(out, config_file=Path(args.config))
     tlog = run.tlog if run is not None else None
     emu = None
@@ -131,8 +137,19 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             links = [l1, l2]
             sysids = [1, 2]
         else:
-            links = [MavlinkLink(v.url, tlog=tlog, signing_key=v.signing_key, link_id=k)
-                     for k, v in enumerate(cfg.vehicles)]  # fmt: skip
+            links = []
+            try:
+                for k, v in enumerate(cfg.vehicles):
+                    links.append(MavlinkLink(v.url, tlog=tlog, signing_key=v.signing_key, link_id=k))
+            except BaseException:
+                # E.g. a refused TCP connect: nothing was flown, so no run folder is left behind.
+                for link in links:
+                    link.close()
+                if run is not None:
+                    run.close()
+                    if created:
+                        discard_empty_run(run.path)
+                raise
             sysids = [v.sysid for v in cfg.vehicles]
         fleet = Fleet([Vehicle(i, sysids[i], links[i]) for i in (0, 1)], MonotonicClock())
         mission = Mission(cfg, fleet, run, out=sys.stderr, dry_run=args.dry_run, resume=args.resume)
@@ -169,6 +186,36 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     if run is not None:
         print(f"results in {run.path}")
     return result.status.exit_code
+
+
+def holds_a_flight(out: Path) -> bool:
+    """Whether run folder ``out`` records a flight (something may have been armed): its summary says so, or,
+    without a summary (a killed run), control.csv has rows or the tlog has traffic."""
+    summary = out / "summary.json"
+    if summary.exists():
+        try:
+            status = json.loads(summary.read_text()).get("exit_status")
+        except (OSError, ValueError, AttributeError):
+            return True
+        return status not in ("CONNECT_FAILED", "PREFLIGHT_FAILED", "DRY_RUN")
+    csv_path, tlog = out / "control.csv", out / "flight.tlog"
+    if csv_path.exists():
+        with csv_path.open() as fh:
+            if len(fh.readlines(1 << 16)) > 1:
+                return True
+    return tlog.exists() and tlog.stat().st_size > 0
+
+
+def discard_empty_run(path: Path) -> None:
+    """Remove a run folder this run created that holds only what it wrote before flying (config copy, empty
+    tlog, control.csv header); anything else in it is left alone."""
+    if holds_a_flight(path):
+        return
+    for name in ("scenario.toml", "flight.tlog", "control.csv"):
+        with contextlib.suppress(FileNotFoundError):
+            (path / name).unlink()
+    with contextlib.suppress(OSError):
+        path.rmdir()  # only if empty
 
 
 # --- per-vehicle commands ------------------------------------------------------------------------------------
