@@ -174,3 +174,35 @@ def test_judge_run_passes_the_paper_group1_offline_run() -> None:
     r = simulate(cfg.scenario, cfg.mission.law)
     j = judge_run(r.t, r.q, r.clip, cfg.scenario.target_state(), cfg.mission)
     assert j.verdict is None, j.verdict
+
+
+def _judge_step_by_step(t: np.ndarray, q: np.ndarray, clip: np.ndarray, target: list[float],
+                        m: MissionSettings) -> tuple[float | None, object]:  # fmt: skip
+    """The rules applied one sample after the other, as the flown loop applies them."""
+    rate = (t.size - 1) / (t[-1] - t[0])
+    sat = SaturationWindow.for_settings(m, rate)
+    box = flight_box(q[0, :4], target)
+    for k in range(t.size):
+        v = (
+            fence_verdict(q[k, :4], m.geofence_y_m, m.geofence_z_m, box, m.corridor_m)
+            or swing_verdict(q[k, 4:7], 0.0, m.stale_s, m.swing_limit_deg)
+            or sat.add(bool(clip[k]))
+            or flight_timeout_verdict(float(t[k] - t[0]), m.timeout_s)
+        )
+        if v is not None:
+            return float(t[k]), v
+    return None, None
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_judge_run_equals_the_rules_applied_step_by_step(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    m = MissionSettings(corridor_m=1.0, swing_limit_deg=20.0, timeout_s=7.0)
+    target = [2.0, 10.0, 4.0, 10.0]
+    t, q, clip = _run()
+    q[:, :4] += np.cumsum(rng.normal(0.0, 0.03, (t.size, 4)), axis=0)  # a random walk: may leave the corridor
+    q[:, 4:7] = np.radians(np.cumsum(rng.normal(0.0, 0.5, (t.size, 3)), axis=0))
+    clip[:] = rng.random(t.size) < rng.uniform(0.2, 0.7)
+    j = judge_run(t, q, clip, target, m)
+    t_ref, v_ref = _judge_step_by_step(t, q, clip, target, m)
+    assert (j.t_s, j.verdict) == (t_ref, v_ref)

@@ -117,6 +117,10 @@ class SaturationWindow:
         r = m.rate_hz if rate_hz is None else rate_hz
         return cls(round(m.saturation_window_s * r), m.saturation_share, m.saturation_window_s)
 
+    @property
+    def n_steps(self) -> int:
+        return self._clips.maxlen or 1
+
     def add(self, clipped: bool) -> Verdict | None:
         q = self._clips
         if len(q) == q.maxlen:
@@ -185,21 +189,45 @@ def judge_run(t: np.ndarray, q: np.ndarray, clip: np.ndarray, target: Sequence[f
     sample rate) and the flight timeout. Link and heartbeat rules have nothing to judge offline.
 
     ``t`` (n,) [s] from the start of the flight; ``q`` (n, 7) positions and angles; ``clip`` (n,) Remark-1
-    flags. Scheduled disturbances are judged like any other moment: the mission does not excuse them either."""
+    flags. Scheduled disturbances are judged like any other moment: the mission does not excuse them either.
+    Vectorised to find the first sample each rule trips at; the verdict there comes from the rule itself."""
     t = np.asarray(t, dtype=np.float64)
-    if t.size == 0:
+    q = np.asarray(q, dtype=np.float64)
+    n = t.size
+    if n == 0:
         return Judgement(None, None)
-    rate = (t.size - 1) / (t[-1] - t[0]) if t.size > 1 and t[-1] > t[0] else m.rate_hz
-    sat = SaturationWindow.for_settings(m, rate)
+    rate = (n - 1) / (t[-1] - t[0]) if n > 1 and t[-1] > t[0] else m.rate_hz
     box = flight_box(q[0, :4], target)
-    for k in range(t.size):
-        row = q[k]
-        v = (
-            fence_verdict(row[:4], m.geofence_y_m, m.geofence_z_m, box, m.corridor_m)
-            or (swing_verdict(row[4:7], 0.0, m.stale_s, m.swing_limit_deg) if m.swing == "required" else None)
-            or sat.add(bool(clip[k]))
-            or flight_timeout_verdict(float(t[k] - t[0]), m.timeout_s)
-        )
-        if v is not None:
-            return Judgement(float(t[k]), v)
-    return Judgement(None, None)
+    (ylo, yhi), (zlo, zhi) = m.geofence_y_m, m.geofence_z_m
+    y, z = q[:, 0:4:2], q[:, 1:4:2]
+    lo_y, hi_y = np.array([b[0][0] for b in box]), np.array([b[0][1] for b in box])
+    lo_z, hi_z = np.array([b[1][0] for b in box]), np.array([b[1][1] for b in box])
+    out = np.maximum.reduce([lo_y - y, y - hi_y, lo_z - z, z - hi_z])
+    fence = ~((y >= ylo) & (y <= yhi) & (z >= zlo) & (z <= zhi)) | (out > m.corridor_m)
+    trips = [fence.any(axis=1)]
+    if m.swing == "required":
+        trips.append(np.degrees(np.abs(q[:, 4:7])).max(axis=1) > m.swing_limit_deg)
+    sat = SaturationWindow.for_settings(m, rate)
+    w = sat.n_steps
+    cs = np.concatenate(([0], np.cumsum(np.asarray(clip) != 0)))
+    k = np.arange(n)
+    count = cs[k + 1] - cs[np.maximum(k + 1 - w, 0)]
+    trips.append((k >= w - 1) & (count > sat.share * w))
+    trips.append(t - t[0] > m.timeout_s)
+    first = [int(np.argmax(x)) if x.any() else n for x in trips]
+    k0 = min(first)
+    if k0 == n:
+        return Judgement(None, None)
+    row = q[k0]
+    rule = first.index(k0)  # ties go to the first rule, as a flown step judges them in this order
+    if rule == 0:
+        v = fence_verdict(row[:4], m.geofence_y_m, m.geofence_z_m, box, m.corridor_m)
+    elif m.swing == "required" and rule == 1:
+        v = swing_verdict(row[4:7], 0.0, m.stale_s, m.swing_limit_deg)
+    elif rule == len(trips) - 1:
+        v = flight_timeout_verdict(float(t[k0] - t[0]), m.timeout_s)
+    else:
+        for c in np.asarray(clip)[max(k0 + 1 - w, 0) : k0 + 1]:
+            v = sat.add(bool(c))
+    assert v is not None
+    return Judgement(float(t[k0]), v)
