@@ -99,3 +99,42 @@ def test_mission_connect_says_what_it_waits_for_and_names_both(tmp_path: Path) -
     assert waiting[0].endswith(": 2 s of 2.5"), waiting
     fail = [ln for ln in r.stderr.splitlines() if "CONNECT_FAILED" in ln]
     assert fail and "vehicle 1 (sysid 1" in fail[0] and "vehicle 2 (sysid 2" in fail[0], r.stderr
+
+
+def test_a_verdict_of_the_loop_ends_a_command_without_raising_inside_the_fleet() -> None:
+    """Issue 12.2: the tick is an object that records a broken rule (here: an interrupt) as its verdict; a
+    command the fleet is waiting on stops waiting on it and returns, and the procedure raises the verdict,
+    not the fleet. Two real loopback links with nobody behind them: no ACK ever comes."""
+    from mavlift.config import load_mission
+    from mavlift.emulator_process import open_link_pair
+    from mavlift.link.clock import MonotonicClock
+    from mavlift.offboard.fleet import Fleet
+    from mavlift.offboard.mission import Mission, MissionAbortError, MissionStatus
+    from mavlift.offboard.vehicle import Vehicle
+
+    l1, l2 = open_link_pair()
+    try:
+        fleet = Fleet([Vehicle(0, 1, l1), Vehicle(1, 2, l2)], MonotonicClock())
+        mission = Mission(load_mission(CONFIGS / "paper_group1.toml"), fleet, None, out=sys.stderr)
+        loop = mission.loop
+        fleet.on_tick = loop.tick
+        loop.interrupts = 1
+        loop.tick()  # records, never raises
+        assert loop.verdict is not None and loop.verdict.status is MissionStatus.USER_ABORT
+
+        def sends() -> list[int]:
+            return [v.link.stats.tx_packets + v.link.stats.tx_unsent for v in fleet.vehicles]
+
+        before = sends()
+        fleet.command_all(fleet.vehicles, 400, (1.0,), label="arm", stop_if=lambda: loop.verdict is not None)
+        # One try per vehicle (and at most the companion heartbeat), not 5 unanswered tries and a CommandError.
+        assert all(b - a <= 2 for a, b in zip(before, sends(), strict=True)), (before, sends())
+        with pytest.raises(MissionAbortError) as exc:
+            mission.procedures.command_all(fleet.vehicles, 400, (1.0,), label="arm")
+        assert exc.value.status is MissionStatus.USER_ABORT
+        loop.begin_abort()  # acted on: the loop stops judging, a new interrupt is no new verdict
+        loop.tick()
+        assert loop.verdict is None
+    finally:
+        l1.close()
+        l2.close()
