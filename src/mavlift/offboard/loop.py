@@ -261,6 +261,11 @@ class ControlLoop:
             if self.step(ages, judging=judging):
                 # Telemetry taken off the socket -> both setpoints sent (logging comes after the send).
                 self.latency.add(self.streamer.last_send_s - t_rx)
+            elif not judging:
+                # Aborting, still streaming: each new pair is answered at once with the last setpoint sent
+                # ("keep this"), as a flying step answers it, so a lockstep emulator's gate is not held up to
+                # the repeat period while the mode commands that end OFFBOARD wait for their ACKs.
+                self.streamer.repeat_if_due(now, 0.0, count=False)
         elif judging and self._partial_since is None:
             # No new telemetry this period: repeat the last setpoint so the OFFBOARD stream stays alive
             # through a short gap; the staleness check decides when a gap is too long. Not while one vehicle's
