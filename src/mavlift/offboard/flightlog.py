@@ -40,8 +40,8 @@ class FlightLog:
     ``law_id`` and ``term_gains``: the law's kernel and its terms' masked gains (``control.laws.term_gains``);
     ``target_q`` (4,) the targets [m]; t is logged from the first row (vehicle time [s])."""
 
-    def __init__(self, cfg: MissionConfig, run: RunFolder | None, law_id: int, term_gains: FloatArray,
-                 target_q: FloatArray) -> None:  # fmt: skip
+    def __init__(self, cfg: MissionConfig, run: RunFolder | None, term_gains: FloatArray, target_q: FloatArray,
+                 law_id: int = 0) -> None:  # fmt: skip
         self.cfg = cfg
         self.run = run
         self.law_id = law_id
@@ -82,17 +82,17 @@ class FlightLog:
         block = np.array([o for _, o, _, _ in pend])
         # Contiguous, as the kernel was loaded for: a strided slice is another numba signature, compiled at
         # its first use (a 0.45 s stall of the setpoint stream after every install or edit).
-        x = np.ascontiguousarray(block[:, OUT.X : OUT.X + 14])
+        x = np.ascontiguousarray(block[:, OUT.X : OUT.X_END])
         q, q_dot = x[:, :7], x[:, 7:]
         V = np.atleast_1d(storage_function(q, q_dot, q[:, :4] - self.target_q, self.k_p, self.cfg.scenario.params))
         self.last_V = float(V[-1])
         self.clip_steps += int(np.count_nonzero(block[:, OUT.FLAGS]))
-        a1, a2 = block[:, OUT.TA + 5].min(), block[:, OUT.TA + 6].min()  # Remark 1's margins
+        a1, a2 = block[:, OUT.A1].min(), block[:, OUT.A2].min()  # Remark 1's margins
         self.min_margin = [min(self.min_margin[0], float(a1)), min(self.min_margin[1], float(a2))]
         # The simulator's columns: t, x, u_t, then Remark 1 (f1, f2, phi1, phi2, flags, a1, a2) as the output
         # vector lays them out after x and u_t, and V.
         t = np.array([r[0] for r in pend])
-        sim = np.column_stack((t, block[:, : OUT.TA + 7], V))
+        sim = np.column_stack((t, block[:, : OUT.TA_END], V))
         if self.run is None:  # with a run folder the history stays on disk (control.csv), not in memory
             self.rows.extend(sim.tolist())
             self.row_phase.extend(r[3] for r in pend)
@@ -100,8 +100,8 @@ class FlightLog:
             terms = np.empty((len(pend), 4 * len(self.term_gains)))
             law_kernel_rows(self.law_id, self.term_gains, x, self.target_q, terms)
             extra = np.column_stack((
-                np.broadcast_to(self.target_q, (len(pend), 4)), block[:, OUT.THR : OUT.THR + 2],
-                block[:, OUT.Q1 : OUT.Q1 + 4], block[:, OUT.Q2 : OUT.Q2 + 4], block[:, OUT.LAT : OUT.LAT + 2],
+                np.broadcast_to(self.target_q, (len(pend), 4)), block[:, OUT.THR : OUT.THR_END],
+                block[:, OUT.Q1 : OUT.Q1_END], block[:, OUT.Q2 : OUT.Q2_END], block[:, OUT.LAT : OUT.LAT_END],
                 np.array([r[2] for r in pend]), terms,
             ))  # fmt: skip
             rows = np.hstack((sim, extra)).tolist()

@@ -49,6 +49,7 @@ from mavlift.offboard.supervisor import (
 )
 from mavlift.offboard.telemetry import HeartbeatInfo
 from mavlift.offboard.vehicle import Vehicle
+from mavlift.sim.pylaw import LawError
 
 
 class ControlLoop:
@@ -299,8 +300,13 @@ class ControlLoop:
             sw = ZERO_SWING  # aborting: the log goes on, the swing columns read zero
         pa, pb = a.value.ned, b.value.ned
         snap = snapshot_vector(pa[:3], pa[3:], pb[:3], pb[3:], sw.theta, sw.theta_dot)
-        out = step_vector(self.plan, snap).tolist()
-        if not math.isfinite(sum(out[OUT.X : OUT.X + 14])):  # sum, not fsum: fsum raises on overflow
+        try:
+            out = step_vector(self.plan, snap).tolist()
+        except LawError as exc:  # a plain-Python law raised or returned no usable command
+            if judging:
+                self._decide(Verdict(MissionStatus.LAW_FAILED, str(exc)))
+            return False
+        if not math.isfinite(sum(out[OUT.X : OUT.X_END])):  # sum, not fsum: fsum raises on overflow
             if not judging:
                 return False  # aborting: nothing to log, and nothing of it is sent
             output_from_vector(np.array(out))  # raises ValueError naming the non-finite state

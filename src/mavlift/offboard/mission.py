@@ -47,6 +47,7 @@ from mavlift.offboard.streamer import SetpointStreamer
 from mavlift.offboard.vehicle import Vehicle
 from mavlift.runlog.run import RunFolder
 from mavlift.sim.metrics import Metrics, mission_metrics
+from mavlift.sim.pylaw import LawError
 
 _shows = shows  # its old name here (tests/test_fleet.py); it lives in procedures now
 
@@ -80,9 +81,11 @@ class Mission:
         # Built once (the gains are frozen) rather than at every logged step: each law term's masked gains.
         gains = np.array(list(term_gains(law).values()))
         target_q = cfg.scenario.target_state()
-        self.log = FlightLog(cfg, run, int(law.kernel_spec().law_id), gains, target_q)
         self.streamer = SetpointStreamer(fleet.vehicles, fleet.clock)
+        self.log = FlightLog(cfg, run, gains, target_q)
         self.loop = ControlLoop(cfg, fleet, self.log, self.streamer, out=out, status_period_s=status_period_s)
+        # The law's kernel id as the step planned it (LAW_NONE for a plain-Python law), for the logged terms.
+        self.log.law_id = self.loop.plan.law_id
         self.procedures = Procedures(cfg, fleet, self.loop, out=out, resume=resume)
         # Load (or, after an install or an edit, compile) the step's kernels now: a first call in flight
         # would stall the setpoint stream for up to seconds.
@@ -173,10 +176,12 @@ class Mission:
                     status, reason = MissionStatus.TIMEOUT, "; ".join(problems)
                 elif self.loop.interrupts:
                     status, reason = MissionStatus.USER_ABORT, "interrupted (Ctrl-C / SIGTERM) while landing"
-        except (MissionAbortError, WaitTimeoutError) as exc:
+        except (MissionAbortError, WaitTimeoutError, LawError) as exc:
             # A WaitTimeoutError is a wall-clock backstop running out (the vehicle-time checks should have
-            # fired first): it ends the mission like a timeout, never as a traceback with vehicles armed.
-            abort = exc if isinstance(exc, MissionAbortError) else MissionAbortError(MissionStatus.TIMEOUT, str(exc))
+            # fired first): it ends the mission like a timeout, never as a traceback with vehicles armed. A
+            # plain-Python law that raised ends it as LAW_FAILED (the loop's verdict, or, outside a tick, here).
+            abort = exc if isinstance(exc, MissionAbortError) else MissionAbortError(
+                MissionStatus.LAW_FAILED if isinstance(exc, LawError) else MissionStatus.TIMEOUT, str(exc))  # fmt: skip
             status, reason = abort.status, abort.reason
             self.failsafe_at = self.vehicle_now()
             self.out.write(f"mavlift: {status.name}: {reason}\n")

@@ -213,7 +213,9 @@ class Procedures:
         try:
             self.wait(lambda: not self.not_flying(), 2.0, "both vehicles armed in OFFBOARD")
         except WaitTimeoutError:
-            raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, "; ".join(self.not_flying())) from None
+            # PX4 ACKs a switch it cannot make ACCEPTED and stays where it was (docs/conformance.md).
+            why = f"OFFBOARD not entered within 2 s: {'; '.join(self.not_flying())}"
+            raise MissionAbortError(MissionStatus.OFFBOARD_REJECTED, why) from None
         loop.start_flight()
 
     def take_over_in_hold(self) -> None:

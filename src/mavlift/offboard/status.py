@@ -42,6 +42,7 @@ class MissionStatus(enum.Enum):
     SWING_LIMIT = "swing limit"
     GEOFENCE = "geofence"
     SATURATED = "thrust or tilt saturated"
+    LAW_FAILED = "the law failed"
     OFFBOARD_REJECTED = "offboard rejected"
     OFFBOARD_LOST = "a vehicle left offboard"
     ARM_REJECTED = "arm rejected"

@@ -33,8 +33,8 @@ class SetpointStreamer:
         answer that never came, and held the ACKs of the abort's mode commands with it."""
         tb = round(max(v.cache.vehicle_time_s or 0.0 for v in self.vehicles) * 1e3)
         v1, v2 = self.vehicles
-        v1.send_attitude_target(out[OUT.Q1 : OUT.Q1 + 4], out[OUT.THR], tb)
-        v2.send_attitude_target(out[OUT.Q2 : OUT.Q2 + 4], out[OUT.THR + 1], tb)
+        v1.send_attitude_target(out[OUT.Q1 : OUT.Q1_END], out[OUT.THR1], tb)
+        v2.send_attitude_target(out[OUT.Q2 : OUT.Q2_END], out[OUT.THR2], tb)
         self.last_out = out
         self.last_send_s = self.clock.now()
 
