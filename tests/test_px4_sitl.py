@@ -220,8 +220,7 @@ def test_px4_sitl_ctrl_c_lands_both_then_stops_px4(px4_build: Path, tmp_path: Pa
     proc = mavlift("mission", "run", str(CONFIG), "--px4-sitl", str(px4_build), "--px4-instance", str(k),
                    "--out", str(run))  # fmt: skip
     try:
-        wait_for_line(proc, r"^\[\s*fly\]", 150.0)
-        time.sleep(2.0)
+        wait_for_line(proc, IN_AIR, 150.0)
         os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the foreground group
         out, _ = proc.communicate(timeout=150)
     finally:
@@ -255,19 +254,25 @@ def _failsafe_delay_s(path: Path) -> tuple[float, float, float]:
     logs = read_topics(path)
     st = logs["vehicle_status"]
     ocm = logs["offboard_control_mode"]
-    nav = st["nav_state"]  # type: ignore[index]
+    nav, arm = st["nav_state"], st["arming_state"]  # type: ignore[index]
     t = st.t_s  # type: ignore[attr-defined]
-    j = max(j for j in range(len(nav)) if nav[j] == NAV_OFFBOARD)
+    # The armed OFFBOARD stretch (once disarmed, nav_state returns to the OFFBOARD intent).
+    j = max(j for j in range(len(nav)) if nav[j] == NAV_OFFBOARD and arm[j] == ARMED)
     t_exit = float(t[j + 1]) if j + 1 < len(t) else math.inf
     t_last = float(ocm.t_s[ocm.t_s <= t_exit].max())  # type: ignore[attr-defined]
     return t_last, t_exit, com_of_loss_t(path)
 
 
+#: A status line of the flight phase with both vehicles armed in OFFBOARD and within 0.9 m of their targets:
+#: both are in the air (they start ~3.2 m away). A fault before lift-off would be a fault on the ground, where
+#: PX4's failsafe disarms instead of holding.
+IN_AIR = r"^\[\s*fly\] \| UAV1 OFFBOARD ARMED e=0\.[0-8]\d*m \| UAV2 OFFBOARD ARMED e=0\.[0-8]\d*m"
+
+
 def _fly_until_flying(pair: Px4Sitl, tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str], Path]:
     run = tmp_path / "run"
     proc = mavlift("mission", "run", *extra, "--out", str(run))
-    wait_for_line(proc, r"^\[\s*fly\].*OFFBOARD ARMED.*OFFBOARD ARMED", 150.0)
-    time.sleep(1.5)
+    wait_for_line(proc, IN_AIR, 150.0)
     return proc, run
 
 
@@ -384,8 +389,10 @@ def test_frozen_link_ends_named_and_safe(pair: Px4Sitl, tmp_path: Path) -> None:
     w = Watch(pair.endpoints)
     try:
         modes = w.modes()
-        # Safe: no vehicle left in OFFBOARD without setpoints; each is in PX4's failsafe or already down.
-        assert all(m is not px4.Px4Mode.OFFBOARD for m, _ in modes), modes
+        # Safe: no vehicle armed in OFFBOARD without setpoints: each is armed in PX4's failsafe mode, or PX4 has
+        # already brought it down and disarmed it (then its nav_state returns to the OFFBOARD intent: seen at
+        # speed factor 2, where more PX4 time passes before this look).
+        assert all(not armed or m is not px4.Px4Mode.OFFBOARD for m, armed in modes), modes
         for i in pair.instance_numbers:
             t_last, t_exit, loss_t = _failsafe_delay_s(live_ulogs(pair, i)[-1])
             print(
