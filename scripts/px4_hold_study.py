@@ -109,7 +109,7 @@ def mavlift_hold(sitl: Px4Sitl, config: Path, law: str, hold_s: float, run_dir: 
 
 
 def table(rows: list[tuple[str, int, Hold]]) -> str:
-    head = (f"{'controller':<22}{'vehicle':>8}  {'est-sp std x/y/z [m]':>22}  {'est-sp max x/y/z [m]':>22}  "
+    head = (f"{'controller':<34}{'vehicle':>8}  {'est-sp std x/y/z [m]':>22}  {'est-sp max x/y/z [m]':>22}  "
             f"{'gt-sp std x/y/z [m]':>22}  {'gt-sp max x/y/z [m]':>22}")  # fmt: skip
     lines = [head, "-" * len(head)]
     for name, inst, h in rows:
@@ -118,7 +118,7 @@ def table(rows: list[tuple[str, int, Hold]]) -> str:
         def tri(f: str, a: Any = a) -> str:
             return " / ".join(f"{getattr(a[k], f):.2f}" for k in ("x", "y", "z"))
 
-        lines.append(f"{name:<22}{inst:>8}  {tri('est_std_m'):>22}  {tri('est_max_m'):>22}  "
+        lines.append(f"{name:<34}{inst:>8}  {tri('est_std_m'):>22}  {tri('est_max_m'):>22}  "
                      f"{tri('gt_std_m'):>22}  {tri('gt_max_m'):>22}")  # fmt: skip
     return "\n".join(lines)
 

@@ -218,7 +218,7 @@ def test_px4_sitl_ctrl_c_lands_both_then_stops_px4(px4_build: Path, tmp_path: Pa
     k = free_instance_block(2)
     run = tmp_path / "run"
     proc = mavlift("mission", "run", str(CONFIG), "--px4-sitl", str(px4_build), "--px4-instance", str(k),
-                   "--out", str(run))  # fmt: skip
+                   "--px4-speed", str(SPEED), "--out", str(run))  # fmt: skip
     try:
         wait_for_line(proc, IN_AIR, 150.0)
         os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the foreground group
