@@ -108,6 +108,49 @@ def mavlift_hold(sitl: Px4Sitl, config: Path, law: str, hold_s: float, run_dir: 
     return result.status.name, cfg
 
 
+def plot_traces(out: Path, config: Path, laws: list[str]) -> Path | None:
+    """Each law's flown Y and Z (EKF2's estimate, from control.csv) against the offline simulation of the same
+    airframe and gains (``mavlift simulate``), both from the switch to OFFBOARD."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import numpy as np
+    except ImportError:
+        return None
+    from mavlift.config import load_scenario
+    from mavlift.sim import simulate
+    from mavlift.sim.result import CSV_COLUMNS
+
+    scenario = load_scenario(config)
+    fig, axes = plt.subplots(len(laws), 2, figsize=(11, 2.6 * len(laws)), squeeze=False)
+    for row, law in zip(axes, laws, strict=True):
+        sim = simulate(scenario, law).table()
+        col = {n: j for j, n in enumerate(CSV_COLUMNS)}
+        csv = out / f"mission-{law}" / "control.csv"
+        if not csv.exists():
+            continue
+        data = np.genfromtxt(csv, delimiter=",", names=True, dtype=None, encoding=None)
+        fly = data[data["phase"] == "fly"]
+        t = fly["t"] - fly["t"][0]
+        for ax, (a, b) in zip(row, (("y1", "y2"), ("z1", "z2")), strict=True):
+            for name in (a, b):
+                ax.plot(t, fly[name], label=f"{name} PX4 (estimate)")
+                ax.plot(sim[:, col["t"]], sim[:, col[name]], "--", label=f"{name} offline")
+            ax.set_xlim(0, max(float(t[-1]), 1.0))
+            ax.set_title(f"{law}: paper {a[0].upper()} [m]")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    axes[-1][0].set_xlabel("s since OFFBOARD")
+    axes[-1][1].set_xlabel("s since OFFBOARD")
+    fig.tight_layout()
+    path = out / "traces.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def table(rows: list[tuple[str, int, Hold]]) -> str:
     head = (f"{'controller':<34}{'vehicle':>8}  {'est-sp std x/y/z [m]':>22}  {'est-sp max x/y/z [m]':>22}  "
             f"{'gt-sp std x/y/z [m]':>22}  {'gt-sp max x/y/z [m]':>22}")  # fmt: skip
@@ -188,6 +231,9 @@ def main() -> int:
     rows.sort(key=lambda r: (not r[0].startswith("PX4"), r[0], r[1]))
     print(f"hold over {args.window:g} s windows, PX4 instances {sitl.instance_numbers}, params {params}")
     print(table(rows))
+    png = plot_traces(out, config, laws) if laws else None
+    if png is not None:
+        print(f"position traces against the offline simulation: {png}")
     print(f"runs and ULogs in {out}")
     if args.json:
         Path(args.json).write_text(json.dumps([{"controller": n, "instance": i, "window_s": [h.t0_s, h.t1_s],
