@@ -31,6 +31,7 @@ from mavlift import px4
 from mavlift.backends.px4_sitl import (
     Px4Endpoint,
     Px4Sitl,
+    Px4StartError,
     find_px4_build,
     free_instance_block,
     lock_holder,
@@ -427,3 +428,21 @@ def test_px4_start_leaves_it_running_and_stop_collects_its_logs(px4_build: Path,
     assert lock_holder(k) is None
     assert (d / f"px4-{k}.log").is_file() and (d / f"px4-{k}.ulg").is_file()
     assert not (d / "px4-sitl.json").exists()
+
+
+def test_external_mode_waits_for_its_simulator_and_stops_at_once(px4_build: Path, tmp_path: Path) -> None:
+    k = free_instance_block(1)
+    sitl = Px4Sitl(px4_build, k, 1, "external", tmp_path / "w", run_dir=tmp_path / "run")
+    try:
+        sitl.start()
+        assert lock_holder(k) == sitl.instances[0].proc.pid  # type: ignore[union-attr]
+        with pytest.raises(Px4StartError) as info:
+            sitl.wait_ready(4.0)  # no simulator listens on TCP 4560+k
+        assert f"still waiting for a simulator on TCP 127.0.0.1:{4560 + k}" in str(info.value)
+    finally:
+        t0 = time.monotonic()
+        sitl.stop()
+        took = time.monotonic() - t0
+    assert took < 1.5, f"stop took {took:.1f} s: an instance waiting for its simulator gets SIGKILL at once"
+    assert lock_holder(k) is None
+    assert (tmp_path / "run" / f"px4-{k}.log").is_file()
