@@ -78,6 +78,8 @@ def test_endpoint_is_what_px4_sends_to() -> None:
     assert (ep.instance, ep.sysid) == (7, 8)  # rcS: MAV_SYS_ID = instance + 1
     parsed = parse_url(ep.url)  # the link layer takes it
     assert (parsed.kind, parsed.host, parsed.port) == ("udpin", "127.0.0.1", 14547)
+    high = parse_url(Px4Endpoint.of(12).url)  # above 9 too: wait_ready makes PX4 send there (talks first)
+    assert (Px4Endpoint.of(12).sysid, high.kind, high.port) == (13, "udpin", 14552)
 
 
 HOLD_LOCK = """

@@ -245,8 +245,22 @@ class Px4Endpoint:
 
     @classmethod
     def of(cls, instance: int) -> Px4Endpoint:
-        # PX4 sends the API link to 127.0.0.1:14540+i ("MAVLink only on localhost"); listen there only.
+        """Listen where PX4 sends instance i's API link: 127.0.0.1:14540+i. (PX4's startup sends instances
+        above 9 to a shared 14549 until a peer talks to it; ``Px4Sitl.wait_ready`` talks to each instance
+        from 14540+i first, and PX4 keeps the first peer it hears: mavlink_receiver.cpp.)"""
         return cls(instance, instance + 1, f"udpin://127.0.0.1:{14540 + instance}")
+
+
+def _heartbeat_bytes() -> bytes:
+    """One MAVLink 2 HEARTBEAT from mavlift's identity (sysid 245, onboard computer)."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from mavlift.link.transport import DEFAULT_SOURCE_COMPONENT, DEFAULT_SOURCE_SYSTEM
+
+    mav = mavlink2.MAVLink(None, srcSystem=DEFAULT_SOURCE_SYSTEM, srcComponent=DEFAULT_SOURCE_COMPONENT)
+    msg = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID,
+                                             0, 0, 0, 3)  # fmt: skip
+    return bytes(msg.pack(mav))
 
 
 # --- the instances -------------------------------------------------------------------------------------------
@@ -438,6 +452,15 @@ class Px4Sitl:
     def _wait_link(self, x: _Instance, ep: Px4Endpoint, deadline: float, timeout_s: float) -> None:
         from mavlift.link.transport import LinkError, MavlinkLink
 
+        # PX4 answers the first peer it hears on its API port for as long as it runs (mavlink_receiver.cpp:
+        # "client source"); above instance 9 it sends to a shared 14549 until then. Talk first, from the very
+        # port mavlift listens on, so every instance sends to 127.0.0.1:14540+i from now on.
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", 14540 + x.index))
+                s.sendto(_heartbeat_bytes(), ("127.0.0.1", 14580 + x.index))
+            except OSError as exc:
+                raise Px4StartError(f"PX4 instance {x.index}: cannot talk from {ep.url}: {exc.strerror}") from None
         try:
             link = MavlinkLink(ep.url)
         except LinkError as exc:
