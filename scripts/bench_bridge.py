@@ -21,10 +21,11 @@ The paper's gains need a loop above 100.6 Hz (docs/model.md); parts 1 and 2 fly 
 ``allow_low_rate`` because the issue's latency target is stated at 100 Hz: it measures the plumbing, not
 the control quality.
 
-The machine's conditions (CPU count, load average before and after) are printed with the figures: the
-numbers are only comparable within one run.
+The machine's conditions (CPU count, load average, busy polling on or off; ``mavlift.machine``) are printed
+before and after: the numbers are only comparable within one run. The run folders (about 80 MB of tlogs) are
+deleted at the end unless ``--keep``.
 
-Usage: python scripts/bench_bridge.py [--seconds 15] [--px4-only] [--px4-instances LO-HI]
+Usage: python scripts/bench_bridge.py [--seconds 15] [--px4-only] [--px4-instances LO-HI] [--keep]
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shutil
 import sys
 import tempfile
 import threading
@@ -50,8 +52,10 @@ from mavlift.emulator_process import open_link_pair, start_emulator  # noqa: E40
 from mavlift.frames import quaternion_to_euler  # noqa: E402
 from mavlift.link.clock import MonotonicClock  # noqa: E402
 from mavlift.link.transport import MavlinkLink  # noqa: E402
+from mavlift.machine import conditions as machine_conditions  # noqa: E402
 from mavlift.offboard.fleet import Fleet  # noqa: E402
 from mavlift.offboard.mission import Mission  # noqa: E402
+from mavlift.offboard.settings import MissionSettings  # noqa: E402
 from mavlift.offboard.step import ZERO_SWING, VehicleSnapshot, control_step  # noqa: E402
 from mavlift.offboard.vehicle import Vehicle  # noqa: E402
 from mavlift.runlog.run import RunFolder  # noqa: E402
@@ -254,8 +258,8 @@ def fly_mavlift_px4(tmp: Path, build: Path, px4_range: tuple[int, int], seconds:
 
 
 def conditions() -> str:
-    la = os.getloadavg()
-    return f"{os.cpu_count()} CPUs, load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}"
+    """CPUs, load average, busy polling at its default (both ends' 300 us; off on a single CPU)."""
+    return machine_conditions(MissionSettings().busy_poll_us).describe()
 
 
 def main() -> int:
@@ -264,10 +268,21 @@ def main() -> int:
     ap.add_argument("--px4-only", action="store_true", help="only the latency rows (emulator, PX4, MAVSDK)")
     ap.add_argument("--px4-instances", default=f"0-{px4_sitl.MAX_INSTANCES - 1}", metavar="LO-HI",
                     help="PX4 instance numbers to pick a free pair from (default: any)")  # fmt: skip
+    ap.add_argument("--keep", action="store_true", help="keep the run folders (tlogs, control.csv) and say where")
     args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="mavlift-bench-"))
+    try:
+        return bench(args, tmp)
+    finally:
+        if args.keep:
+            print(f"run folders kept in {tmp}")
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def bench(args: argparse.Namespace, tmp: Path) -> int:
     lo, _, hi = args.px4_instances.partition("-")
     px4_range = (int(lo), int(hi) + 1)
-    tmp = Path(tempfile.mkdtemp(prefix="mavlift-bench-"))
     rt = config(tmp, f"[mission]\nrate_hz = 100.0\nallow_low_rate = true\nsettle_hold_s = {args.seconds}\n")
     print("# bench_bridge: two vehicles on loopback (emulator: group 1; PX4 SITL: configs/px4_sitl.toml)")
     print(f"machine: {conditions()}")
@@ -321,6 +336,9 @@ def main() -> int:
         cfg_path = config(tmp, hold + mission_extra) if mission_extra else ls
         b = fly_mavlift(tmp, cfg_path, lockstep=True, extra_toml=extra)
         f = b["flight"]
+        if f is None:  # e.g. OFFBOARD refused on a loaded machine: say so, measure the others
+            print(f"{label:<30} never flew: {b['status']} ({b.get('reason', '')})")
+            continue
         sim_s = f["steps"] / 250.0  # control steps at 250 Hz: seconds of flight
         per100 = f["wall_s"] * 100.0 / sim_s
         walls[label] = per100
@@ -330,9 +348,11 @@ def main() -> int:
               f"{f['bridge_cpu_us']:.0f} us, emulator {f['emulator_cpu_us']:.0f} us; whole mission "
               f"{b['wall_time_s']:.1f} s wall, {b['status']}; loop latency p50 {b['loop_latency_ms']['p50']:.3f} "
               f"p99 {b['loop_latency_ms']['p99']:.3f} ms")  # fmt: skip
-    base, asleep, new = walls.values()
-    print(f"pipelined / plain wall time = {new / base:.2f} (below 1: the pipeline is faster)")
-    print(f"busy polling / both ends asleep = {new / asleep:.2f} (below 1: busy polling is faster)")
+    if len(walls) == 3:
+        base, asleep, new = walls.values()
+        print(f"pipelined / plain wall time = {new / base:.2f} (below 1: the pipeline is faster)")
+        print(f"busy polling / both ends asleep = {new / asleep:.2f} (below 1: busy polling is faster)")
+    print(f"machine after: {conditions()}")
     return 0
 
 
