@@ -24,6 +24,7 @@ from mavlift.control.laws import LAW_NAMES
 from mavlift.control.registry import LAW_HELP, law_argument
 from mavlift.control.remarks import remark2
 from mavlift.errors import MavliftError, UsageError
+from mavlift.shipped_configs import resolve_config
 from mavlift.sim.result import Result
 from mavlift.sim.scenario import Scenario
 
@@ -47,6 +48,13 @@ EPILOG_EMULATE = """examples:
   mavlift emulate --scenario configs/paper_group1.toml
   mavlift emulate --lockstep
   (the same as: python -m sim_plant ...; see python -m sim_plant --help)"""
+EPILOG_CONFIGS = """examples:
+  mavlift configs                              # the shipped configs and what each is
+  mavlift configs copy paper_group1            # writes ./paper_group1.toml to edit
+  mavlift configs copy px4_sitl mine/px4.toml
+a bare shipped name (paper_group1.toml) also works wherever a config file is expected, when no such file
+exists in the current folder: mavlift mission run paper_group1.toml --emulator"""
+CONFIG_HELP = "scenario TOML (e.g. configs/paper_group1.toml, or a shipped name: see mavlift configs)"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -213,15 +221,32 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_keygen(args: argparse.Namespace) -> int:
     from mavlift.link.signing import new_key, write_key_file
 
+    Path(args.path).parent.mkdir(parents=True, exist_ok=True)  # `mavlift keygen keys/uav1.key` on a fresh clone
     write_key_file(args.path, new_key(), force=args.force)  # SigningKeyError is a ValueError: one line, exit 2
     print(f"wrote a new MAVLink signing key to {args.path} (mode 0600)")
     return 0
 
 
+def cmd_configs(args: argparse.Namespace) -> int:
+    from mavlift.shipped_configs import configs_dir, copy_config, shipped_configs
+
+    if args.configs_command == "copy":
+        dest = copy_config(args.name, args.dest, force=args.force)
+        print(f"wrote {dest}")
+        return 0
+    configs = shipped_configs()
+    width = max((len(c.name) for c in configs), default=0)
+    for c in configs:
+        print(f"{c.name:<{width}}  {c.description}")
+    print(f"(in {configs_dir()}; mavlift configs copy NAME writes one out)")
+    return 0
+
+
 def cmd_emulate(args: argparse.Namespace) -> int:
     # The emulator is a separate program (mavlift never imports sim_plant): replace this process by it,
-    # so its signals, exit code and output are the emulator's own.
-    argv = [sys.executable, "-m", "sim_plant", *args.rest]
+    # so its signals, exit code and output are the emulator's own. Its messages name it as the user called it.
+    run = "import sys; from sim_plant.__main__ import emulate_main; sys.exit(emulate_main(sys.argv[1:], %r))"
+    argv = [sys.executable, "-c", run % "mavlift emulate", *args.rest]
     sys.stdout.flush()
     os.execv(sys.executable, argv)
     return 0  # pragma: no cover
@@ -237,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="offline simulation of a scenario, laws side by side",
                        epilog=EPILOG_SIMULATE, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    s.add_argument("config", help="scenario TOML (e.g. configs/paper_group1.toml)")
+    s.add_argument("config", type=resolve_config, help=CONFIG_HELP)
     s.add_argument("--law", default="all", type=law_argument, metavar="LAW",
                    help=f"law to fly: all (default; the four built-in laws), {LAW_HELP}")  # fmt: skip
     s.add_argument("--out", help="results folder (default: runs/<time>-<name>-sim)")
@@ -248,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     mc = sub.add_parser("montecarlo", help="batched offline runs over plant-parameter uncertainty, gains unchanged",
                         epilog=EPILOG_MONTECARLO, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    mc.add_argument("config")
+    mc.add_argument("config", type=resolve_config, help=CONFIG_HELP)
     mc.add_argument("--n", type=int, default=1000, help="runs per law (default 1000)")
     mc.add_argument(
         "--spread",
@@ -266,12 +291,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"law to fly (default energy): all, {LAW_HELP}")  # fmt: skip
     mc.add_argument("--seed", type=int, default=0, help="the same seed draws the same plants for every law")
     mc.add_argument("--out", help="results folder (default: runs/<time>-<name>-montecarlo)")
-    mc.add_argument("--no-plots", action="store_true")
+    mc.add_argument("--no-plots", action="store_true", help="skip the distribution figure (distributions.png)")
     mc.set_defaults(fn=cmd_montecarlo)
 
     g = sub.add_parser("gains", help="designed LQR gains vs the paper's, and the Remark-2 margins",
                        epilog=EPILOG_GAINS, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    g.add_argument("config")
+    g.add_argument("config", type=resolve_config, help=CONFIG_HELP)
     g.set_defaults(fn=cmd_gains)
 
     pl = sub.add_parser("plot", help="figures of a run folder (mission, simulate or montecarlo)",
@@ -291,6 +316,16 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)  # fmt: skip
     e.add_argument("rest", nargs=argparse.REMAINDER)
     e.set_defaults(fn=cmd_emulate)
+
+    c = sub.add_parser("configs", help="list the shipped configs (paper groups, PX4 SITL, emulator); copy one out",
+                       epilog=EPILOG_CONFIGS, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    csub = c.add_subparsers(dest="configs_command", parser_class=_Parser)
+    csub.add_parser("list", help="the shipped configs with their one-line descriptions (the default)")
+    cc = csub.add_parser("copy", help="write a shipped config to a file to edit")
+    cc.add_argument("name", help="shipped config name, e.g. paper_group1")
+    cc.add_argument("dest", nargs="?", help="file or folder to write (default: ./NAME.toml)")
+    cc.add_argument("--force", action="store_true", help="replace the file if it exists")
+    c.set_defaults(fn=cmd_configs)
 
     from mavlift.cli_fly import add_fly_commands
 

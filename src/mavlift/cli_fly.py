@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
 import math
 import shutil
 import sys
@@ -22,9 +23,10 @@ from mavlift.errors import UsageError
 from mavlift.link.clock import MonotonicClock
 from mavlift.link.transport import MavlinkLink
 from mavlift.link.urls import parse_url
-from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
+from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError, wait_for_heartbeats
 from mavlift.offboard.settings import default_url
 from mavlift.offboard.vehicle import Vehicle
+from mavlift.shipped_configs import resolve_config
 
 EPILOG_MISSION = """examples:
   mavlift mission run configs/paper_group1.toml --emulator
@@ -58,7 +60,9 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
     msub = m.add_subparsers(dest="mission_command", required=True, parser_class=parser_class)
     r = msub.add_parser("run", help="connect, arm, fly the law to the targets, settle, land", epilog=EPILOG_MISSION,
                         formatter_class=fmt)  # fmt: skip
-    r.add_argument("config", help="scenario TOML with optional [[vehicle]] and [mission] tables")
+    r.add_argument("config", type=resolve_config,
+                   help="scenario TOML with optional [[vehicle]] and [mission] tables, or a shipped name "
+                        "(mavlift configs)")  # fmt: skip
     r.add_argument("--emulator", action="store_true", help="start the bundled emulator (lockstep) and fly it")
     r.add_argument("--url", action="append", metavar="URL", help="vehicle URL (give twice: UAV 1, then UAV 2)")
     r.add_argument("--law", type=_one_law, metavar="LAW", help=f"override mission.law: {LAW_HELP}")
@@ -83,7 +87,8 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
         who = p.add_mutually_exclusive_group()
         who.add_argument("--vehicle", type=int, choices=(1, 2), help="only this vehicle (1 or 2)")
         who.add_argument("--all", action="store_true", help="every vehicle (the default)")
-        p.add_argument("--config", help="take URLs and sysids from this config's [[vehicle]] tables")
+        p.add_argument("--config", type=resolve_config,
+                       help="take URLs and sysids from this config's [[vehicle]] tables")  # fmt: skip
         p.add_argument("--url", action="append", metavar="URL", help="vehicle URL (repeat for vehicle 2)")
         p.add_argument("--sysid", action="append", type=int, metavar="N", help="expected sysid (repeat)")
         p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a heartbeat (default 5)")
@@ -144,11 +149,16 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     for w in cfg.rate_warnings():
         sys.stderr.write(f"mavlift: warning: {w}\n")
     run = None
+    created = False
+    if args.dry_run and args.out:
+        sys.stderr.write(f"mavlift: --dry-run writes nothing: --out {args.out} is not used\n")
     if not args.dry_run:
         out = Path(args.out) if args.out else default_run_dir(cfg.scenario.name)
         # A killed run's folder is the record of what happened: a new run (a --resume too) never writes into it.
-        if (out / "control.csv").exists() or (out / "flight.tlog").exists():
+        # A folder that records no flight (a connect that failed, nothing armed) may be flown into again.
+        if holds_a_flight(out):
             raise FlyUsageError(f"--out {out}: already holds a run; give a new folder")
+        created = not out.exists()
         run = RunFolder(out, config_file=Path(args.config))
     tlog = run.tlog if run is not None else None
     emu = None
@@ -169,8 +179,19 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             links = [l1, l2]
             sysids = [1, 2]
         else:
-            links = [MavlinkLink(v.url, tlog=tlog, signing_key=v.signing_key, link_id=k)
-                     for k, v in enumerate(cfg.vehicles)]  # fmt: skip
+            links = []
+            try:
+                for k, v in enumerate(cfg.vehicles):
+                    links.append(MavlinkLink(v.url, tlog=tlog, signing_key=v.signing_key, link_id=k))
+            except BaseException:
+                # E.g. a refused TCP connect: nothing was flown, so no run folder is left behind.
+                for link in links:
+                    link.close()
+                if run is not None:
+                    run.close()
+                    if created:
+                        discard_empty_run(run.path)
+                raise
             sysids = [v.sysid for v in cfg.vehicles]
         fleet = Fleet([Vehicle(i, sysids[i], links[i]) for i in (0, 1)], MonotonicClock())
         mission = Mission(cfg, fleet, run, out=sys.stderr, dry_run=args.dry_run, resume=args.resume)
@@ -220,6 +241,36 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     if run is not None:
         print(f"results in {run.path}")
     return result.status.exit_code
+
+
+def holds_a_flight(out: Path) -> bool:
+    """Whether run folder ``out`` records a flight (something may have been armed): its summary says so, or,
+    without a summary (a killed run), control.csv has rows or the tlog has traffic."""
+    summary = out / "summary.json"
+    if summary.exists():
+        try:
+            status = json.loads(summary.read_text()).get("exit_status")
+        except (OSError, ValueError, AttributeError):
+            return True
+        return status not in ("CONNECT_FAILED", "PREFLIGHT_FAILED", "DRY_RUN")
+    csv_path, tlog = out / "control.csv", out / "flight.tlog"
+    if csv_path.exists():
+        with csv_path.open() as fh:
+            if len(fh.readlines(1 << 16)) > 1:
+                return True
+    return tlog.exists() and tlog.stat().st_size > 0
+
+
+def discard_empty_run(path: Path) -> None:
+    """Remove a run folder this run created that holds only what it wrote before flying (config copy, empty
+    tlog, control.csv header); anything else in it is left alone."""
+    if holds_a_flight(path):
+        return
+    for name in ("scenario.toml", "flight.tlog", "control.csv"):
+        with contextlib.suppress(FileNotFoundError):
+            (path / name).unlink()
+    with contextlib.suppress(OSError):
+        path.rmdir()  # only if empty
 
 
 def _start_px4(args: argparse.Namespace, cfg: Any, run_dir: Path | None) -> tuple[Any, Any]:
@@ -281,16 +332,11 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     vehicles = [Vehicle(i, sid, link) for link, (i, _, sid, _) in zip(links, targets, strict=True)]
     fleet = Fleet(vehicles, MonotonicClock())
     try:
-        for v in vehicles:
-
-            def seen(v: Vehicle = v) -> bool:
-                return v.cache.heartbeat is not None
-
-            try:
-                fleet.wait_until(seen, args.timeout, v.name)
-            except WaitTimeoutError:
-                sys.stderr.write(f"mavlift: error: {v.name}: no HEARTBEAT within {args.timeout:g} s\n")
-                return 2
+        silent = wait_for_heartbeats(fleet, args.timeout, sys.stderr)
+        if silent:
+            names = ", ".join(v.name for v in silent)
+            sys.stderr.write(f"mavlift: error: {names}: no HEARTBEAT within {args.timeout:g} s\n")
+            return 2
         if args.action == "status":
             return _status(fleet, watch=args.watch)
         failed = 0
