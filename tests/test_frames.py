@@ -18,12 +18,16 @@ from mavlift.frames import (
     PlaneMapping,
     ThrustMap,
     dcm_to_quaternion,
+    enu_to_ned,
     euler_to_quaternion,
+    flu_to_frd,
     ned_to_paper,
     ned_velocity_to_paper,
     paper_to_ned,
     paper_velocity_to_ned,
     plane_angle_to_quaternion,
+    quaternion_enu_flu_to_ned_frd,
+    quaternion_ned_frd_to_enu_flu,
     quaternion_to_dcm,
     quaternion_to_euler,
     quaternion_to_plane_angle,
@@ -234,3 +238,49 @@ def test_thrust_map_clips_and_hovers() -> None:
         ThrustMap(0.0)
     with pytest.raises(ValueError, match="y_axis"):
         PlaneMapping(y_axis="up")  # type: ignore[arg-type]
+
+
+# --- ENU/FLU (MuJoCo) <-> NED/FRD (PX4) ---------------------------------------------------------------------
+
+_unit = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+def test_enu_ned_axes_by_name() -> None:
+    # East (1, 0, 0) ENU is East (0, 1, 0) NED; North is North; Up is minus Down.
+    assert np.allclose(enu_to_ned(np.array([1.0, 0.0, 0.0])), [0.0, 1.0, 0.0])
+    assert np.allclose(enu_to_ned(np.array([0.0, 1.0, 0.0])), [1.0, 0.0, 0.0])
+    assert np.allclose(enu_to_ned(np.array([0.0, 0.0, 1.0])), [0.0, 0.0, -1.0])
+    assert np.allclose(flu_to_frd(np.array([0.0, 1.0, 0.0])), [0.0, -1.0, 0.0])  # left is minus right
+
+
+@given(st.tuples(_unit, _unit, _unit))
+def test_enu_ned_and_flu_frd_round_trip(v: tuple[float, float, float]) -> None:
+    a = np.array(v)
+    assert np.allclose(enu_to_ned(enu_to_ned(a)), a)
+    assert np.allclose(flu_to_frd(flu_to_frd(a)), a)
+
+
+@settings(max_examples=200)
+@given(
+    st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5), st.floats(-math.pi, math.pi),
+    st.tuples(_unit, _unit, _unit),
+)  # fmt: skip
+def test_attitude_enu_flu_to_ned_frd_rotates_vectors_consistently(
+    roll: float, pitch: float, yaw: float, v: tuple[float, float, float]
+) -> None:
+    q_ned = euler_to_quaternion(roll, pitch, yaw)
+    q_enu = quaternion_ned_frd_to_enu_flu(q_ned)
+    back = quaternion_enu_flu_to_ned_frd(q_enu)
+    assert np.allclose(back, q_ned, atol=1e-9) or np.allclose(back, -q_ned, atol=1e-9)  # q and -q: one rotation
+    # one body vector, seen in both conventions, must land on the same world vector
+    v_flu = np.array(v)
+    world_enu = quaternion_to_dcm(q_enu) @ v_flu
+    world_ned = quaternion_to_dcm(q_ned) @ flu_to_frd(v_flu)
+    assert np.allclose(enu_to_ned(world_enu), world_ned, atol=1e-9)
+
+
+def test_level_north_facing_body_is_yaw_zero_in_ned() -> None:
+    # Body FLU x along ENU North (a 90 deg turn about Up from East) is PX4 yaw 0 (nose North).
+    q_enu = np.array([math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])
+    roll, pitch, yaw = quaternion_to_euler(quaternion_enu_flu_to_ned_frd(q_enu))
+    assert abs(roll) < 1e-9 and abs(pitch) < 1e-9 and abs(yaw) < 1e-9

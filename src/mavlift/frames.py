@@ -286,3 +286,46 @@ class ThrustMap:
 def thrust_to_normalised(thrust_n: float, max_thrust_n: float) -> float:
     """``ThrustMap.to_normalised`` as compiled kernels call it: thrust_n / max, clipped to [0, 1]."""
     return min(max(thrust_n / max_thrust_n, 0.0), 1.0)
+
+
+# --- ENU / FLU (physics engines) <-> NED / FRD (PX4) -----------------------------------------------------------
+# A physics engine with gravity along -z (MuJoCo) works in a world frame East-North-Up and body frames
+# Forward-Left-Up; PX4 works in North-East-Down and Forward-Right-Down. Both swaps are their own inverse.
+
+#: v_ned = ENU_TO_NED @ v_enu (and v_enu = ENU_TO_NED @ v_ned: the swap is symmetric and its own inverse).
+ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+ENU_TO_NED.flags.writeable = False
+#: v_frd = FLU_TO_FRD @ v_flu (its own inverse too).
+FLU_TO_FRD = np.diag([1.0, -1.0, -1.0])
+FLU_TO_FRD.flags.writeable = False
+
+
+def enu_to_ned(v_enu: FloatArray) -> FloatArray:
+    """World vector East-North-Up (3,) -> North-East-Down (3,); also NED -> ENU (the swap is an involution)."""
+    e, n, u = (float(x) for x in v_enu)
+    return np.array([n, e, -u])
+
+
+ned_to_enu = enu_to_ned
+
+
+def flu_to_frd(v_flu: FloatArray) -> FloatArray:
+    """Body vector Forward-Left-Up (3,) -> Forward-Right-Down (3,); also FRD -> FLU."""
+    x, y, z = (float(v) for v in v_flu)
+    return np.array([x, -y, -z])
+
+
+frd_to_flu = flu_to_frd
+
+
+def quaternion_enu_flu_to_ned_frd(q_enu_flu: Quaternion) -> Quaternion:
+    """Attitude of a body FLU frame in ENU (q = [w, x, y, z], v_enu = R v_flu, MuJoCo's ``xquat``) -> the
+    attitude of its FRD frame in NED (PX4's ``vehicle_attitude.q``): R_ned_frd = T R_enu_flu F."""
+    r = ENU_TO_NED @ quaternion_to_dcm(q_enu_flu) @ FLU_TO_FRD
+    return dcm_to_quaternion(r)
+
+
+def quaternion_ned_frd_to_enu_flu(q_ned_frd: Quaternion) -> Quaternion:
+    """Inverse of ``quaternion_enu_flu_to_ned_frd``: PX4 attitude -> the engine's body quaternion."""
+    r = ENU_TO_NED @ quaternion_to_dcm(q_ned_frd) @ FLU_TO_FRD
+    return dcm_to_quaternion(r)
