@@ -1,0 +1,227 @@
+"""The stepping 3-D world: MuJoCo at ``timestep_s`` with rotor wrenches, motor lag, drag, wind and gusts, and the
+truth a simulator interface needs (IMU specific force and rates in FRD, NED pose and velocity, cable tensions,
+slack events and the paper's swing angles).
+
+One ``World3d`` owns one ``mujoco.MjData``; it is not thread-safe.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from mavlift.frames import FLU_TO_FRD, enu_to_ned, quaternion_enu_flu_to_ned_frd
+from mavlift.model.params import FloatArray
+from sim_plant.plant3d.iris import motor_step, omega_command, rotor_wrench_frd
+from sim_plant.plant3d.model import Plant3dParams, Start3d, build_mjcf
+
+N_VEHICLES = 2
+#: A cable counts as slack again once its ends are this much closer than its length (hysteresis against counting
+#: the constraint's own sub-millimetre chatter as events) [m].
+SLACK_HYSTERESIS_M = 0.005
+
+
+@dataclass(frozen=True)
+class VehicleTruth:
+    """What one vehicle's ideal sensors see, PX4 frames. Position is of the body centre in the world's NED
+    (origin at the world origin, not the vehicle's home)."""
+
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    q_ned_frd: FloatArray  # [w, x, y, z]
+    omega_frd_rad_s: FloatArray
+    specific_force_frd_m_s2: FloatArray
+    acc_ned_m_s2: FloatArray
+
+
+@dataclass(frozen=True)
+class SwingTruth:
+    """The paper's angles (th1, th2, th3) [rad] and rates [rad/s] of the 3-D state projected on the North-Up
+    plane (docs/interfaces.md conventions)."""
+
+    theta_rad: tuple[float, float, float]
+    theta_dot_rad_s: tuple[float, float, float]
+
+
+def _angle_and_rate(a: float, b: float, a_dot: float, b_dot: float) -> tuple[float, float]:
+    """atan2(a, b) and its time derivative."""
+    r2 = a * a + b * b
+    return math.atan2(a, b), (b * a_dot - a * b_dot) / r2 if r2 > 0 else 0.0
+
+
+class World3d:
+    """Two Iris airframes, two cables, one payload; ``step()`` advances one physics step."""
+
+    def __init__(self, params: Plant3dParams, start: Start3d, fixed_vehicles: bool = False) -> None:
+        self.params = params
+        self.fixed_vehicles = fixed_vehicles
+        self.model = mujoco.MjModel.from_xml_string(build_mjcf(params, start, fixed_vehicles))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        name = mujoco.mj_name2id
+        self._uav = [name(m, mujoco.mjtObj.mjOBJ_BODY, f"uav{i}") for i in range(N_VEHICLES)]
+        self._payload = name(m, mujoco.mjtObj.mjOBJ_BODY, "payload")
+        self._hook = [name(m, mujoco.mjtObj.mjOBJ_SITE, f"uav{i}_hook") for i in range(N_VEHICLES)]
+        self._end = [name(m, mujoco.mjtObj.mjOBJ_SITE, f"payload_end{j + 1}") for j in range(2)]
+        self._mid = name(m, mujoco.mjtObj.mjOBJ_SITE, "payload_mid")
+        self._cable = [name(m, mujoco.mjtObj.mjOBJ_TENDON, f"cable{j + 1}") for j in range(2)]
+        self._cable_len = (params.l1, params.l2)
+        self._accel_adr = [m.sensor_adr[name(m, mujoco.mjtObj.mjOBJ_SENSOR, f"uav{i}_accel")] for i in range(2)]
+        self._gyro_adr = [m.sensor_adr[name(m, mujoco.mjtObj.mjOBJ_SENSOR, f"uav{i}_gyro")] for i in range(2)]
+        self.motor_cmd = np.zeros((N_VEHICLES, 4))  # PX4's normalised commands, 0..1
+        self.omega = np.zeros((N_VEHICLES, 4))  # rotor speeds [rad/s]
+        self.slack_events = [0, 0]
+        self._taut = [False, False]
+        self._rng = np.random.default_rng(params.wind.seed)
+        self._gust = np.zeros(3)
+        self.steps = 0
+        mujoco.mj_forward(self.model, self.data)
+
+    # --- inputs --------------------------------------------------------------------------------------------
+
+    def set_motor_commands(self, vehicle: int, u: FloatArray | list[float]) -> None:
+        """PX4's normalised motor commands (HIL_ACTUATOR_CONTROLS.controls[0:4]) for one vehicle; 0 when disarmed."""
+        a = np.asarray(u, dtype=np.float64)
+        self.motor_cmd[vehicle] = np.where(np.isfinite(a), np.clip(a, 0.0, 1.0), 0.0)
+
+    def set_payload_velocity(self, v_enu_m_s: FloatArray) -> None:
+        """Give the payload a linear velocity (ENU) [m/s], e.g. a throw in a test."""
+        adr = self.model.jnt_dofadr[self.model.body_jntadr[self._payload]]
+        self.data.qvel[adr : adr + 3] = v_enu_m_s
+        mujoco.mj_forward(self.model, self.data)
+
+    def set_rotor_speeds(self, vehicle: int, omega_rad_s: FloatArray) -> None:
+        """Set one vehicle's rotor speeds [rad/s] (a start in hover without spin-up)."""
+        self.omega[vehicle] = omega_rad_s
+
+    # --- stepping -------------------------------------------------------------------------------------------
+
+    @property
+    def time_s(self) -> float:
+        return float(self.data.time)
+
+    def wind_enu_m_s(self) -> FloatArray:
+        return np.asarray(self.params.wind.mean_enu_m_s) + self._gust
+
+    def step(self, n: int = 1) -> None:
+        """Advance n physics steps."""
+        p = self.params
+        dt = p.timestep_s
+        d = self.data
+        for _ in range(n):
+            w = p.wind
+            if w.gust_std_m_s > 0:  # exact discretisation of the Gauss-Markov process
+                a = math.exp(-dt / w.gust_tau_s)
+                self._gust = a * self._gust + w.gust_std_m_s * math.sqrt(1 - a * a) * self._rng.standard_normal(3)
+            wind = self.wind_enu_m_s()
+            d.xfrc_applied[:] = 0.0
+            if not self.fixed_vehicles:
+                for i in range(N_VEHICLES):
+                    self.omega[i] = motor_step(self.omega[i], omega_command(self.motor_cmd[i], p.iris), dt, p.iris)
+                    f_frd, t_frd = rotor_wrench_frd(self.omega[i], p.iris)
+                    r = d.xmat[self._uav[i]].reshape(3, 3)  # v_enu = r v_flu
+                    b = self._uav[i]
+                    d.xfrc_applied[b, :3] = r @ (FLU_TO_FRD @ f_frd) - p.drag_n_s_m * (self._lin_vel(b) - wind)
+                    d.xfrc_applied[b, 3:] = r @ (FLU_TO_FRD @ t_frd)
+            if p.drag_n_s_m > 0:
+                b = self._payload
+                d.xfrc_applied[b, :3] -= p.drag_n_s_m * (self._lin_vel(b) - wind)
+            mujoco.mj_step(self.model, d)
+            self.steps += 1
+            self._count_slack()
+
+    def _lin_vel(self, body: int) -> FloatArray:
+        v = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, body, v, 0)
+        return v[3:]
+
+    def _count_slack(self) -> None:
+        for j in range(2):
+            length = float(self.data.ten_length[self._cable[j]])
+            lim = self._cable_len[j]
+            if self._taut[j] and length < lim - SLACK_HYSTERESIS_M:
+                self._taut[j] = False
+                self.slack_events[j] += 1
+            elif not self._taut[j] and length >= lim:
+                self._taut[j] = True
+
+    # --- truth ----------------------------------------------------------------------------------------------
+
+    def cable_length_m(self, j: int) -> float:
+        """Distance between cable j's ends [m] (j = 0, 1)."""
+        return float(self.data.ten_length[self._cable[j]])
+
+    def cable_taut(self, j: int) -> bool:
+        return self._taut[j]
+
+    def cable_tension_n(self, j: int) -> float:
+        """Cable j's tension [N] from the last step's constraint force (0 when slack; never negative)."""
+        d = self.data
+        total = 0.0
+        for k in range(d.nefc):
+            if d.efc_type[k] == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON and d.efc_id[k] == self._cable[j]:
+                total += float(d.efc_force[k])
+        return total
+
+    def vehicle(self, i: int) -> VehicleTruth:
+        d = self.data
+        b = self._uav[i]
+        v6 = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, b, v6, 0)
+        a6 = np.zeros(6)
+        mujoco.mj_objectAcceleration(self.model, d, mujoco.mjtObj.mjOBJ_BODY, b, a6, 0)
+        acc = d.sensordata[self._accel_adr[i] : self._accel_adr[i] + 3]
+        gyro = d.sensordata[self._gyro_adr[i] : self._gyro_adr[i] + 3]
+        return VehicleTruth(
+            pos_ned_m=enu_to_ned(d.xpos[b]),
+            vel_ned_m_s=enu_to_ned(v6[3:]),
+            q_ned_frd=quaternion_enu_flu_to_ned_frd(d.xquat[b]),
+            omega_frd_rad_s=FLU_TO_FRD @ gyro,
+            specific_force_frd_m_s2=FLU_TO_FRD @ acc,
+            acc_ned_m_s2=enu_to_ned(a6[3:] + np.array([0.0, 0.0, -self.params.g])),  # MuJoCo's cacc holds -gravity
+        )
+
+    def _site_pos_vel(self, site: int) -> tuple[FloatArray, FloatArray]:
+        v = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, site, v, 0)
+        return self.data.site_xpos[site].copy(), v[3:]
+
+    def swing(self) -> SwingTruth:
+        """th1, th2, th3 and rates in the North(+Y)-Up(Z) plane (docs/interfaces.md)."""
+        h1, vh1 = self._site_pos_vel(self._hook[0])
+        h2, vh2 = self._site_pos_vel(self._hook[1])
+        e1, ve1 = self._site_pos_vel(self._end[0])
+        e2, ve2 = self._site_pos_vel(self._end[1])
+        c = self.data.xipos[self._payload]
+        vc = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self._payload, vc, 0)
+        # ENU index 1 is North (paper +Y), 2 is Up (paper Z)
+        d1, dv1 = e1 - h1, ve1 - vh1
+        d2, dv2 = e2 - h2, ve2 - vh2
+        mid, vmid = 0.5 * (e1 + e2), 0.5 * (ve1 + ve2)
+        d3, dv3 = c - mid, vc[3:] - vmid
+        th1, w1 = _angle_and_rate(d1[1], -d1[2], dv1[1], -dv1[2])
+        th2, w2 = _angle_and_rate(-d2[1], -d2[2], -dv2[1], -dv2[2])
+        th3, w3 = _angle_and_rate(d3[1], -d3[2], dv3[1], -dv3[2])
+        return SwingTruth((th1, th2, th3), (w1, w2, w3))
+
+    def payload_pos_enu_m(self) -> FloatArray:
+        return self.data.xipos[self._payload].copy()
+
+    def mechanical_energy_j(self) -> float:
+        """Kinetic + gravitational potential energy of all free bodies [J], computed here from the state (not
+        MuJoCo's own energy), with z = 0 at the ground."""
+        d, m = self.data, self.model
+        bodies = [self._payload] if self.fixed_vehicles else [*self._uav, self._payload]
+        e = 0.0
+        for b in bodies:
+            v6 = np.zeros(6)
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b, v6, 1)  # body-local: inertia is diagonal
+            mass = float(m.body_mass[b])
+            # mj_objectVelocity is of the body frame's origin; the bodies here have their centre of mass there
+            e += 0.5 * mass * float(v6[3:] @ v6[3:]) + 0.5 * float(v6[:3] @ (m.body_inertia[b] * v6[:3]))
+            e += mass * self.params.g * float(d.xipos[b][2])
+        return e
