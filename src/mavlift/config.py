@@ -233,8 +233,9 @@ def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "s
         end_s = dt_.number("end_s", start_s)
         dt_.done()
         dists.append(_build(dt_, "disturbance", Disturbance, kind=kind, start_s=start_s, end_s=end_s, values=vals))
-    # The flown mission's tables are read by load_mission; a scenario alone accepts and ignores them.
-    root.used.update({"mission", "vehicle"})
+    # The flown mission's tables are read by load_mission; a scenario alone accepts and ignores them. [plant]
+    # belongs to the 3-D plant (sim_plant.px4_sim.config reads and validates it).
+    root.used.update({"mission", "vehicle", "plant"})
     root.done()
 
     try:
