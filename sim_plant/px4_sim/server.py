@@ -21,6 +21,7 @@ only ever sees commands computed from the sensors of the instant before.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import select
@@ -175,10 +176,8 @@ class _Px4Link:
     def close(self) -> None:
         for s in (self.conn, self.listener):
             if s is not None:
-                try:
+                with contextlib.suppress(OSError):
                     s.close()
-                except OSError:
-                    pass
 
 
 class _SwingSensor:
@@ -221,10 +220,8 @@ class _SwingSensor:
             for m in self.mav.parse_buffer(data) or []:
                 if m.get_type() in ("COMMAND_LONG", "COMMAND_INT") and m.target_component == px4.SWING_COMPONENT_ID:
                     ack = self.mav.command_ack_encode(m.command, mavlink2.MAV_RESULT_UNSUPPORTED)
-                    try:
+                    with contextlib.suppress(OSError):
                         self.sock.sendto(ack.pack(self.mav), addr)
-                    except OSError:
-                        pass
 
     def close(self) -> None:
         self.sock.close()
@@ -232,7 +229,8 @@ class _SwingSensor:
 
 TRUTH_COLUMNS = (
     ["t_s"]
-    + [f"uav{i}_{k}" for i in range(2) for k in ("e", "n", "u", "qw", "qx", "qy", "qz", "m0", "m1", "m2", "m3", "armed")]
+    + [f"uav{i}_{k}" for i in range(2)
+       for k in ("e", "n", "u", "qw", "qx", "qy", "qz", "m0", "m1", "m2", "m3", "armed")]
     + ["payload_e", "payload_n", "payload_u", "cable1_len", "cable2_len", "cable1_tension_n", "cable2_tension_n",
        "th1", "th2", "th3", "th1_dot", "th2_dot", "th3_dot", "slack1", "slack2"]
 )  # fmt: skip
