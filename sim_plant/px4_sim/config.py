@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from mavlift.errors import MavliftError
-from sim_plant.plant3d.model import Plant3dParams, Start3d, WindParams
+from sim_plant.plant3d.model import VEHICLE_HALF_SIZE_M, Plant3dParams, Start3d, WindParams
 from sim_plant.px4_sim.sensors import Home, SensorNoise
 
 PLANT_KEYS = {"kind", "hook_below_m", "drag_n_s_m", "payload_width_m", "wind_enu_m_s", "gust_std_m_s", "gust_tau_s",
@@ -112,7 +112,9 @@ def plant_from_doc(doc: dict[str, Any]) -> PlantSetup:
         if isinstance(exc, PlantConfigError):
             raise
         raise PlantConfigError(str(exc)) from None
-    if abs(y2 - y1) < params.l0 + 0.5:
+    # The payload lies between the vehicles, its ends clear of their bodies (half width each) by 1 cm.
+    need = params.l0 + 2 * (VEHICLE_HALF_SIZE_M[1] + params.payload_width_m / 2 + 0.01)
+    if abs(y2 - y1) < need:
         raise PlantConfigError(f"start: the vehicles stand {abs(y2 - y1):g} m apart; the payload ({params.l0:g} m "
-                               f"long) lies between them, so they must stand >= l0 + 0.5 m apart")  # fmt: skip
+                               f"long) lies between them, so they must stand >= {need:.2f} m apart")  # fmt: skip
     return PlantSetup(params, start, h, SensorNoise() if noise == "sih" else SensorNoise.zero(), seed)

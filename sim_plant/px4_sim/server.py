@@ -312,8 +312,7 @@ class Px4Simulator:
             self._send_sensors(step, live)
             if self.swing is not None:
                 if step % swing_every == 0:
-                    sw = self.world.swing()
-                    self.swing.sample(self.t_usec, sw.theta_rad, sw.theta_dot_rad_s)
+                    self._sample_swing()
                 if self.t_usec % s.heartbeat_period_us < s.sensor_period_us:
                     self.swing.heartbeat()
                 self.swing.drain()
@@ -338,6 +337,18 @@ class Px4Simulator:
                 self.wall_lockstep_s = time.monotonic() - wall0
                 self.sim_lockstep_s = (self.t_usec - sim0) * 1e-6
         return sum(1 for x in self.links if x.lost)
+
+    def _sample_swing(self) -> None:
+        """One swing sample. The law's model has no slack cable: while a cable is slack (the payload on the ground,
+        or tossed) its direction says nothing about a swing, so the sensor reports the payload plumb (0, 0, 0)
+        at rest, as a tension-gated cable-angle sensor would (docs/plant3d.md)."""
+        assert self.swing is not None
+        w = self.world
+        if w.cable_taut(0) and w.cable_taut(1):
+            sw = w.swing()
+            self.swing.sample(self.t_usec, sw.theta_rad, sw.theta_dot_rad_s)
+        else:
+            self.swing.sample(self.t_usec, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     def _send_sensors(self, step: int, live: list[_Px4Link]) -> None:
         s, t = self.settings, self.t_usec
