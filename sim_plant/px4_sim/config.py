@@ -13,11 +13,13 @@ gust_tau_s = 2.0
 seed = 1
 home = [47.397742, 8.545594, 489.4]   # lat [deg], lon [deg], alt [m MSL] of the world origin
 noise = "sih"              # or "zero"
+gps_std_m = [0.2, 0.5]     # GPS white noise, horizontal / vertical [m] (default SIH's)
 ```
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass
@@ -29,7 +31,7 @@ from sim_plant.plant3d.model import VEHICLE_HALF_SIZE_M, Plant3dParams, Start3d,
 from sim_plant.px4_sim.sensors import Home, SensorNoise
 
 PLANT_KEYS = {"kind", "hook_below_m", "drag_n_s_m", "payload_width_m", "wind_enu_m_s", "gust_std_m_s", "gust_tau_s",
-              "seed", "home", "noise"}  # fmt: skip
+              "seed", "home", "noise", "gps_std_m"}  # fmt: skip
 
 
 class PlantConfigError(MavliftError, ValueError):
@@ -117,4 +119,10 @@ def plant_from_doc(doc: dict[str, Any]) -> PlantSetup:
     if abs(y2 - y1) < need:
         raise PlantConfigError(f"start: the vehicles stand {abs(y2 - y1):g} m apart; the payload ({params.l0:g} m "
                                f"long) lies between them, so they must stand >= {need:.2f} m apart")  # fmt: skip
-    return PlantSetup(params, start, h, SensorNoise() if noise == "sih" else SensorNoise.zero(), seed)
+    sn = SensorNoise() if noise == "sih" else SensorNoise.zero()
+    if "gps_std_m" in pt:
+        g = pt["gps_std_m"]
+        if not (isinstance(g, list) and len(g) == 2 and all(isinstance(v, int | float) and v >= 0 for v in g)):
+            raise PlantConfigError(f"plant.gps_std_m: must be [horizontal, vertical] >= 0, got {g!r}")
+        sn = dataclasses.replace(sn, gps_pos_std_m=(float(g[0]), float(g[1])))
+    return PlantSetup(params, start, h, sn, seed)

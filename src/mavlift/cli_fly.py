@@ -51,6 +51,10 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
     r.add_argument("config", help="scenario TOML with optional [[vehicle]] and [mission] tables")
     r.add_argument("--emulator", action="store_true", help="start the bundled emulator (lockstep) and fly it")
     r.add_argument("--url", action="append", metavar="URL", help="vehicle URL (give twice: UAV 1, then UAV 2)")
+    r.add_argument("--px4-sitl", metavar="BUILD_DIR",
+                   help="start two PX4 SITL instances of this build; a config with a [plant] table (kind \"3d\") "
+                        "flies them in external mode on the 3-D plant (docs/plant3d.md)")  # fmt: skip
+    r.add_argument("--px4-instance", type=int, metavar="K", help="first PX4 instance (default: a free pair)")
     r.add_argument("--law", choices=LAW_NAMES, help="override mission.law")
     r.add_argument("--out", help="run folder (default: runs/<time>-<config>)")
     r.add_argument("--dry-run", action="store_true", help="connect and print the setpoints it would send; arm nothing")
@@ -91,6 +95,7 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
 
 
 def cmd_mission_run(args: argparse.Namespace) -> int:
+    from mavlift.backends.px4_sitl import Px4StartError
     from mavlift.emulator_process import EmulatorError, open_link_pair, start_emulator
     from mavlift.offboard.mission import Mission, MissionAbortError, MissionStatus
     from mavlift.runlog.run import RunFolder, default_run_dir
@@ -99,11 +104,14 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     urls = list(args.url or [])
     if args.emulator and urls:
         raise FlyUsageError("--emulator and --url exclude each other")
+    plant3d = _plant3d(args, urls)
     if len(urls) not in (0, 2):
         raise FlyUsageError(f"--url must be given twice (UAV 1, UAV 2), got {len(urls)}")
     if args.resume and (args.emulator or args.dry_run):
         raise FlyUsageError("--resume takes over vehicles already flying: not with --emulator (a new one) or --dry-run")
     cfg = load_mission(args.config, urls=(urls[0], urls[1]) if urls else (None, None))
+    if plant3d is not None:
+        cfg = plant3d.mission_config(cfg)
     if args.law:
         cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, law=args.law))
     for w in cfg.rate_warnings():
@@ -117,8 +125,13 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
         run = RunFolder(out, config_file=Path(args.config))
     tlog = run.tlog if run is not None else None
     emu = None
+    px4_run = None
     try:
-        if args.emulator:
+        if plant3d is not None:
+            px4_run = plant3d.start(run.path if run is not None else Path(default_run_dir(cfg.scenario.name)))
+            links = [MavlinkLink(u, tlog=tlog, link_id=k) for k, u in enumerate(px4_run.urls)]
+            sysids = px4_run.sysids
+        elif args.emulator:
             l1, l2 = open_link_pair(tlog=tlog)
             keys = [v.signing_key for v in cfg.vehicles]
             for k, (link, key) in enumerate(zip((l1, l2), keys, strict=True)):
@@ -154,8 +167,15 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
                     )
 
             fleet.watchdogs.append(emulator_alive)
+        if px4_run is not None:
+            fleet.watchdogs.append(plant3d.watchdog(px4_run, MissionAbortError, MissionStatus.LINK_LOST))
         result = mission.run()
     except EmulatorError as exc:
+        sys.stderr.write(f"mavlift: error: {exc}\n")
+        if run is not None:
+            run.close()
+        return 1
+    except Px4StartError as exc:
         sys.stderr.write(f"mavlift: error: {exc}\n")
         if run is not None:
             run.close()
@@ -163,12 +183,92 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     finally:
         if emu is not None:
             emu.stop()
+        if px4_run is not None:
+            px4_run.stop()
     if result.metrics is not None:
         print(metrics_table({cfg.mission.law: result.metrics}, title=cfg.scenario.name))
     print(f"exit status: {result.status.name} ({result.reason})")
     if run is not None:
         print(f"results in {run.path}")
     return result.status.exit_code
+
+
+class _Plant3d:
+    """``mission run --px4-sitl BUILD`` on a config with ``[plant] kind = "3d"``: two PX4 in external mode on the
+    3-D plant (mavlift.backends.px4_plant)."""
+
+    def __init__(self, config: Path, build_dir: Path, first_instance: int, swing: bool) -> None:
+        self.config, self.build_dir, self.first_instance, self.swing = config, build_dir, first_instance, swing
+
+    def mission_config(self, cfg: Any) -> Any:
+        """The config flown: the vehicles' URLs and sysids are those of the instances started."""
+        from mavlift.link.urls import parse_url as _parse
+
+        vs = tuple(dataclasses.replace(v, url=_parse(f"udpout://127.0.0.1:{14580 + self.first_instance + i}"),
+                                       sysid=self.first_instance + 1 + i)
+                   for i, v in enumerate(cfg.vehicles))  # fmt: skip
+        return dataclasses.replace(cfg, vehicles=vs)
+
+    def start(self, run_dir: Path) -> Any:
+        from mavlift.backends.px4_plant import Px4PlantRun
+
+        sys.stderr.write(f"mavlift: starting PX4 SITL instances {self.first_instance}, {self.first_instance + 1} "
+                         f"(external) on the 3-D plant; waiting for EKF2 ...\n")  # fmt: skip
+        run = Px4PlantRun(self.config, self.build_dir, self.first_instance, run_dir, swing=self.swing)
+        t0 = time.monotonic()
+        run.start()
+        sys.stderr.write(f"mavlift: PX4 ready for takeoff on the plant's sensors after {time.monotonic() - t0:.1f} s\n")
+        return run
+
+    @staticmethod
+    def watchdog(run: Any, abort: Any, status: Any) -> Any:
+        next_check = 0.0
+
+        def alive() -> None:
+            nonlocal next_check
+            now = time.monotonic()
+            if now < next_check:
+                return
+            next_check = now + 0.05
+            try:
+                run.check_alive()
+            except Exception as exc:  # Px4StartError: the plant or a PX4 died
+                raise abort(status, str(exc)) from None
+
+        return alive
+
+
+def _plant3d(args: argparse.Namespace, urls: list[str]) -> _Plant3d | None:
+    """The 3-D plant setup if the config asks for one ([plant] kind = "3d") and --px4-sitl is given."""
+    import tomllib
+
+    from mavlift.backends.px4_sitl import free_instance_block, require_px4_build
+
+    try:
+        doc = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError):
+        return None  # load_mission names the problem
+    plant = doc.get("plant")
+    if plant is None:
+        if args.px4_sitl or args.px4_instance is not None:
+            raise FlyUsageError("--px4-sitl: this config has no [plant] table (kind = \"3d\"); SIH missions come "
+                                "with the PX4 backend (issue 10)")  # fmt: skip
+        return None
+    if not (isinstance(plant, dict) and plant.get("kind") == "3d"):
+        raise FlyUsageError('plant.kind: must be "3d"')
+    if not args.px4_sitl:
+        raise FlyUsageError(
+            "this config's [plant] is the 3-D plant, PX4's external simulator: give --px4-sitl BUILD_DIR"
+        )
+    if urls or args.emulator or args.resume:
+        raise FlyUsageError("--px4-sitl starts its own vehicles: not with --url, --emulator or --resume")
+    try:
+        build = require_px4_build(args.px4_sitl)
+    except ValueError as exc:
+        raise FlyUsageError(str(exc)) from None
+    k = args.px4_instance if args.px4_instance is not None else free_instance_block(2)
+    swing = (doc.get("mission") or {}).get("swing", "required") != "disabled"
+    return _Plant3d(Path(args.config), build, k, swing)
 
 
 # --- per-vehicle commands ------------------------------------------------------------------------------------
