@@ -1,0 +1,136 @@
+"""The px4 tier on the 3-D plant: real PX4 SITL (airframe 10016 Iris, external mode) on sim_plant.px4_sim.
+
+* PX4 reaches "Ready for takeoff" on the plant's sensors with EKF2 fusing GNSS, magnetometer and barometer, and
+  its estimate agrees with the plant's truth;
+* the payload mission (configs/px4_payload.toml) completes through the one command;
+* a PX4 instance dying in flight ends the mission named and safe (the other lands, everything stops).
+
+Skipped with the reason when no PX4 build is found (MAVLIFT_PX4_BUILD or ../shared/px4-sitl) or mujoco is missing.
+Instances are picked free at run time. Each test runs two PX4 instances: about 20 s to 2 min on two cores.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco", reason="the 3-D plant needs the mujoco wheel (pip install '.[payload3d]')")
+
+from mavlift.backends.px4_plant import PLANT_TRUTH, Px4PlantRun  # noqa: E402
+from mavlift.backends.px4_sitl import find_px4_build, free_instance_block, instance_busy, lock_holder  # noqa: E402
+from mavlift.backends.px4_sitl import why_no_px4_build  # noqa: E402
+
+pytestmark = [pytest.mark.px4, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs" / "px4_payload.toml"
+
+
+@pytest.fixture(scope="module")
+def build() -> Path:
+    b = find_px4_build()
+    if b is None:
+        pytest.skip(f"no PX4 SITL build: {why_no_px4_build()}")
+    return b
+
+
+def _topic(ulog: object, name: str) -> dict:
+    for d in ulog.data_list:  # type: ignore[attr-defined]
+        if d.name == name and d.multi_id == 0:
+            return d.data
+    raise AssertionError(f"no {name} in the ULog")
+
+
+def test_px4_is_ready_for_takeoff_on_the_plants_sensors(build: Path, tmp_path: Path) -> None:
+    pyulog = pytest.importorskip("pyulog")
+    k = free_instance_block(2)
+    run = Px4PlantRun(CONFIG, build, k, tmp_path)
+    try:
+        run.start()  # returns once both consoles say "Ready for takeoff"
+        time.sleep(3.0)  # a few seconds of estimates to compare with the truth
+    finally:
+        run.stop()
+    for i in range(2):
+        console = (tmp_path / f"px4-{k + i}.log").read_text(errors="replace")
+        assert "Simulator connected on TCP port" in console and "Ready for takeoff" in console
+        u = pyulog.ULog(str(tmp_path / f"px4-{k + i}.ulg"))
+        flags = _topic(u, "estimator_status_flags")
+        for f in ("cs_tilt_align", "cs_yaw_align", "cs_gnss_pos", "cs_mag_hdg"):
+            assert flags[f][-1] == 1, f"EKF2 of instance {k + i}: {f} off"
+        assert flags["cs_gps_hgt"][-1] == 1 or flags["cs_baro_hgt"][-1] == 1  # a height source (GNSS by default)
+        lp = _topic(u, "vehicle_local_position")
+        assert lp["xy_valid"][-1] == 1 and lp["z_valid"][-1] == 1
+        status = _topic(u, "vehicle_status")
+        assert status["pre_flight_checks_pass"][-1] == 1
+        # the estimate against the plant's ground truth (HIL_STATE_QUATERNION), both PX4's local frame
+        gt = _topic(u, "vehicle_local_position_groundtruth")
+        assert abs(lp["x"][-1] - gt["x"][-1]) < 1.0 and abs(lp["y"][-1] - gt["y"][-1]) < 1.0
+        att = _topic(u, "vehicle_attitude")
+        q = np.array([att[f"q[{j}]"][-1] for j in range(4)])
+        yaw = np.degrees(np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2)))
+        assert abs(yaw) < 10.0  # the plant's vehicles stand nose North
+    assert instance_busy(k) is None and instance_busy(k + 1) is None  # everything stopped
+
+
+def _mission(build: Path, out: Path, k: int) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "mavlift", "mission", "run", str(CONFIG), "--px4-sitl", str(build),
+         "--px4-instance", str(k), "--out", str(out)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )  # fmt: skip
+
+
+def test_the_payload_mission_completes(build: Path, tmp_path: Path) -> None:
+    k = free_instance_block(2)
+    out = tmp_path / "run"
+    p = _mission(build, out, k)
+    try:
+        text, _ = p.communicate(timeout=400)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+            p.wait(60)
+    assert p.returncode == 0, text[-3000:]
+    assert "exit status: COMPLETE" in text
+    for name in (f"px4-{k}.ulg", f"px4-{k + 1}.ulg", PLANT_TRUTH, "control.csv"):
+        assert (out / name).stat().st_size > 0, name
+    truth = np.genfromtxt(out / PLANT_TRUTH, delimiter=",", names=True)
+    # the payload really left the ground (its centre starts l3 = 0.05 m up) and came back down
+    assert truth["payload_u"].max() > 1.0 and truth["payload_u"][-1] < 0.2
+    assert instance_busy(k) is None and instance_busy(k + 1) is None
+
+
+def test_a_px4_lost_in_flight_ends_named_and_safe(build: Path, tmp_path: Path) -> None:
+    k = free_instance_block(2)
+    out = tmp_path / "run"
+    p = _mission(build, out, k)
+    lines: list[str] = []
+    try:
+        assert p.stdout is not None
+        deadline = time.monotonic() + 200
+        for line in p.stdout:
+            lines.append(line)
+            if "[    fly]" in line and "e=" in line and len([x for x in lines if "[    fly]" in x]) >= 3:
+                break
+            assert time.monotonic() < deadline, "".join(lines[-20:])
+        pid = lock_holder(k + 1)
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)  # PX4 instance k+1 dies in the air: its simulator connection goes
+        rest, _ = p.communicate(timeout=300)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+            p.wait(60)
+    text = "".join(lines) + rest
+    assert p.returncode == 1, text[-3000:]  # failed safely
+    assert "LINK_LOST" in text and f"PX4 instance {k + 1}" in text  # named: what and which
+    plant_log = (out / "plant.log").read_text()
+    assert f"PX4 instance {k + 1}" in plant_log and "simulator connection lost" in plant_log
+    assert instance_busy(k) is None and instance_busy(k + 1) is None  # nothing left running
