@@ -23,9 +23,14 @@ import pytest
 
 pytest.importorskip("mujoco", reason="the 3-D plant needs the mujoco wheel (pip install '.[payload3d]')")
 
-from mavlift.backends.px4_plant import PLANT_TRUTH, Px4PlantRun  # noqa: E402
-from mavlift.backends.px4_sitl import find_px4_build, free_instance_block, instance_busy, lock_holder  # noqa: E402
-from mavlift.backends.px4_sitl import why_no_px4_build  # noqa: E402
+from mavlift.backends.px4_plant import PLANT_TRUTH, Px4PlantRun
+from mavlift.backends.px4_sitl import (
+    find_px4_build,
+    free_instance_block,
+    instance_busy,
+    lock_holder,
+    why_no_px4_build,
+)
 
 pytestmark = [pytest.mark.px4, pytest.mark.slow]
 

@@ -1,0 +1,142 @@
+"""Speed of the 3-D plant (sim_plant.plant3d) and of its PX4 lockstep loop (sim_plant.px4_sim), each against a
+baseline measured in the same run.
+
+1. **Plant alone**: ``World3d.step`` (rotor wrenches, motor lag, drag, slack counting + MuJoCo) on the payload
+   scenario, both vehicles at the hover command with the payload hanging, in physics steps per wall second;
+   baseline: MuJoCo's own ``mj_step`` on the same model with nothing computed in Python (the engine's floor).
+   Sim seconds per wall second = steps/s x timestep.
+2. **PX4 lockstep loop** (with ``--px4``, needs a PX4 build): two PX4 SITL instances (10016 Iris, external mode)
+   on the plant at ``--speed 0`` (as fast as both PX4 answer), idle on the ground after "Ready for takeoff", in
+   PX4 seconds per wall second, PX4's own CPU included (everything runs on this machine); baseline: the plant's
+   own loop without PX4 (part 1's figure at 4 physics steps per 250 Hz sensor step). The CPU time of each
+   process over the window says where the time goes.
+
+Usage: python scripts/bench_plant.py [--seconds 5] [--px4 [BUILD_DIR]] [--px4-seconds 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT))
+
+import mujoco  # noqa: E402
+
+from sim_plant.plant3d.model import Plant3dParams, Start3d  # noqa: E402
+from sim_plant.plant3d.world import World3d  # noqa: E402
+
+
+def _hovering_world() -> World3d:
+    p = Plant3dParams()
+    w = World3d(p, Start3d.hanging(0.0, 3.0, p))
+    u = p.iris.hover_command(carried_kg=p.m3 / 2)
+    for i in range(2):
+        w.set_motor_commands(i, [u] * 4)
+        w.set_rotor_speeds(i, np.full(4, p.iris.omega_max_rad_s * math.sqrt(u)))
+    return w
+
+
+def bench_plant(seconds: float) -> tuple[float, float]:
+    w = _hovering_world()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        w.step(100)
+        n += 100
+    plant = n / (time.perf_counter() - t0)
+    base = _hovering_world()
+    m, d = base.model, base.data
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        for _ in range(100):
+            mujoco.mj_step(m, d)
+        n += 100
+    return plant, n / (time.perf_counter() - t0)
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process and its threads (Linux /proc)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def bench_px4(build: Path, seconds: float) -> dict[str, float]:
+    from mavlift.backends.px4_sitl import Px4Sitl, free_instance_block
+
+    k = free_instance_block(2)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmpd = Path(tmp)
+        px = Px4Sitl(build, k, 2, mode="external", work_dir=tmpd / "px4", run_dir=tmpd)
+        px.start()
+        log = open(tmpd / "plant.log", "wb")  # noqa: SIM115
+        plant = subprocess.Popen(
+            [sys.executable, "-m", "sim_plant.px4_sim", str(ROOT / "configs" / "px4_payload.toml"), "--instance",
+             str(k), "--speed", "0", "-v"],
+            cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+        )  # fmt: skip
+        try:
+            px.wait_ready(timeout_s=120, check_link=False)
+            pids = {"plant": plant.pid, **{f"px4 {x.index}": x.proc.pid for x in px.instances if x.proc}}
+            cpu0 = {k_: _cpu_s(p) for k_, p in pids.items()}
+            wall0 = time.monotonic()
+            time.sleep(seconds)
+            wall = time.monotonic() - wall0
+            cpu = {k_: (_cpu_s(p) - cpu0[k_]) / wall for k_, p in pids.items()}
+        finally:
+            os.killpg(plant.pid, signal.SIGTERM)
+            try:
+                plant.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(plant.pid, signal.SIGKILL)
+            px.stop()
+            log.close()
+        text = (tmpd / "plant.log").read_text(errors="replace")
+    m = re.search(r"lockstep ([0-9.]+) sim-s per wall-s", text)
+    out = {"lockstep_sim_per_wall": float(m.group(1)) if m else float("nan")}
+    out.update({f"cpu {k_} [cores]": v for k_, v in cpu.items()})
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--px4", nargs="?", const="", default=None, metavar="BUILD_DIR")
+    ap.add_argument("--px4-seconds", type=float, default=20.0)
+    args = ap.parse_args()
+    dt = Plant3dParams().timestep_s
+    plant, base = bench_plant(args.seconds)
+    print(f"cores: {os.cpu_count()}, load average {os.getloadavg()[0]:.2f}")
+    print(f"plant alone (World3d.step)   {plant:9.0f} steps/s = {plant * dt:6.2f} sim-s/wall-s")
+    print(f"baseline (mj_step only)      {base:9.0f} steps/s = {base * dt:6.2f} sim-s/wall-s")
+    print(f"plant / baseline             {plant / base:9.2f}  (the rest is Python: rotor wrenches, drag, slack)")
+    if args.px4 is not None:
+        from mavlift.backends.px4_sitl import require_px4_build
+
+        build = require_px4_build(args.px4 or None)
+        r = bench_px4(build, args.px4_seconds)
+        ceiling = plant * dt
+        print(f"PX4 lockstep, 2 PX4, speed 0 {r['lockstep_sim_per_wall']:9.2f} sim-s/wall-s "
+              f"({r['lockstep_sim_per_wall'] / ceiling:.2f} x the plant alone)")  # fmt: skip
+        for k, v in r.items():
+            if k.startswith("cpu"):
+                print(f"  {k:28s} {v:6.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
