@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import math
 import socket
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +30,7 @@ from sim_plant.px4_sim.sensors import Home, SensorNoise
 from sim_plant.px4_sim.server import Px4Simulator, SimSettings
 
 G = 9.80665
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _world() -> World3d:
@@ -151,3 +155,30 @@ def test_disarmed_commands_stop_the_motors_and_a_lost_px4_releases_the_gate(simu
     assert lost[0].lost and str(sim.settings.first_instance + 1) in lost[0].name  # named: which PX4, and why
     assert np.allclose(sim.world.motor_cmd[1], 0.0)  # its motors stop
     assert len(a.sensor_times) > 10  # A goes on without waiting for B
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
+
+
+def test_bad_plant_config_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    good = (ROOT / "configs" / "px4_payload.toml").read_text()
+    for bad, named in (
+        (good.replace('kind = "3d"', 'kind = "2d"'), "plant.kind"),
+        (good.replace("hook_below_m = 0.05", "hook_below_m = -1"), "plant.hook_below_m"),
+        (good.replace("y2 = 1.55", "y2 = 0.5"), "start"),
+        (good.replace("seed = 1", "seed = 1\nwindd = 3"), "plant.windd"),
+    ):
+        cfg = tmp_path / "bad.toml"
+        cfg.write_text(bad)
+        r = _run("-m", "sim_plant.px4_sim", str(cfg), "--instance", "30")
+        assert r.returncode == 2, r.stderr
+        assert named in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_3d_plant_config_needs_px4_sitl(tmp_path: Path) -> None:
+    r = _run(
+        "-m", "mavlift", "mission", "run", str(ROOT / "configs" / "px4_payload.toml"), "--out", str(tmp_path / "r")
+    )
+    assert r.returncode == 2 and "--px4-sitl" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "r").exists()  # nothing started, nothing written

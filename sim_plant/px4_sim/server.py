@@ -296,7 +296,8 @@ class Px4Simulator:
             return 0
         s = self.settings
         if s.truth_log is not None:
-            self._truth = open(s.truth_log, "w", encoding="utf-8")  # noqa: SIM115 (closed by close())
+            # line-buffered: a killed plant leaves whole lines only
+            self._truth = open(s.truth_log, "w", encoding="utf-8", buffering=1)  # noqa: SIM115 (closed by close())
             self._truth.write(",".join(TRUTH_COLUMNS) + "\n")
         wall0 = time.monotonic()
         sim0 = self.t_usec
