@@ -15,7 +15,7 @@ import numpy as np
 
 from mavlift.frames import FLU_TO_FRD, enu_to_ned, quaternion_enu_flu_to_ned_frd
 from mavlift.model.params import FloatArray
-from sim_plant.plant3d.iris import motor_step, omega_command, rotor_wrench_frd
+from sim_plant.plant3d.iris import omega_command
 from sim_plant.plant3d.model import Plant3dParams, Start3d, build_mjcf
 
 N_VEHICLES = 2
@@ -72,11 +72,34 @@ class World3d:
         self._accel_adr = [m.sensor_adr[name(m, mujoco.mjtObj.mjOBJ_SENSOR, f"uav{i}_accel")] for i in range(2)]
         self._gyro_adr = [m.sensor_adr[name(m, mujoco.mjtObj.mjOBJ_SENSOR, f"uav{i}_gyro")] for i in range(2)]
         self.motor_cmd = np.zeros((N_VEHICLES, 4))  # PX4's normalised commands, 0..1
+        self._omega_cmd = np.zeros((N_VEHICLES, 4))
+        ip = params.iris
+        # The stepping path, vectorised over both vehicles (one small numpy call per quantity, not per rotor): the
+        # model of iris.motor_step / rotor_wrench_frd, with the FRD wrench turned into the body's FLU frame.
+        self._alpha = (math.exp(-params.timestep_s / ip.tau_up_s), math.exp(-params.timestep_s / ip.tau_down_s))
+        eff = np.zeros((6, 4))
+        for k in range(4):
+            px, py, _ = ip.rotor_pos_frd_m[k]
+            f_frd, t_frd = np.array([0.0, 0.0, -1.0]), np.array([-py, px, ip.rotor_km_m[k]])
+            eff[:3, k], eff[3:, k] = FLU_TO_FRD @ f_frd, FLU_TO_FRD @ t_frd  # per newton of rotor k's thrust
+        self._eff_flu_t = eff.T.copy()
+        # Views of MjData's arrays, taken once (each attribute access builds a new array object), and slices,
+        # not index lists: the vehicles are bodies 1 and 2, and their free joints' dofs come first (build_mjcf).
+        d = self.data
+        self._xfrc, self._xmat, self._qvel, self._ten_length = d.xfrc_applied, d.xmat, d.qvel, d.ten_length
+        assert self._uav == [1, 2] and self._payload == 3
+        self._uavs = slice(1, 3)
+        a = int(m.jnt_dofadr[m.body_jntadr[self._payload]])
+        self._payload_vel = slice(a, a + 3)
+        if not fixed_vehicles:  # each free joint's first 3 dofs: the body's linear velocity, world frame
+            v0, v1 = (int(m.jnt_dofadr[m.body_jntadr[b]]) for b in self._uav)
+            self._uav_vel = np.array([[v0, v0 + 1, v0 + 2], [v1, v1 + 1, v1 + 2]])
         self.omega = np.zeros((N_VEHICLES, 4))  # rotor speeds [rad/s]
         self.slack_events = [0, 0]
         self._taut = [False, False]
         self._rng = np.random.default_rng(params.wind.seed)
         self._gust = np.zeros(3)
+        self._wind_mean = np.asarray(params.wind.mean_enu_m_s, dtype=np.float64)
         self.steps = 0
         mujoco.mj_forward(self.model, self.data)
 
@@ -86,6 +109,7 @@ class World3d:
         """PX4's normalised motor commands (HIL_ACTUATOR_CONTROLS.controls[0:4]) for one vehicle; 0 when disarmed."""
         a = np.asarray(u, dtype=np.float64)
         self.motor_cmd[vehicle] = np.where(np.isfinite(a), np.clip(a, 0.0, 1.0), 0.0)
+        self._omega_cmd[vehicle] = omega_command(self.motor_cmd[vehicle], self.params.iris)
 
     def set_payload_velocity(self, v_enu_m_s: FloatArray) -> None:
         """Give the payload a linear velocity (ENU) [m/s], e.g. a throw in a test."""
@@ -116,19 +140,20 @@ class World3d:
             if w.gust_std_m_s > 0:  # exact discretisation of the Gauss-Markov process
                 a = math.exp(-dt / w.gust_tau_s)
                 self._gust = a * self._gust + w.gust_std_m_s * math.sqrt(1 - a * a) * self._rng.standard_normal(3)
-            wind = self.wind_enu_m_s()
-            d.xfrc_applied[:] = 0.0
+            wind = self._wind_mean + self._gust if w.gust_std_m_s > 0 else self._wind_mean
+            xf = self._xfrc
+            xf[:] = 0.0
             if not self.fixed_vehicles:
-                for i in range(N_VEHICLES):
-                    self.omega[i] = motor_step(self.omega[i], omega_command(self.motor_cmd[i], p.iris), dt, p.iris)
-                    f_frd, t_frd = rotor_wrench_frd(self.omega[i], p.iris)
-                    r = d.xmat[self._uav[i]].reshape(3, 3)  # v_enu = r v_flu
-                    b = self._uav[i]
-                    d.xfrc_applied[b, :3] = r @ (FLU_TO_FRD @ f_frd) - p.drag_n_s_m * (self._lin_vel(b) - wind)
-                    d.xfrc_applied[b, 3:] = r @ (FLU_TO_FRD @ t_frd)
+                om, cmd = self.omega, self._omega_cmd
+                om[:] = cmd + (om - cmd) * np.where(cmd >= om, self._alpha[0], self._alpha[1])  # motor lag
+                w_flu = (p.iris.k_f * om * om) @ self._eff_flu_t  # (2, 6): force, torque in body FLU
+                r = self._xmat[self._uavs].reshape(N_VEHICLES, 3, 3)  # v_enu = r v_flu
+                xf[self._uavs, :3] = np.matmul(r, w_flu[:, :3, None])[:, :, 0]
+                xf[self._uavs, 3:] = np.matmul(r, w_flu[:, 3:, None])[:, :, 0]
+                if p.drag_n_s_m > 0:
+                    xf[self._uavs, :3] -= p.drag_n_s_m * (self._qvel[self._uav_vel] - wind)
             if p.drag_n_s_m > 0:
-                b = self._payload
-                d.xfrc_applied[b, :3] -= p.drag_n_s_m * (self._lin_vel(b) - wind)
+                xf[self._payload, :3] -= p.drag_n_s_m * (self._qvel[self._payload_vel] - wind)
             mujoco.mj_step(self.model, d)
             self.steps += 1
             self._count_slack()
@@ -140,7 +165,7 @@ class World3d:
 
     def _count_slack(self) -> None:
         for j in range(2):
-            length = float(self.data.ten_length[self._cable[j]])
+            length = float(self._ten_length[self._cable[j]])
             lim = self._cable_len[j]
             if self._taut[j] and length < lim - SLACK_HYSTERESIS_M:
                 self._taut[j] = False
