@@ -139,3 +139,32 @@ def test_a_px4_lost_in_flight_ends_named_and_safe(build: Path, tmp_path: Path) -
     plant_log = (out / "plant.log").read_text()
     assert f"PX4 instance {k + 1}" in plant_log and "simulator connection lost" in plant_log
     assert instance_busy(k) is None and instance_busy(k + 1) is None  # nothing left running
+
+
+def test_the_plant_lost_in_flight_ends_named_and_safe(build: Path, tmp_path: Path) -> None:
+    k = free_instance_block(2)
+    out = tmp_path / "run"
+    p = _mission(build, out, k)
+    lines: list[str] = []
+    try:
+        assert p.stdout is not None
+        deadline = time.monotonic() + 200
+        for line in p.stdout:
+            lines.append(line)
+            if len([x for x in lines if "[    fly]" in x]) >= 3:
+                break
+            assert time.monotonic() < deadline, "".join(lines[-20:])
+        first = (out / "plant.log").read_text().splitlines()[0]  # "px4_sim: pid N listening on ..."
+        os.kill(int(first.split()[2]), signal.SIGKILL)  # the simulator dies: PX4's world stops
+        t0 = time.monotonic()
+        rest, _ = p.communicate(timeout=300)
+        took = time.monotonic() - t0
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+            p.wait(60)
+    text = "".join(lines) + rest
+    assert p.returncode == 1, text[-3000:]
+    assert "LINK_LOST" in text and "the 3-D plant exited" in text
+    assert took < 60  # no wait for a landing that a frozen world cannot fly
+    assert instance_busy(k) is None and instance_busy(k + 1) is None

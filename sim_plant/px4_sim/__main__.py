@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -65,7 +66,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    print(f"px4_sim: listening on TCP 127.0.0.1:{settings.sim_ports[0]} and :{settings.sim_ports[1]}", flush=True)
+    print(f"px4_sim: pid {os.getpid()} listening on TCP 127.0.0.1:{settings.sim_ports[0]} and "
+          f":{settings.sim_ports[1]}", flush=True)  # fmt: skip
     try:
         lost = sim.run(max_sim_s=args.duration)
     except SimulatorError as exc:
