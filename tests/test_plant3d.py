@@ -43,6 +43,56 @@ def test_energy_is_conserved_without_drive_or_damping() -> None:
     assert max(w.cable_tension_n(0), w.cable_tension_n(1)) > 0  # it did swing on taut cables
 
 
+def _free_fall(throw_m_s: float) -> tuple[World3d, float, list[float], int]:
+    """Everything free (vehicles, cables, payload), motors off, no drag, high up; the payload thrown North."""
+    p = Plant3dParams(drag_n_s_m=0.0, cable_dampratio=0.0)
+    w = World3d(p, Start3d.hanging(0.0, 80.0, p))  # 2 s of fall never meets the ground
+    w.set_payload_velocity(np.array([0.0, throw_m_s, 0.0]))
+    e0 = _energy_about_centre_of_mass(w)
+    m_v, m_p = 2 * p.iris.mass_kg, p.m3  # the throw's energy about the centre of mass: reduced mass
+    assert e0 == pytest.approx(0.5 * m_p * m_v / (m_p + m_v) * throw_m_s**2, rel=1e-6)
+    drift, taut = [], 0
+    for _ in range(200):
+        w.step(10)
+        drift.append(_energy_about_centre_of_mass(w) - e0)
+        taut += w.cable_tension_n(0) > 0 and w.cable_tension_n(1) > 0
+    return w, e0, drift, taut
+
+
+def test_energy_is_conserved_for_the_free_system_in_free_fall() -> None:
+    # Uniform gravity moves only the centre of mass, so the energy of the motion about it is what the cables
+    # exchange between the three bodies (and a first-order integrator's free-fall error leaves it alone).
+    w, e0, drift, taut = _free_fall(0.5)
+    assert taut > 150 and w.slack_events == [0, 0]  # the cables carried the swing, never went slack
+    assert max(abs(x) for x in drift) < 0.01 * e0
+
+
+def test_a_cable_snapping_taut_never_makes_energy() -> None:
+    # Thrown harder, the cables go slack and snap taut again: MuJoCo's limit constraint takes the snap like an
+    # inelastic cable (docs/plant3d.md), so energy may be lost there, never gained.
+    w, e0, drift, taut = _free_fall(2.0)
+    assert sum(w.slack_events) >= 2 and taut < 200
+    assert max(drift) < 1e-3 * e0 and min(drift) < -0.05 * e0
+
+
+def _energy_about_centre_of_mass(w: World3d) -> float:
+    m, d = w.model, w.data
+    bodies = [1, 2, 3]  # both vehicles and the payload
+    masses = np.array([m.body_mass[b] for b in bodies])
+    vel = []
+    rot = 0.0
+    for b in bodies:
+        v6 = np.zeros(6)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b, v6, 1)  # body frame: inertia diagonal
+        rot += 0.5 * float(v6[:3] @ (m.body_inertia[b] * v6[:3]))
+        v6w = np.zeros(6)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b, v6w, 0)
+        vel.append(v6w[3:])
+    vel = np.array(vel)
+    v_com = masses @ vel / masses.sum()
+    return rot + 0.5 * float(np.sum(masses * np.sum((vel - v_com) ** 2, axis=1)))
+
+
 def test_the_hanging_equilibrium_matches_its_closed_form() -> None:
     p = Plant3dParams(drag_n_s_m=2.0)  # drag on the payload damps the swing for the test
     spacing = p.l0 + 2 * 0.4  # cables 0.4 m out of plumb each: sin(alpha) = 0.4 / l1
