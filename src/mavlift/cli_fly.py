@@ -95,8 +95,9 @@ def add_px4_arguments(r: argparse.ArgumentParser) -> None:
     """``--px4-sitl [BUILD_DIR] [--px4-instance K] [--px4-speed X]`` (docs/px4_sitl.md)."""
     r.add_argument("--px4-sitl", nargs="?", const="", default=None, metavar="BUILD_DIR",
                    help="start two PX4 SITL (SIH) instances from this PX4 build folder (default: $MAVLIFT_PX4_BUILD), "
-                        "fly them, stop them afterwards; overrides the config's vehicle url/sysid. A config with "
-                        "[plant] kind = \"3d\" runs them in external mode on the 3-D plant (docs/plant3d.md)")  # fmt: skip
+                        "fly them, stop them afterwards; overrides the config's vehicle url/sysid. A config "
+                        "with [plant] kind = \"3d\" runs them in external mode on the 3-D plant "
+                        "(docs/plant3d.md)")  # fmt: skip
     r.add_argument("--px4-instance", type=int, default=None, metavar="K",
                    help="PX4 SITL instances K and K+1 (sysids K+1, K+2, API ports 14540+K, 14541+K): with "
                         "--px4-sitl the ones to start (default 0), without it ones already running")  # fmt: skip
