@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from mavlift.backends.px4_sitl import Px4Sitl, Px4StartError
+from mavlift.emulator_process import die_with_parent
 
 PLANT_TRUTH = "plant_truth.csv"
 PLANT_LOG = "plant.log"
@@ -60,8 +61,10 @@ class Px4PlantRun:
             if not self.swing:
                 cmd.append("--no-swing")
             with open(self.run_dir / PLANT_LOG, "wb") as log:
+                # its own session (a terminal's Ctrl-C reaches mavlift, which lands first), and SIGTERM when the
+                # mavlift that started it dies
                 self.plant = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                              start_new_session=True)  # fmt: skip
+                                              start_new_session=True, preexec_fn=die_with_parent)  # fmt: skip
             deadline = time.monotonic() + self.ready_timeout_s
             while True:
                 self.check_alive()
