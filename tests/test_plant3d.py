@@ -15,7 +15,7 @@ import pytest
 mujoco = pytest.importorskip("mujoco", reason="the 3-D plant needs the mujoco wheel (pip install '.[payload3d]')")
 
 from sim_plant.plant3d.iris import IrisParams, rotor_wrench_frd  # noqa: E402
-from sim_plant.plant3d.model import Plant3dParams, Start3d  # noqa: E402
+from sim_plant.plant3d.model import Plant3dParams, Start3d, WindParams  # noqa: E402
 from sim_plant.plant3d.world import World3d  # noqa: E402
 
 G = 9.80665
@@ -187,3 +187,31 @@ def test_a_cable_never_pushes_and_its_slack_is_counted() -> None:
     assert w.slack_events == [1, 1]
     w.step(1500)  # it falls back and catches on the cables
     assert w.cable_taut(0) and w.cable_taut(1)
+
+
+def test_a_steady_wind_holds_the_payload_out_at_its_closed_form_angle() -> None:
+    # Parallel cables l0 apart (vehicles welded): the payload translates on them; wind w pushes it with the drag
+    # c w, so at rest tan(alpha) = c w / (m3 g) for both cables.
+    c, wind = 1.0, 2.0
+    p = Plant3dParams(drag_n_s_m=c, wind=WindParams(mean_enu_m_s=(0.0, wind, 0.0)))
+    w = World3d(p, Start3d.hanging(0.0, Z_HOOK, p), fixed_vehicles=True)
+    w.step(8000)
+    alpha = math.atan(c * wind / (p.m3 * G))
+    th1, th2, _ = w.swing().theta_rad
+    assert th1 == pytest.approx(alpha, abs=3e-3) and th2 == pytest.approx(-alpha, abs=3e-3)  # both ends downwind
+
+
+def test_gusts_have_the_configured_spread_and_are_repeatable() -> None:
+    def winds(seed: int) -> np.ndarray:
+        p = Plant3dParams(wind=WindParams(gust_std_m_s=1.5, gust_tau_s=0.1, seed=seed))
+        w = World3d(p, Start3d.hanging(0.0, Z_HOOK, p), fixed_vehicles=True)
+        out = []
+        for _ in range(2000):
+            w.step(10)
+            out.append(w.wind_enu_m_s())
+        return np.array(out)
+
+    a, b = winds(7), winds(7)
+    assert np.array_equal(a, b)  # the same seed, the same gusts
+    assert np.std(a, axis=0) == pytest.approx([1.5, 1.5, 1.5], rel=0.15)  # 200 correlation times per axis
+    assert not np.array_equal(a, winds(8))
