@@ -232,7 +232,8 @@ TRUTH_COLUMNS = (
     + [f"uav{i}_{k}" for i in range(2)
        for k in ("e", "n", "u", "qw", "qx", "qy", "qz", "m0", "m1", "m2", "m3", "armed")]
     + ["payload_e", "payload_n", "payload_u", "cable1_len", "cable2_len", "cable1_tension_n", "cable2_tension_n",
-       "th1", "th2", "th3", "th1_dot", "th2_dot", "th3_dot", "slack1", "slack2"]
+       "th1", "th2", "th3", "th1_dot", "th2_dot", "th3_dot", "slack1", "slack2",
+       "hook1_n", "hook1_u", "hook2_n", "hook2_u", "end1_n", "end1_u", "end2_n", "end2_u"]
 )  # fmt: skip
 
 
@@ -398,6 +399,8 @@ class Px4Simulator:
         sw = w.swing()
         row += [*w.payload_pos_enu_m(), w.cable_length_m(0), w.cable_length_m(1), w.cable_tension_n(0),
                 w.cable_tension_n(1), *sw.theta_rad, *sw.theta_dot_rad_s, *w.slack_events]  # fmt: skip
+        for site in (*w._hook, *w._end):  # ENU: North (index 1) and Up (index 2), for pictures of the plane
+            row += [float(w.data.site_xpos[site][1]), float(w.data.site_xpos[site][2])]
         self._truth.write(",".join(f"{v:.6g}" for v in row) + "\n")
 
 
