@@ -31,6 +31,7 @@ from mavlift import px4
 from mavlift.backends.px4_sitl import (
     Px4Endpoint,
     Px4Sitl,
+    Px4StartError,
     find_px4_build,
     free_instance_block,
     lock_holder,
@@ -49,6 +50,9 @@ CONFIG = REPO / "configs" / "px4_sitl.toml"
 LAWS = ("energy", "energy-basic", "pd", "lqr")
 NAV_OFFBOARD, NAV_LAND = 14, 18
 ARMED = 2  # vehicle_status.arming_state
+#: PX4_SIM_SPEED_FACTOR of the shared pair: SIH runs that much faster, and PX4's startup scales COM_OF_LOSS_T
+#: and the other loss timeouts by it (the failsafe checks read COM_OF_LOSS_T from the ULog, on PX4's clock).
+SPEED = 2.0
 HOLD_S = 20.0  # s of vehicle time the fault tests hold at the targets (the fault comes a few s into it)
 
 
@@ -65,7 +69,7 @@ def px4_build() -> Path:
 def pair(px4_build: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Px4Sitl]:
     """Two SIH instances on a free block, ready; stopped (logs collected) at the end of the module."""
     work = tmp_path_factory.mktemp("px4-pair")
-    sitl = start_free(px4_build, work, run_dir=work / "logs")
+    sitl = start_free(px4_build, work, run_dir=work / "logs", speed_factor=SPEED)
     try:
         sitl.wait_ready(120.0)
         yield sitl
@@ -215,10 +219,9 @@ def test_px4_sitl_ctrl_c_lands_both_then_stops_px4(px4_build: Path, tmp_path: Pa
     k = free_instance_block(2)
     run = tmp_path / "run"
     proc = mavlift("mission", "run", str(CONFIG), "--px4-sitl", str(px4_build), "--px4-instance", str(k),
-                   "--out", str(run))  # fmt: skip
+                   "--px4-speed", str(SPEED), "--out", str(run))  # fmt: skip
     try:
-        wait_for_line(proc, r"^\[\s*fly\]", 150.0)
-        time.sleep(2.0)
+        wait_for_line(proc, IN_AIR, 150.0)
         os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the foreground group
         out, _ = proc.communicate(timeout=150)
     finally:
@@ -252,19 +255,25 @@ def _failsafe_delay_s(path: Path) -> tuple[float, float, float]:
     logs = read_topics(path)
     st = logs["vehicle_status"]
     ocm = logs["offboard_control_mode"]
-    nav = st["nav_state"]  # type: ignore[index]
+    nav, arm = st["nav_state"], st["arming_state"]  # type: ignore[index]
     t = st.t_s  # type: ignore[attr-defined]
-    j = max(j for j in range(len(nav)) if nav[j] == NAV_OFFBOARD)
+    # The armed OFFBOARD stretch (once disarmed, nav_state returns to the OFFBOARD intent).
+    j = max(j for j in range(len(nav)) if nav[j] == NAV_OFFBOARD and arm[j] == ARMED)
     t_exit = float(t[j + 1]) if j + 1 < len(t) else math.inf
     t_last = float(ocm.t_s[ocm.t_s <= t_exit].max())  # type: ignore[attr-defined]
     return t_last, t_exit, com_of_loss_t(path)
 
 
+#: A status line of the flight phase with both vehicles armed in OFFBOARD and within 0.9 m of their targets:
+#: both are in the air (they start ~3.2 m away). A fault before lift-off would be a fault on the ground, where
+#: PX4's failsafe disarms instead of holding.
+IN_AIR = r"^\[\s*fly\] \| UAV1 OFFBOARD ARMED e=0\.[0-8]\d*m \| UAV2 OFFBOARD ARMED e=0\.[0-8]\d*m"
+
+
 def _fly_until_flying(pair: Px4Sitl, tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str], Path]:
     run = tmp_path / "run"
     proc = mavlift("mission", "run", *extra, "--out", str(run))
-    wait_for_line(proc, r"^\[\s*fly\].*OFFBOARD ARMED.*OFFBOARD ARMED", 150.0)
-    time.sleep(1.5)
+    wait_for_line(proc, IN_AIR, 150.0)
     return proc, run
 
 
@@ -369,7 +378,10 @@ def test_frozen_link_ends_named_and_safe(pair: Px4Sitl, tmp_path: Path) -> None:
         s = summary(run)
         # Named: PX4 left OFFBOARD for its failsafe when the setpoints stopped, and mavlift says so.
         assert proc.returncode == 1, err[-2000:]
-        assert s["exit_status"] in ("OFFBOARD_LOST", "LINK_LOST"), s
+        # SATURATED too: PX4's failsafe descends at once, and the law, still computing from PX4's telemetry,
+        # can saturate (0.5 s of vehicle time) before the 1 Hz HEARTBEAT shows the mode change.
+        assert s["exit_status"] in ("OFFBOARD_LOST", "LINK_LOST", "SATURATED"), s
+        assert s.get("reason"), s
         assert all(r.dropped > 0 for r in relays)
         assert wall < 60.0
     finally:
@@ -381,8 +393,10 @@ def test_frozen_link_ends_named_and_safe(pair: Px4Sitl, tmp_path: Path) -> None:
     w = Watch(pair.endpoints)
     try:
         modes = w.modes()
-        # Safe: no vehicle left in OFFBOARD without setpoints; each is in PX4's failsafe or already down.
-        assert all(m is not px4.Px4Mode.OFFBOARD for m, _ in modes), modes
+        # Safe: no vehicle armed in OFFBOARD without setpoints: each is armed in PX4's failsafe mode, or PX4 has
+        # already brought it down and disarmed it (then its nav_state returns to the OFFBOARD intent: seen at
+        # speed factor 2, where more PX4 time passes before this look).
+        assert all(not armed or m is not px4.Px4Mode.OFFBOARD for m, armed in modes), modes
         for i in pair.instance_numbers:
             t_last, t_exit, loss_t = _failsafe_delay_s(live_ulogs(pair, i)[-1])
             print(
@@ -393,3 +407,45 @@ def test_frozen_link_ends_named_and_safe(pair: Px4Sitl, tmp_path: Path) -> None:
         w.land_and_disarm()
     finally:
         w.close()
+
+
+# --- mavlift px4 start / stop -----------------------------------------------------------------------------------
+
+
+def test_px4_start_leaves_it_running_and_stop_collects_its_logs(px4_build: Path, tmp_path: Path) -> None:
+    d = tmp_path / "px4"
+    k = free_instance_block(1)
+    r = run_mavlift("px4", "start", str(px4_build), "--instance", str(k), "--count", "1", "--dir", str(d),
+                    timeout_s=150)  # fmt: skip
+    try:
+        assert r.returncode == 0, r.stderr
+        ep = Px4Endpoint.of(k)
+        assert f"instance {k}: sysid {ep.sysid} on {ep.url}" in r.stdout
+        holder = lock_holder(k)
+        assert holder is not None and holder > 0, "the instance did not outlive `px4 start`"
+        st = run_mavlift("status", "--url", ep.url, "--sysid", str(ep.sysid), timeout_s=60)
+        assert st.returncode == 0 and "disarmed" in st.stdout, st.stderr
+    finally:
+        stop = run_mavlift("px4", "stop", str(d), timeout_s=60)
+    assert stop.returncode == 0, stop.stderr
+    assert lock_holder(k) is None
+    assert (d / f"px4-{k}.log").is_file() and (d / f"px4-{k}.ulg").is_file()
+    assert not (d / "px4-sitl.json").exists()
+
+
+def test_external_mode_waits_for_its_simulator_and_stops_at_once(px4_build: Path, tmp_path: Path) -> None:
+    k = free_instance_block(1)
+    sitl = Px4Sitl(px4_build, k, 1, "external", tmp_path / "w", run_dir=tmp_path / "run")
+    try:
+        sitl.start()
+        assert lock_holder(k) == sitl.instances[0].proc.pid  # type: ignore[union-attr]
+        with pytest.raises(Px4StartError) as info:
+            sitl.wait_ready(4.0)  # no simulator listens on TCP 4560+k
+        assert f"still waiting for a simulator on TCP 127.0.0.1:{4560 + k}" in str(info.value)
+    finally:
+        t0 = time.monotonic()
+        sitl.stop()
+        took = time.monotonic() - t0
+    assert took < 1.5, f"stop took {took:.1f} s: an instance waiting for its simulator gets SIGKILL at once"
+    assert lock_holder(k) is None
+    assert (tmp_path / "run" / f"px4-{k}.log").is_file()

@@ -7,7 +7,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
 import math
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -16,14 +18,15 @@ from typing import Any
 from mavlift import px4
 from mavlift.backends.px4_sitl import Px4BusyError, Px4StartError
 from mavlift.config import load_mission
-from mavlift.control.laws import LAW_NAMES
+from mavlift.control.registry import LAW_HELP, law_argument
 from mavlift.errors import UsageError
 from mavlift.link.clock import MonotonicClock
 from mavlift.link.transport import MavlinkLink
 from mavlift.link.urls import parse_url
-from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError
+from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError, wait_for_heartbeats
 from mavlift.offboard.settings import default_url
 from mavlift.offboard.vehicle import Vehicle
+from mavlift.shipped_configs import resolve_config
 
 EPILOG_MISSION = """examples:
   mavlift mission run configs/paper_group1.toml --emulator
@@ -44,16 +47,25 @@ vehicles default to PX4 SITL's API ports: udpin://0.0.0.0:14540 (sysid 1) and :1
 FlyUsageError = UsageError
 
 
+def _one_law(value: str) -> str:
+    """``--law`` of a mission: one law (``all`` is for offline runs)."""
+    if value == "all":
+        raise argparse.ArgumentTypeError("a mission flies one law, not 'all'")
+    return law_argument(value)
+
+
 def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> None:
     fmt = argparse.RawDescriptionHelpFormatter
     m = sub.add_parser("mission", help="fly a mission on two vehicles (or the bundled emulator)")
     msub = m.add_subparsers(dest="mission_command", required=True, parser_class=parser_class)
     r = msub.add_parser("run", help="connect, arm, fly the law to the targets, settle, land", epilog=EPILOG_MISSION,
                         formatter_class=fmt)  # fmt: skip
-    r.add_argument("config", help="scenario TOML with optional [[vehicle]] and [mission] tables")
+    r.add_argument("config", type=resolve_config,
+                   help="scenario TOML with optional [[vehicle]] and [mission] tables, or a shipped name "
+                        "(mavlift configs)")  # fmt: skip
     r.add_argument("--emulator", action="store_true", help="start the bundled emulator (lockstep) and fly it")
     r.add_argument("--url", action="append", metavar="URL", help="vehicle URL (give twice: UAV 1, then UAV 2)")
-    r.add_argument("--law", choices=LAW_NAMES, help="override mission.law")
+    r.add_argument("--law", type=_one_law, metavar="LAW", help=f"override mission.law: {LAW_HELP}")
     r.add_argument("--out", help="run folder (default: runs/<time>-<config>)")
     r.add_argument("--dry-run", action="store_true", help="connect and print the setpoints it would send; arm nothing")
     r.add_argument("--resume", action="store_true",
@@ -75,7 +87,8 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
         who = p.add_mutually_exclusive_group()
         who.add_argument("--vehicle", type=int, choices=(1, 2), help="only this vehicle (1 or 2)")
         who.add_argument("--all", action="store_true", help="every vehicle (the default)")
-        p.add_argument("--config", help="take URLs and sysids from this config's [[vehicle]] tables")
+        p.add_argument("--config", type=resolve_config,
+                       help="take URLs and sysids from this config's [[vehicle]] tables")  # fmt: skip
         p.add_argument("--url", action="append", metavar="URL", help="vehicle URL (repeat for vehicle 2)")
         p.add_argument("--sysid", action="append", type=int, metavar="N", help="expected sysid (repeat)")
         p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a heartbeat (default 5)")
@@ -90,6 +103,10 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
             p.add_argument("--land-timeout", type=float, default=120.0,
                            help="seconds to wait for touchdown and disarm (default 120)")  # fmt: skip
         p.set_defaults(fn=cmd_vehicle, action=name)
+
+    from mavlift.backends.px4_cli import add_px4_commands
+
+    add_px4_commands(sub, parser_class)
 
 
 def add_px4_arguments(r: argparse.ArgumentParser) -> None:
@@ -137,11 +154,16 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     for w in cfg.rate_warnings():
         sys.stderr.write(f"mavlift: warning: {w}\n")
     run = None
+    created = False
+    if args.dry_run and args.out:
+        sys.stderr.write(f"mavlift: --dry-run writes nothing: --out {args.out} is not used\n")
     if not args.dry_run:
         out = Path(args.out) if args.out else default_run_dir(cfg.scenario.name)
         # A killed run's folder is the record of what happened: a new run (a --resume too) never writes into it.
-        if (out / "control.csv").exists() or (out / "flight.tlog").exists():
+        # A folder that records no flight (a connect that failed, nothing armed) may be flown into again.
+        if holds_a_flight(out):
             raise FlyUsageError(f"--out {out}: already holds a run; give a new folder")
+        created = not out.exists()
         run = RunFolder(out, config_file=Path(args.config))
     tlog = run.tlog if run is not None else None
     emu = None
@@ -165,8 +187,19 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             links = [l1, l2]
             sysids = [1, 2]
         else:
-            links = [MavlinkLink(v.url, tlog=tlog, signing_key=v.signing_key, link_id=k)
-                     for k, v in enumerate(cfg.vehicles)]  # fmt: skip
+            links = []
+            try:
+                for k, v in enumerate(cfg.vehicles):
+                    links.append(MavlinkLink(v.url, tlog=tlog, signing_key=v.signing_key, link_id=k))
+            except BaseException:
+                # E.g. a refused TCP connect: nothing was flown, so no run folder is left behind.
+                for link in links:
+                    link.close()
+                if run is not None:
+                    run.close()
+                    if created:
+                        discard_empty_run(run.path)
+                raise
             sysids = [v.sysid for v in cfg.vehicles]
         fleet = Fleet([Vehicle(i, sysids[i], links[i]) for i in (0, 1)], MonotonicClock())
         mission = Mission(cfg, fleet, run, out=sys.stderr, dry_run=args.dry_run, resume=args.resume)
@@ -210,6 +243,8 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             emu.stop()
         if sitl is not None:
             sitl.stop()  # after the mission has landed both (Ctrl-C and errors too); collects logs and ULogs
+            if run is None:  # a dry run has no run folder: its PX4 working folders were temporary
+                shutil.rmtree(sitl.work_dir, ignore_errors=True)
         if px4_run is not None:
             px4_run.stop()  # the plant, then PX4 (ULogs into the run folder)
     if result.metrics is not None:
@@ -218,6 +253,36 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     if run is not None:
         print(f"results in {run.path}")
     return result.status.exit_code
+
+
+def holds_a_flight(out: Path) -> bool:
+    """Whether run folder ``out`` records a flight (something may have been armed): its summary says so, or,
+    without a summary (a killed run), control.csv has rows or the tlog has traffic."""
+    summary = out / "summary.json"
+    if summary.exists():
+        try:
+            status = json.loads(summary.read_text()).get("exit_status")
+        except (OSError, ValueError, AttributeError):
+            return True
+        return status not in ("CONNECT_FAILED", "PREFLIGHT_FAILED", "DRY_RUN")
+    csv_path, tlog = out / "control.csv", out / "flight.tlog"
+    if csv_path.exists():
+        with csv_path.open() as fh:
+            if len(fh.readlines(1 << 16)) > 1:
+                return True
+    return tlog.exists() and tlog.stat().st_size > 0
+
+
+def discard_empty_run(path: Path) -> None:
+    """Remove a run folder this run created that holds only what it wrote before flying (config copy, empty
+    tlog, control.csv header); anything else in it is left alone."""
+    if holds_a_flight(path):
+        return
+    for name in ("scenario.toml", "flight.tlog", "control.csv"):
+        with contextlib.suppress(FileNotFoundError):
+            (path / name).unlink()
+    with contextlib.suppress(OSError):
+        path.rmdir()  # only if empty
 
 
 def _start_px4(args: argparse.Namespace, cfg: Any, run_dir: Path | None) -> tuple[Any, Any]:
@@ -357,16 +422,11 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     vehicles = [Vehicle(i, sid, link) for link, (i, _, sid, _) in zip(links, targets, strict=True)]
     fleet = Fleet(vehicles, MonotonicClock())
     try:
-        for v in vehicles:
-
-            def seen(v: Vehicle = v) -> bool:
-                return v.cache.heartbeat is not None
-
-            try:
-                fleet.wait_until(seen, args.timeout, v.name)
-            except WaitTimeoutError:
-                sys.stderr.write(f"mavlift: error: {v.name}: no HEARTBEAT within {args.timeout:g} s\n")
-                return 2
+        silent = wait_for_heartbeats(fleet, args.timeout, sys.stderr)
+        if silent:
+            names = ", ".join(v.name for v in silent)
+            sys.stderr.write(f"mavlift: error: {names}: no HEARTBEAT within {args.timeout:g} s\n")
+            return 2
         if args.action == "status":
             return _status(fleet, watch=args.watch)
         failed = 0
@@ -448,7 +508,10 @@ def _status(fleet: Fleet, *, watch: bool) -> int:
                 last[v.sysid] = (v.link.stats.rx_packets, now)
                 mode = hb.mode_label if hb else "?"
                 armed = "ARMED" if hb and hb.armed else "disarmed"
-                print(f"{v.name}: {mode} {armed} | {pos} | {batt} | link {rate:.0f} msg/s, {v.link.stats.rx_bad} bad")
+                # "unknown": valid frames of ids newer than the dialect (PX4 sends some), not corruption.
+                ls = v.link.stats
+                link = f"link {rate:.0f} msg/s, {ls.rx_bad} bad, {ls.rx_unknown} unknown"
+                print(f"{v.name}: {mode} {armed} | {pos} | {batt} | {link}")
             sys.stdout.flush()
             if not watch:
                 return 0
