@@ -113,7 +113,9 @@ def add_px4_arguments(r: argparse.ArgumentParser) -> None:
     """``--px4-sitl [BUILD_DIR] [--px4-instance K] [--px4-speed X]`` (docs/px4_sitl.md)."""
     r.add_argument("--px4-sitl", nargs="?", const="", default=None, metavar="BUILD_DIR",
                    help="start two PX4 SITL (SIH) instances from this PX4 build folder (default: $MAVLIFT_PX4_BUILD), "
-                        "fly them, stop them afterwards; overrides the config's vehicle url/sysid")  # fmt: skip
+                        "fly them, stop them afterwards; overrides the config's vehicle url/sysid. A config "
+                        "with [plant] kind = \"3d\" runs them in external mode on the 3-D plant "
+                        "(docs/plant3d.md)")  # fmt: skip
     r.add_argument("--px4-instance", type=int, default=None, metavar="K",
                    help="PX4 SITL instances K and K+1 (sysids K+1, K+2, API ports 14540+K, 14541+K): with "
                         "--px4-sitl the ones to start (default 0), without it ones already running")  # fmt: skip
@@ -139,8 +141,11 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
         raise FlyUsageError("--resume takes over vehicles already flying: not with --emulator (a new one) or --dry-run")
     if (args.px4_sitl is not None or args.px4_instance is not None) and (args.emulator or urls):
         raise FlyUsageError("--px4-sitl / --px4-instance name the vehicles: not with --emulator or --url")
+    plant3d = _plant3d(args, urls)  # a [plant] kind = "3d": PX4 in external mode on the 3-D plant
     cfg = load_mission(args.config, urls=(urls[0], urls[1]) if urls else (None, None))
-    if args.px4_sitl is None and args.px4_instance is not None:
+    if plant3d is not None:
+        cfg = plant3d.mission_config(cfg)
+    elif args.px4_sitl is None and args.px4_instance is not None:
         from mavlift.backends.px4_run import instance_endpoints, with_endpoints
 
         cfg = with_endpoints(cfg, instance_endpoints(args.px4_instance))
@@ -163,8 +168,11 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     tlog = run.tlog if run is not None else None
     emu = None
     sitl = None
+    px4_run = None
     try:
-        if args.px4_sitl is not None:
+        if plant3d is not None:
+            px4_run = plant3d.start(run.path if run is not None else Path(default_run_dir(cfg.scenario.name)))
+        elif args.px4_sitl is not None:
             sitl, cfg = _start_px4(args, cfg, run.path if run is not None else None)
         if args.emulator:
             l1, l2 = open_link_pair(tlog=tlog)
@@ -217,6 +225,8 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             from mavlift.backends.px4_run import mission_watchdog
 
             fleet.watchdogs.append(mission_watchdog(sitl, lambda why: MissionAbortError(MissionStatus.LINK_LOST, why)))
+        if px4_run is not None:
+            fleet.watchdogs.append(plant3d.watchdog(px4_run, MissionAbortError, MissionStatus.LINK_LOST))
         result = mission.run()
     except EmulatorError as exc:
         sys.stderr.write(f"mavlift: error: {exc}\n")
@@ -235,6 +245,8 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             sitl.stop()  # after the mission has landed both (Ctrl-C and errors too); collects logs and ULogs
             if run is None:  # a dry run has no run folder: its PX4 working folders were temporary
                 shutil.rmtree(sitl.work_dir, ignore_errors=True)
+        if px4_run is not None:
+            px4_run.stop()  # the plant, then PX4 (ULogs into the run folder)
     if result.metrics is not None:
         print(metrics_table({cfg.mission.law: result.metrics}, title=cfg.scenario.name))
     print(f"exit status: {result.status.name} ({result.reason})")
@@ -284,6 +296,84 @@ def _start_px4(args: argparse.Namespace, cfg: Any, run_dir: Path | None) -> tupl
     first = 0 if args.px4_instance is None else args.px4_instance
     sitl = start_for_mission(args.px4_sitl, first, work, run_dir, speed_factor=args.px4_speed)
     return sitl, with_endpoints(cfg, sitl.endpoints)
+
+
+class _Plant3d:
+    """``mission run --px4-sitl BUILD`` on a config with ``[plant] kind = "3d"``: two PX4 in external mode on the
+    3-D plant (mavlift.backends.px4_plant)."""
+
+    def __init__(self, config: Path, build_dir: Path, first_instance: int, swing: bool) -> None:
+        self.config, self.build_dir, self.first_instance, self.swing = config, build_dir, first_instance, swing
+
+    def mission_config(self, cfg: Any) -> Any:
+        """The config flown: the vehicles' URLs and sysids are those of the instances started."""
+        from mavlift.link.urls import parse_url as _parse
+
+        vs = tuple(dataclasses.replace(v, url=_parse(f"udpout://127.0.0.1:{14580 + self.first_instance + i}"),
+                                       sysid=self.first_instance + 1 + i)
+                   for i, v in enumerate(cfg.vehicles))  # fmt: skip
+        return dataclasses.replace(cfg, vehicles=vs)
+
+    def start(self, run_dir: Path) -> Any:
+        from mavlift.backends.px4_plant import Px4PlantRun
+
+        sys.stderr.write(f"mavlift: starting PX4 SITL instances {self.first_instance}, {self.first_instance + 1} "
+                         f"(external) on the 3-D plant; waiting for EKF2 ...\n")  # fmt: skip
+        run = Px4PlantRun(self.config, self.build_dir, self.first_instance, run_dir, swing=self.swing)
+        t0 = time.monotonic()
+        run.start()
+        sys.stderr.write(f"mavlift: PX4 ready for takeoff on the plant's sensors after {time.monotonic() - t0:.1f} s\n")
+        return run
+
+    @staticmethod
+    def watchdog(run: Any, abort: Any, status: Any) -> Any:
+        next_check = 0.0
+
+        def alive() -> None:
+            nonlocal next_check
+            now = time.monotonic()
+            if now < next_check:
+                return
+            next_check = now + 0.05
+            try:
+                run.check_alive()
+            except Exception as exc:  # Px4StartError: the plant or a PX4 died
+                raise abort(status, str(exc)) from None
+
+        return alive
+
+
+def _plant3d(args: argparse.Namespace, urls: list[str]) -> _Plant3d | None:
+    """The 3-D plant setup if the config asks for one ([plant] kind = "3d") and --px4-sitl is given."""
+    import tomllib
+
+    from mavlift.backends.px4_sitl import free_instance_block, require_px4_build
+
+    try:
+        doc = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError):
+        return None  # load_mission names the problem
+    plant = doc.get("plant")
+    if plant is None:
+        return None  # --px4-sitl without a [plant]: PX4's SIH (_start_px4)
+    if not (isinstance(plant, dict) and plant.get("kind") == "3d"):
+        raise FlyUsageError('plant.kind: must be "3d"')
+    if args.px4_sitl is None:
+        raise FlyUsageError(
+            "this config's [plant] is the 3-D plant, PX4's external simulator: give --px4-sitl BUILD_DIR"
+        )
+    if urls or args.emulator or args.resume:
+        raise FlyUsageError("--px4-sitl starts its own vehicles: not with --url, --emulator or --resume")
+    if args.px4_speed is not None:
+        raise FlyUsageError("--px4-speed is SIH's speed factor; the 3-D plant runs PX4 in lockstep at real time")
+    try:
+        build = require_px4_build(args.px4_sitl or None)
+    except ValueError as exc:
+        raise FlyUsageError(str(exc)) from None
+    # default: a free pair (the plant's own TCP ports must be free too), not instance 0
+    k = args.px4_instance if args.px4_instance is not None else free_instance_block(2)
+    swing = (doc.get("mission") or {}).get("swing", "required") != "disabled"
+    return _Plant3d(Path(args.config), build, k, swing)
 
 
 # --- per-vehicle commands ------------------------------------------------------------------------------------

@@ -40,6 +40,7 @@ ROOT_KEYS: dict[str, Any] = {
     "name": REQUIRED,  # default: the file's stem
     **dict.fromkeys(("params", "start", "target", "gains", "limits"), REQUIRED),
     **dict.fromkeys(("nominal", "sim", "mission", "vehicle"), None),
+    "plant": None,  # the 3-D plant's table (kind = "3d"), read by sim_plant.px4_sim.config
     "disturbance": [],  # [[disturbance]] tables
 }
 PARAMS_KEYS: dict[str, Any] = defaults_of(PlantParams)  # masses [kg], lengths [m], g [m/s^2], eps [-]
@@ -206,8 +207,9 @@ def scenario_from_dict(data: dict[str, Any], src: str, *, default_name: str = "s
         sim_t.done()
 
     dists = _disturbances(root)
-    # The flown mission's tables are read by mission_from_dict.
-    root.used.update({"mission", "vehicle"})
+    # The flown mission's tables are read by mission_from_dict; [plant] belongs to the 3-D plant
+    # (sim_plant.px4_sim.config reads and validates it).
+    root.used.update({"mission", "vehicle", "plant"})
     root.done()
 
     try:
