@@ -11,9 +11,9 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from conftest import ConfClient, Target, flush
 from pymavlink.dialects.v20 import common as mavlink
 
+from conformance.conftest import ConfClient, Target, flush
 from mavlift import px4
 
 pytestmark = pytest.mark.slow

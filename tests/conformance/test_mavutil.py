@@ -13,9 +13,9 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
-from conftest import Target
 from pymavlink import mavutil
 
+from conformance.conftest import Target
 from mavlift import px4
 
 pytestmark = pytest.mark.slow

@@ -10,9 +10,9 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from conftest import ConfClient, Target, collect, flush, rates
 from pymavlink.dialects.v20 import common as mavlink
 
+from conformance.conftest import ConfClient, Target, collect, flush, rates
 from mavlift import px4
 from mavlift.link import wire
 
