@@ -196,13 +196,16 @@ def test_the_cases_cover_every_message_the_emulator_handles() -> None:
     assert set(CASES) == set(HANDLERS)
 
 
-@pytest.mark.parametrize("framing", FRAMINGS)
-@pytest.mark.parametrize("name", sorted(CASES))
+#: Every (message, framing) a client can send: SETUP_SIGNING (id 256) has no MAVLink 1 frame, so it is sent in
+#: MAVLink 2 only.
+FRAMED_CASES = [(name, framing) for name in sorted(CASES) for framing in FRAMINGS
+                if name != "SETUP_SIGNING" or framing == "mavlink2"]  # fmt: skip
+
+
+@pytest.mark.parametrize(("name", "framing"), FRAMED_CASES)
 def test_each_message_is_answered_in_each_framing(emu: Emulator, name: str, framing: str) -> None:
     build, check = CASES[name]
     d = _dialect(framing)
-    if name == "SETUP_SIGNING" and framing != "mavlink2":
-        pytest.skip("SETUP_SIGNING (id 256) exists only in MAVLink 2")
     assert hasattr(d, f"MAVLink_{name.lower()}_message")
     c = emu.clients[0]
     c.pump(0.0)
