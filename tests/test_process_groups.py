@@ -70,21 +70,27 @@ def test_sigint_to_the_whole_group_lands_both_and_stops_the_emulator(tmp_path: P
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )  # fmt: skip
     stderr_lines: list[str] = []
-    flying = threading.Event()
 
     def read_stderr() -> None:
         assert p.stderr is not None
         for line in p.stderr:
             stderr_lines.append(line)
-            # The status line, once a second: two in the fly phase and the vehicles are well off the ground.
-            if sum("[    fly]" in ln for ln in stderr_lines) >= 2:
-                flying.set()
+
+    def flying() -> bool:
+        # 600 control steps (2.4 s of flight at 250 Hz) in the fly phase: well off the ground. Read from the log,
+        # not the once-a-wall-second status line: in lockstep on a quiet machine the whole flight takes about two
+        # wall seconds.
+        csv_path = out / "control.csv"
+        return csv_path.exists() and sum(1 for ln in csv_path.open() if ln.endswith(",fly\n")) > 600
 
     reader = threading.Thread(target=read_stderr, daemon=True)
     reader.start()
     emulator_pids: list[int] = []
     try:
-        assert flying.wait(120), "the mission never reached the fly phase:\n" + "".join(stderr_lines[-20:])
+        deadline = time.monotonic() + 120
+        while not flying() and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.05)
+        assert flying() and p.poll() is None, "the mission never reached the fly phase:\n" + "".join(stderr_lines[-20:])
         assert os.getpgid(p.pid) == p.pid
         # The emulator is mavlift's child but not in its group: the terminal's SIGINT does not reach it.
         children = [int(c) for c in Path(f"/proc/{p.pid}/task/{p.pid}/children").read_text().split()]
