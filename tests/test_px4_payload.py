@@ -112,19 +112,26 @@ def test_the_payload_mission_completes(build: Path, tmp_path: Path) -> None:
     assert instance_busy(k) is None and instance_busy(k + 1) is None
 
 
+def _wait_for_flight(p: subprocess.Popen[str], lines: list[str]) -> None:
+    """Read the mission's stdout into ``lines`` until its third status line in the fly phase (about 3 s of
+    flight: the payload is off the ground)."""
+    assert p.stdout is not None
+    deadline = time.monotonic() + 200
+    for line in p.stdout:
+        lines.append(line)
+        if sum("[    fly]" in x for x in lines) >= 3:
+            return
+        assert time.monotonic() < deadline, "".join(lines[-20:])
+    raise AssertionError("the mission ended before it flew:\n" + "".join(lines[-20:]))
+
+
 def test_a_px4_lost_in_flight_ends_named_and_safe(build: Path, tmp_path: Path) -> None:
     k = free_instance_block(2)
     out = tmp_path / "run"
     p = _mission(build, out, k)
     lines: list[str] = []
     try:
-        assert p.stdout is not None
-        deadline = time.monotonic() + 200
-        for line in p.stdout:
-            lines.append(line)
-            if "[    fly]" in line and "e=" in line and len([x for x in lines if "[    fly]" in x]) >= 3:
-                break
-            assert time.monotonic() < deadline, "".join(lines[-20:])
+        _wait_for_flight(p, lines)
         pid = lock_holder(k + 1)
         assert pid is not None
         os.kill(pid, signal.SIGKILL)  # PX4 instance k+1 dies in the air: its simulator connection goes
@@ -147,13 +154,7 @@ def test_the_plant_lost_in_flight_ends_named_and_safe(build: Path, tmp_path: Pat
     p = _mission(build, out, k)
     lines: list[str] = []
     try:
-        assert p.stdout is not None
-        deadline = time.monotonic() + 200
-        for line in p.stdout:
-            lines.append(line)
-            if len([x for x in lines if "[    fly]" in x]) >= 3:
-                break
-            assert time.monotonic() < deadline, "".join(lines[-20:])
+        _wait_for_flight(p, lines)
         first = (out / "plant.log").read_text().splitlines()[0]  # "px4_sim: pid N listening on ..."
         os.kill(int(first.split()[2]), signal.SIGKILL)  # the simulator dies: PX4's world stops
         t0 = time.monotonic()

@@ -107,6 +107,14 @@ def attitude_setpoint(srv: Server, i: int, msg: Any) -> AttitudeSetpoint | bool:
     return AttitudeSetpoint(q=q, thrust=float(thrust))
 
 
+def _masked(
+    mask: int, ignore_bits: tuple[int, int, int], given: tuple[float, float, float], current: tuple[float, float, float]
+) -> list[float]:
+    """The three components of a SET_POSITION_TARGET_LOCAL_NED field: each one its ``type_mask`` ignores keeps
+    the vehicle's current value (PX4 fills an ignored axis from its estimate)."""
+    return [current[k] if mask & ignore_bits[k] else given[k] for k in range(3)]
+
+
 def position_setpoint(srv: Server, i: int, msg: Any) -> PositionSetpoint | VelocitySetpoint | bool:
     """SET_POSITION_TARGET_LOCAL_NED as a position or velocity setpoint in the paper plane, or False."""
     if not _target_ok(srv, i, msg):
@@ -125,19 +133,13 @@ def position_setpoint(srv: Server, i: int, msg: Any) -> PositionSetpoint | Veloc
     m = srv.plant.mappings[i]
     (cn, ce, cd), (cvn, cve, cvd), _, _ = srv.sample(i).pos()
     if use_pos:
-        vals = [msg.x, msg.y, msg.z]
-        bits = (POS_IGNORE_X, POS_IGNORE_Y, POS_IGNORE_Z)
-        cur = (cn, ce, cd)
-        ned = [cur[k] if mask & bits[k] else vals[k] for k in range(3)]
+        ned = _masked(mask, (POS_IGNORE_X, POS_IGNORE_Y, POS_IGNORE_Z), (msg.x, msg.y, msg.z), (cn, ce, cd))
         if not all(math.isfinite(v) and abs(v) < 1e4 for v in ned):
             return drop(srv, i, "position non-finite or out of range")
         y, z, _ = frames.ned_to_paper(np.array(ned), m)
         return PositionSetpoint(y_m=y, z_m=z)
     if use_vel:
-        vals = [msg.vx, msg.vy, msg.vz]
-        bits = (POS_IGNORE_VX, POS_IGNORE_VY, POS_IGNORE_VZ)
-        cur = (cvn, cve, cvd)
-        v = [cur[k] if mask & bits[k] else vals[k] for k in range(3)]
+        v = _masked(mask, (POS_IGNORE_VX, POS_IGNORE_VY, POS_IGNORE_VZ), (msg.vx, msg.vy, msg.vz), (cvn, cve, cvd))
         if not all(math.isfinite(c) and abs(c) < 100.0 for c in v):
             return drop(srv, i, "velocity non-finite or out of range")
         if frame == mav.MAV_FRAME_BODY_NED:  # rotated by the heading only (PX4)
