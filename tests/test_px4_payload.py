@@ -3,7 +3,7 @@
 * PX4 reaches "Ready for takeoff" on the plant's sensors with EKF2 fusing GNSS, magnetometer and barometer, and
   its estimate agrees with the plant's truth;
 * the payload mission (configs/px4_payload.toml) completes through the one command;
-* a PX4 instance dying in flight ends the mission named and safe (the other lands, everything stops).
+* a PX4 instance dying in flight ends the mission named and safe (the other lands and disarms, everything stops).
 
 Skipped with the reason when no PX4 build is found (MAVLIFT_PX4_BUILD or ../shared/px4-sitl) or mujoco is missing.
 Instances are picked free at run time. Each test runs two PX4 instances: about 20 s to 2 min on two cores.
@@ -146,6 +146,15 @@ def test_a_px4_lost_in_flight_ends_named_and_safe(build: Path, tmp_path: Path) -
     plant_log = (out / "plant.log").read_text()
     assert f"PX4 instance {k + 1}" in plant_log and "simulator connection lost" in plant_log
     assert instance_busy(k) is None and instance_busy(k + 1) is None  # nothing left running
+    # The survivor brought its end of the payload down (mission.on_failsafe = "land"), in PX4's own words: its
+    # ULog ends landed and disarmed, not hovering in Hold when PX4 was stopped.
+    from pyulog import ULog
+
+    logs = sorted(out.glob(f"px4-{k}*.ulg"))
+    assert logs, sorted(f.name for f in out.iterdir())
+    u = ULog(str(logs[-1]), ["vehicle_status", "vehicle_land_detected"])
+    assert int(_topic(u, "vehicle_status")["arming_state"][-1]) == 1, "the survivor is still armed"  # STANDBY
+    assert int(_topic(u, "vehicle_land_detected")["landed"][-1]) == 1, "the survivor never landed"
 
 
 def test_the_plant_lost_in_flight_ends_named_and_safe(build: Path, tmp_path: Path) -> None:

@@ -36,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect-timeout", type=float, default=120.0, metavar="S")
     p.add_argument("--answer-timeout", type=float, default=10.0, metavar="S",
                    help="a PX4 silent this long (wall) counts as lost")  # fmt: skip
+    p.add_argument("--busy-poll-us", type=int, default=0, metavar="US",
+                   help="look for PX4's answers without sleeping for up to US microseconds (default 0)")  # fmt: skip
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -55,6 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             truth_log=Path(args.truth_log) if args.truth_log else None, swing_enabled=not args.no_swing,
             swing_target=("127.0.0.1", args.swing_port) if args.swing_port else None,
             connect_timeout_s=args.connect_timeout, answer_timeout_s=args.answer_timeout,
+            busy_poll_us=args.busy_poll_us,
         )  # fmt: skip
         sim = Px4Simulator(World3d(setup.params, setup.start), settings)
     except (PlantConfigError, SimulatorError, ValueError) as exc:

@@ -38,6 +38,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlift import px4
 from mavlift.errors import MavliftError
+from mavlift.link.busy import wait_readable
 from sim_plant.plant3d.world import N_VEHICLES, World3d
 from sim_plant.px4_sim import sensors
 from sim_plant.px4_sim.sensors import Home, SensorNoise
@@ -47,6 +48,27 @@ log = logging.getLogger("sim_plant.px4_sim")
 SIM_PORT_BASE = 4560  # PX4: simulator_mavlink start -c $((4560 + px4_instance))
 PAYLOAD_PORT_BASE = 14280  # PX4's onboard-payload MAVLink link binds 14280+i (px4-rc.mavlink), forwarding on
 ARMED_FLAG = 128  # HIL_ACTUATOR_CONTROLS.mode bit (SimulatorMavlink.cpp mode_flag_armed)
+
+
+@dataclass
+class LoopTimes:
+    """Where the lockstep loop's wall time goes, summed over the steps since every PX4 answered [s]."""
+
+    steps: int = 0
+    sensors_s: float = 0.0  # building and sending HIL_SENSOR / HIL_GPS / ground truth, the swing sensor
+    answers_s: float = 0.0  # waiting for both PX4's HIL_ACTUATOR_CONTROLS (PX4's modules run meanwhile)
+    physics_s: float = 0.0  # World3d.step: motors, wrenches, MuJoCo
+    log_s: float = 0.0  # the truth log
+    pace_s: float = 0.0  # sleeping to hold --speed
+
+    def summary(self) -> str:
+        total = self.sensors_s + self.answers_s + self.physics_s + self.log_s + self.pace_s
+        if self.steps == 0 or total <= 0:
+            return "no lockstep steps"
+        parts = [("PX4 answers", self.answers_s), ("physics", self.physics_s), ("sensors", self.sensors_s),
+                 ("truth log", self.log_s), ("pacing", self.pace_s)]  # fmt: skip
+        per = ", ".join(f"{name} {t / self.steps * 1e6:.0f} us ({t / total:.0%})" for name, t in parts)
+        return f"per step {total / self.steps * 1e6:.0f} us wall: {per}"
 
 
 class SimulatorError(MavliftError, RuntimeError):
@@ -68,6 +90,9 @@ class SimSettings:
     swing_target: tuple[str, int] | None = None
     swing_enabled: bool = True
     speed: float = 1.0
+    #: look for PX4's answers without sleeping for up to this long before blocking in select: a wake-up costs
+    #: 30-60 us on every lockstep round trip (``mavlift.link.busy``); 0 = always block
+    busy_poll_us: int = 0
     connect_timeout_s: float = 120.0
     answer_timeout_s: float = 10.0
     truth_log: Path | None = None
@@ -81,6 +106,8 @@ class SimSettings:
             raise ValueError(f"first_instance: must be in 0..{40 - N_VEHICLES}, got {self.first_instance!r}")
         if not (math.isfinite(self.speed) and self.speed >= 0):
             raise ValueError(f"speed: must be >= 0 (0 = as fast as PX4 answers), got {self.speed!r}")
+        if not (0 <= self.busy_poll_us <= 100_000):
+            raise ValueError(f"busy_poll_us: must be in 0..100000, got {self.busy_poll_us!r}")
         if not (math.isfinite(self.swing_rate_hz) and self.swing_rate_hz > 0):
             raise ValueError(f"swing_rate_hz: must be positive, got {self.swing_rate_hz!r}")
 
@@ -266,6 +293,7 @@ class Px4Simulator:
         self._truth: TextIO | None = None
         self.wall_lockstep_s = 0.0
         self.sim_lockstep_s = 0.0
+        self.times = LoopTimes()
 
     # --- lifecycle ----------------------------------------------------------------------------------------
 
@@ -311,6 +339,7 @@ class Px4Simulator:
                 break
             if max_sim_s is not None and self.t_usec * 1e-6 > max_sim_s:
                 break
+            t0 = time.monotonic()
             self._send_sensors(step, live)
             if self.swing is not None:
                 if step % swing_every == 0:
@@ -318,26 +347,38 @@ class Px4Simulator:
                 if self.t_usec % s.heartbeat_period_us < s.sensor_period_us:
                     self.swing.heartbeat()
                 self.swing.drain()
+            t1 = time.monotonic()
             self._wait_answers(live)
+            t2 = time.monotonic()
             if paced_real_time and all(x.answers > 0 or x.lost for x in self.links):
                 paced_real_time = False
-                wall0, sim0 = time.monotonic(), self.t_usec
+                wall0, sim0 = t2, self.t_usec
                 log.info("every PX4 answers: lockstep at %s", f"{s.speed:g}x real time" if s.speed else "full speed")
             for x in self.links:
                 self.world.set_motor_commands(x.index, x.controls)
             self.world.step(self.substeps)
             self.t_usec += s.sensor_period_us
             step += 1
+            t3 = time.monotonic()
             if self._truth is not None and self.t_usec % s.truth_period_us < s.sensor_period_us:
                 self._log_truth()
+            t4 = time.monotonic()
             speed = 1.0 if paced_real_time else s.speed
             if speed > 0:
-                ahead = (self.t_usec - sim0) * 1e-6 / speed - (time.monotonic() - wall0)
+                ahead = (self.t_usec - sim0) * 1e-6 / speed - (t4 - wall0)
                 if ahead > 0:
                     time.sleep(ahead)
             if not paced_real_time:
-                self.wall_lockstep_s = time.monotonic() - wall0
+                t5 = time.monotonic()
+                self.wall_lockstep_s = t5 - wall0
                 self.sim_lockstep_s = (self.t_usec - sim0) * 1e-6
+                lt = self.times
+                lt.steps += 1
+                lt.sensors_s += t1 - t0
+                lt.answers_s += t2 - t1
+                lt.physics_s += t3 - t2
+                lt.log_s += t4 - t3
+                lt.pace_s += t5 - t4
         return sum(1 for x in self.links if x.lost)
 
     def _sample_swing(self) -> None:
@@ -374,8 +415,11 @@ class Px4Simulator:
             socks = [x.conn for x in live if x.lost is None and x.conn is not None]
             if not socks:
                 return
-            timeout = max(0.0, deadline - time.monotonic()) if waiting else 0.0
-            readable, _, _ = select.select(socks, [], [], timeout)
+            if waiting:
+                busy_s = self.settings.busy_poll_us * 1e-6
+                readable = wait_readable(socks, max(0.0, deadline - time.monotonic()), busy_s)
+            else:
+                readable, _, _ = select.select(socks, [], [], 0.0)
             for x in live:
                 if x.conn in readable:
                     x.pump()
@@ -411,3 +455,4 @@ def describe(sim: Px4Simulator, out: TextIO = sys.stderr) -> None:
     lost = "; ".join(f"{x.name}: {x.lost}" for x in s.links if x.lost) or "none"
     print(f"px4_sim: {s.t_usec * 1e-6:.2f} s of PX4 time, lockstep {rate:.2f} sim-s per wall-s, answers "
           f"{[x.answers for x in s.links]}, slack events {s.world.slack_events}, lost: {lost}", file=out)  # fmt: skip
+    print(f"px4_sim: lockstep {s.times.summary()}", file=out)

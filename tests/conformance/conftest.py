@@ -17,6 +17,7 @@ each check's measured numbers per target (``docs/conformance.md`` is made from t
 
 from __future__ import annotations
 
+import fcntl
 import json
 import math
 import os
@@ -241,13 +242,14 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     out = os.environ.get("MAVLIFT_CONFORMANCE_OUT")
     if out and _RESULTS:
-        old: dict[str, Any] = {}
+        # Each pytest-xdist worker merges its own checks into the file, one at a time (the lock).
         p = Path(out)
-        if p.exists():
-            old = json.loads(p.read_text())
-        for check, per in _RESULTS.items():
-            old.setdefault(check, {}).update(per)
-        p.write_text(json.dumps(old, indent=1, sort_keys=True) + "\n")
+        with open(p.with_name(p.name + ".lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            old: dict[str, Any] = json.loads(p.read_text()) if p.exists() else {}
+            for check, per in _RESULTS.items():
+                old.setdefault(check, {}).update(per)
+            p.write_text(json.dumps(old, indent=1, sort_keys=True) + "\n")
 
 
 # --- small helpers the checks share --------------------------------------------------------------------------

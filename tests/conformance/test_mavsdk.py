@@ -59,10 +59,16 @@ def test_mavsdk_flies_both_vehicles(target: Target, sdks: list[tuple[Any, Any]],
         assert system.get_system_id() == sysid
         assert system.autopilot_type() == Autopilot.PX4 and system.vehicle_type() == Vehicle.MULTICOPTER
         vehicles.append((Telemetry(system), Action(system), Offboard(system)))
-    t_health = max(_until(tel.health_all_ok, 20.0, "health_all_ok") for tel, _, _ in vehicles)
-    for tel, _, _ in vehicles:
+
+    def healthy(tel: Any) -> bool:
         h = tel.health()
-        assert h.is_armable and h.is_global_position_ok and h.is_home_position_ok and h.is_local_position_ok
+        return bool(h.is_armable and h.is_global_position_ok and h.is_home_position_ok and h.is_local_position_ok)
+
+    # Both at once: a PX4 just booted may drop a health bit for a moment (EKF2 resetting on a loaded machine),
+    # so "vehicle 0 was healthy, then vehicle 1 became so" is not "both are healthy".
+    t_health = _until(lambda: all(tel.health_all_ok() and healthy(tel) for tel, _, _ in vehicles), 30.0,
+                      "health_all_ok and armable with positions on both")  # fmt: skip
+    for tel, _, _ in vehicles:
         # MAVSDK's telemetry fills in as the streams arrive (UNKNOWN before the first EXTENDED_SYS_STATE).
         _until(lambda t=tel: t.landed_state() == LandedState.ON_GROUND, 5.0, "ON_GROUND")
         _until(lambda t=tel: t.flight_mode() == FlightMode.HOLD, 5.0, "HOLD")
