@@ -308,6 +308,8 @@ def _settings(root: Table) -> MissionSettings:
     for name in ("hold_s", "busy_poll_us"):
         if mt.has(name):
             kw[name] = mt.number(name)
+    if mt.has("rt_priority"):
+        kw["rt_priority"] = mt.integer("rt_priority")
     if mt.has("saturation_share"):
         kw["saturation_share"] = mt.number("saturation_share", positive=True)
     if mt.has("law"):

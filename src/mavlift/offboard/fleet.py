@@ -53,6 +53,7 @@ class Fleet:
         #: Called on every pass of every wait; may raise to end it (e.g. "the emulator process died").
         self.watchdogs: list[Callable[[], None]] = []
         self._next_heartbeat = -math.inf
+        self.taken_in = 0  # messages taken in by pump(), so a wait can tell that a tick took some in itself
 
     def pump(self, ready: Sequence[Vehicle] | None = None) -> int:
         """Take in everything that has arrived on every link (or on the links of ``ready``: those ``idle``
@@ -65,6 +66,7 @@ class Fleet:
             for msg in v.link.poll():
                 v.handle(msg, now)
                 n += 1
+        self.taken_in += n
         now = self.clock.now()
         if now >= self._next_heartbeat:
             for v in self.vehicles:
@@ -107,13 +109,19 @@ class Fleet:
                 check()
             if predicate():
                 return
+            taken_in_tick = False
             if self.on_tick is not None:
+                taken = self.taken_in
                 self.on_tick()
                 # After the tick, not in the pump: the step's setpoints go out before the log is written.
                 self.flush_logs(self.clock.now())
+                # The tick took messages in itself (a stale-data check confirms on fresh reads): they are no longer
+                # on any socket, so a wait for a readable one would hold them up to ``idle_wait_s``; the next pass
+                # comes at once (only while messages come: a tick that reads nothing does not spin).
+                taken_in_tick = self.taken_in != taken
             if self.clock.now() >= deadline:
                 raise WaitTimeoutError(f"{what}: no answer within {timeout_s:g} s")
-            ready = self.idle()
+            ready = None if taken_in_tick else self.idle()
 
     def command(self, v: Vehicle, cmd: int, params: tuple[float, ...] = (), *, label: str | None = None,
                 timeout_s: float = 0.5, retries: int = 5, done: Callable[[], bool] | None = None,

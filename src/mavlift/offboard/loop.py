@@ -166,7 +166,8 @@ class ControlLoop:
         m = self.m
         wall = self.fleet.clock.now()
         a1, a2, a_sw = ages = self.ages()
-        if max(a1, a2, a_sw) > m.stale_s:
+        # A disabled swing source has no age to judge (it is never received: its age reads inf).
+        if max(a1, a2, a_sw if m.swing == "required" else 0.0) > m.stale_s:
             # Links are read one after the other, and a bridge descheduled between two reads sees only the later
             # link's newer data: against a free-running sped-up emulator (lockstep outside OFFBOARD, 4x) 75 ms
             # of wall time is 0.3 s of vehicle time. So a stale verdict is confirmed on links read just now.

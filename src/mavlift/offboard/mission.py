@@ -40,6 +40,7 @@ from mavlift.offboard.fleet import Fleet, WaitTimeoutError
 from mavlift.offboard.flightlog import EXTRA_COLUMNS, FlightLog, resolved_config
 from mavlift.offboard.loop import ControlLoop
 from mavlift.offboard.procedures import UNUSED_STREAMS, Procedures, shows
+from mavlift.offboard.realtime import RealtimeScheduling
 from mavlift.offboard.settings import MissionConfig
 from mavlift.offboard.status import MissionAbortError, MissionStatus, Phase
 from mavlift.offboard.step import N_SNAPSHOT, run_step
@@ -74,6 +75,7 @@ class Mission:
         self.resume = resume
         self.fleet = fleet
         fleet.busy_poll_s = cfg.mission.busy_poll_us * 1e-6
+        self.rt = RealtimeScheduling(cfg.mission.rt_priority)  # entered for the run only
         self.run_folder = run
         self.out = out
         self.dry_run = dry_run
@@ -156,6 +158,8 @@ class Mission:
         self.fleet.on_tick = self.loop.tick  # for the whole run: the loop's own state says what a tick does
         wall0 = time.monotonic()
         self.log.start()
+        if self.rt.__enter__().refusal:
+            self.out.write(f"mavlift: warning: {self.rt.refusal}\n")
         try:
             p.connect()
             p.preflight()
@@ -192,6 +196,7 @@ class Mission:
                     self.out.write(f"mavlift: warning: abort incomplete: {again}\n")
         finally:
             gc.unfreeze()
+            self.rt.__exit__(None, None, None)
             self.fleet.on_tick = None
             for s, h in old.items():
                 signal.signal(s, h)
@@ -245,6 +250,7 @@ class Mission:
             "partial_steps": loop.partial_steps,
             "clipped_steps": log.clip_steps,
             "loop_latency_ms": loop.latency.summary_ms(),
+            "rt_priority": self.rt.describe(),
             "wall_time_s": wall_s,
             "failsafe_at_s": None if self.failsafe_at is None or t0 is None else self.failsafe_at - t0,
             "links": {v.name: vars(v.link.stats) | {"foreign": v.foreign, "rejected": v.cache.rejected}

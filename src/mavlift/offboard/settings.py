@@ -85,6 +85,10 @@ class MissionSettings:
     # (0: always block). A sleeping process is woken 30-60 us after its datagram arrives, on each side of
     # every lockstep round trip; docs/offboard.md. Not used on a single CPU, where it would only delay the peer.
     busy_poll_us: float = 300.0
+    # 1-99: the control loop's thread runs as SCHED_FIFO at this priority for the mission (0: the normal policy).
+    # PX4 SITL's own threads are real-time; a normal-policy bridge is preempted by each of them
+    # (mavlift.offboard.realtime, docs/offboard.md). Needs CAP_SYS_NICE or `ulimit -r`; refused: flies normally.
+    rt_priority: int = 0
 
     def __post_init__(self) -> None:
         for name in POSITIVE_SETTINGS:
@@ -102,6 +106,9 @@ class MissionSettings:
         bp = self.busy_poll_us
         if isinstance(bp, bool) or not isinstance(bp, int | float) or not 0.0 <= bp <= 10000.0:
             raise FieldError("mission", "busy_poll_us", f"must be in [0, 10000] us, got {bp!r}")
+        rp = self.rt_priority
+        if isinstance(rp, bool) or not isinstance(rp, int) or not 0 <= rp <= 99:
+            raise FieldError("mission", "rt_priority", f"must be an integer in 0..99 (0: off), got {rp!r}")
         sh = self.saturation_share
         if isinstance(sh, bool) or not isinstance(sh, int | float) or not 0.0 < sh <= 1.0:
             raise FieldError("mission", "saturation_share", f"must be in (0, 1], got {sh!r}")
