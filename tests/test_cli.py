@@ -49,7 +49,8 @@ def test_simulate_one_law_and_plot_command(tmp_path: Path) -> None:
     out = tmp_path / "one"
     r = run("simulate", str(short_config(tmp_path)), "--law", "pd", "--out", str(out), "--no-plots")
     assert r.returncode == 0, r.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "pd.csv"]
+    # summary.json: the geometry `mavlift plot` animates with (issue 11 item 6)
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "pd.csv", "summary.json"]
     r = run("plot", str(out))
     assert r.returncode == 0, r.stderr
     assert (out / "angles.png").exists()

@@ -7,6 +7,7 @@ code 2; a run that fails (diverges) exits 1.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -38,7 +39,11 @@ EPILOG_MONTECARLO = """examples:
 EPILOG_GAINS = """examples:
   mavlift gains configs/paper_group1.toml"""
 EPILOG_PLOT = """examples:
-  mavlift plot runs/20261213-101500-paper_group1"""
+  mavlift plot runs/20261213-101500-paper_group1
+  mavlift plot runs/20261213-101500-px4_payload --fps 15 --frames 150
+  mavlift plot runs/20261213-101500-paper_group1 --no-animation
+besides the figures: tensions.png (cable tensions), animation.gif and animation_frame.png (the vehicles, cables
+and payload in the paper's plane) from plant_truth.csv (a 3-D plant run) or the 7-DOF state and summary.json"""
 EPILOG_KEYGEN = """examples:
   mavlift keygen keys/uav1.key
   mavlift keygen keys/uav1.key --force
@@ -102,6 +107,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     (out / "metrics.json").write_text(
         json.dumps({law: m.as_dict() for law, m in metrics.items()}, indent=2, allow_nan=True) + "\n"
     )
+    # What the run flew, in summary.json's keys of a mission run (runlog): `mavlift plot` takes the geometry from it.
+    summary = {"scenario": scenario.name, "laws": {law: r.status.name for law, r in results.items()},
+               "config": {"scenario": scenario.name, "params": dataclasses.asdict(scenario.params),
+                          "start_q": scenario.start.q.tolist(), "target": dataclasses.asdict(scenario.target),
+                          "duration_s": scenario.duration_s, "method": args.method}}  # fmt: skip
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(metrics_table(metrics, title=scenario.name))
     if not args.no_plots:
         if plots_available():
@@ -213,9 +224,37 @@ def cmd_plot(args: argparse.Namespace) -> int:
     folder_kind(run)  # PlotFolderError (a ValueError): one line naming what the folder lacks, exit 2
     if not plots_available():
         raise UsageError("matplotlib is not installed (pip install 'mavlift[plots]')")
-    for path in plot_folder(run, Path(args.out) if args.out else None):
+    from mavlift.animation import animate_folder, check_format
+    from mavlift.animdata import NoAnimationDataError
+
+    if not args.no_animation:
+        check_format(args.animation_format)  # before anything is drawn: mp4 without ffmpeg is one line, exit 2
+    out = Path(args.out) if args.out else None
+    for path in plot_folder(run, out):
+        print(path)
+    try:
+        paths = animate_folder(run, out, animation=not args.no_animation, fps=args.fps, max_frames=args.frames,
+                               fmt=args.animation_format)  # fmt: skip
+    except NoAnimationDataError as e:  # the figures above are drawn; the folder has no trajectory to animate
+        sys.stderr.write(f"mavlift: note: no animation or tension plot: {e}\n")
+        return 0
+    for path in paths:
         print(path)
     return 0
+
+
+def _positive_int(name: str, lo: int, hi: int):  # type: ignore[no-untyped-def]
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a whole number, got {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{name} must be between {lo} and {hi}, got {v}")
+        return v
+
+    parse.__name__ = name  # argparse names the option's type in its message
+    return parse
 
 
 def cmd_keygen(args: argparse.Namespace) -> int:
@@ -303,6 +342,14 @@ def build_parser() -> argparse.ArgumentParser:
                         epilog=EPILOG_PLOT, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     pl.add_argument("run_dir", help="a folder written by mission run, simulate or montecarlo")
     pl.add_argument("--out", help="where to write the PNGs (default: the run folder)")
+    pl.add_argument("--no-animation", action="store_true",
+                    help="skip the animation and its still frame (the tension figure is still drawn)")  # fmt: skip
+    pl.add_argument("--animation-format", default="gif", choices=["gif", "mp4"],
+                    help="animation.gif (Pillow, default) or animation.mp4 (needs ffmpeg on PATH)")  # fmt: skip
+    pl.add_argument("--fps", type=_positive_int("--fps", 1, 60), default=10, metavar="N",
+                    help="animation frames per second (1-60, default 10)")  # fmt: skip
+    pl.add_argument("--frames", type=_positive_int("--frames", 2, 2000), default=80, metavar="N",
+                    help="at most N animation frames, evenly spaced over the run (2-2000, default 80)")  # fmt: skip
     pl.set_defaults(fn=cmd_plot)
 
     k = sub.add_parser("keygen", help="write a new random MAVLink 2 signing key file (mode 0600)",
