@@ -280,14 +280,19 @@ def frame_rows(scene: Scene, max_frames: int) -> np.ndarray:
     lo, hi = active_span(scene)
     t = scene.t_s[lo:hi]
     n = min(max_frames, hi - lo)
-    wanted = np.linspace(t[0], t[-1], n)
-    rows = np.clip(np.searchsorted(t, wanted), 0, len(t) - 1)
-    return np.unique(rows) + lo
+    return np.unique(_nearest(t, np.linspace(t[0], t[-1], n))) + lo
+
+
+def _nearest(t: FloatArray, times_s: FloatArray) -> np.ndarray:
+    """The index of the sample of ``t`` (increasing) nearest each time."""
+    i = np.clip(np.searchsorted(t, times_s), 1, max(len(t) - 1, 1))
+    before = np.abs(times_s - t[i - 1]) <= np.abs(t[np.minimum(i, len(t) - 1)] - times_s)
+    return np.where(before, i - 1, i).clip(0, len(t) - 1)
 
 
 def rows_at(scene: Scene, times_s: FloatArray) -> np.ndarray:
-    """The row of ``scene`` at or just after each time (the last row past its end)."""
-    return np.clip(np.searchsorted(scene.t_s, times_s), 0, len(scene.t_s) - 1)
+    """The row of ``scene`` nearest each time (the first or last row outside its span)."""
+    return _nearest(scene.t_s, np.asarray(times_s, dtype=float))
 
 
 def showcase_row(scene: Scene, rows: np.ndarray) -> int:

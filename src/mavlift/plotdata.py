@@ -1,8 +1,9 @@
 """What a figure shows, as pure functions of a run folder's data (``plots.py`` only draws it).
 
-A folder is one of three kinds (``folder_kind``): a mission run (``control.csv``, one row per control step
-with its ``phase``), a simulation (one CSV per law, the simulator's columns) or a Monte Carlo study
-(``samples.csv``). For a mission the law's output is split by what happened to it: in the phases of
+A folder is one of four kinds (``folder_kind``): a mission run (``control.csv``, one row per control step
+with its ``phase``), a simulation (one CSV per law, the simulator's columns), a Monte Carlo study
+(``samples.csv``) or a 3-D plant's truth log alone (``plant_truth.csv``, drawn by ``animation.py`` only).
+For a mission the law's output is split by what happened to it: in the phases of
 ``SENT_PHASES`` the setpoints went to the vehicles; in the others (``land``, ``hold``, ``disarm``) the bridge
 goes on computing and logging the law, but PX4 flies its own mode and nothing is sent, so a figure must not
 show that output as flown (issue 13.5: AUTO.LAND's unsent thrust once read as a 147 N spike).
@@ -32,7 +33,7 @@ TARGET_OF: dict[str, str] = {"y1": "y1d", "z1": "z1d", "y2": "y2d", "z2": "z2d"}
 #: The simulator's first columns: how a simulation CSV is told from any other CSV.
 _SIM_HEAD = ("t", "y1", "z1", "y2", "z2")
 
-FolderKind = Literal["mission", "simulate", "montecarlo"]
+FolderKind = Literal["mission", "simulate", "montecarlo", "plant"]
 
 
 class PlotFolderError(MavliftError, ValueError):
@@ -74,8 +75,10 @@ def folder_kind(folder: Path) -> FolderKind:
         return "montecarlo"
     if any(_is_sim_csv(p) for p in folder.glob("*.csv")):
         return "simulate"
-    raise PlotFolderError(f"{folder}: not a run folder: no control.csv (mission), samples.csv (montecarlo) or "
-                          "simulation CSV (columns t, y1, z1, ...)")  # fmt: skip
+    if (folder / "plant_truth.csv").is_file():  # a 3-D plant's truth log alone (python -m sim_plant.px4_sim)
+        return "plant"
+    raise PlotFolderError(f"{folder}: not a run folder: no control.csv (mission), samples.csv (montecarlo), "
+                          "simulation CSV (columns t, y1, z1, ...) or plant_truth.csv (3-D plant)")  # fmt: skip
 
 
 def simulation_runs(folder: Path) -> dict[str, dict[str, FloatArray]]:

@@ -175,4 +175,6 @@ def plot_folder(folder: Path, out_dir: Path | None = None) -> list[Path]:
         return plot_mission(nums, phase, out, title=folder.name)
     if kind == "montecarlo":
         return plot_montecarlo(montecarlo_samples(folder), out, title=folder.name)
+    if kind == "plant":  # a truth log alone: its pictures are the animation's (``animation.animate_folder``)
+        return []
     return plot_runs(simulation_runs(folder), out, title=folder.name)
