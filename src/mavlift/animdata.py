@@ -94,6 +94,15 @@ def _y_axis(folder: Path) -> str:
         return "north"
 
 
+def _run_label(folder: Path) -> str:
+    """A mission's scenario and law from summary.json ("px4_payload, law energy"), else the folder's name."""
+    try:
+        cfg = json.loads((folder / "summary.json").read_text())["config"]
+        return f"{cfg['scenario']}, law {cfg['law']}"
+    except (OSError, ValueError, KeyError, TypeError):
+        return folder.name
+
+
 def _plane_labels(y_axis: str | None) -> tuple[str, str]:
     if y_axis is None:  # an offline run: no vehicle, no local frame
         return "paper Y [m] (North when flown, y_axis = north)", "paper Z = Up (-NED z, ENU z) [m]"
@@ -238,7 +247,7 @@ def folder_scenes(folder: Path) -> list[Scene]:
         params = run_params(folder)
         nums, _ = read_csv(folder / TRUTH_FILE)
         lengths = (params.l1, params.l2) if params is not None else None
-        return [truth_scene(nums, lengths, label=folder.name)]
+        return [truth_scene(nums, lengths, label=_run_label(folder))]
     kind = folder_kind(folder)
     if kind == "montecarlo":
         raise NoAnimationDataError(f"{folder}: a Monte Carlo folder holds no trajectories")
@@ -251,7 +260,7 @@ def folder_scenes(folder: Path) -> list[Scene]:
         if "t" not in nums or len(nums["t"]) < 2:
             raise NoAnimationDataError(f"{folder / 'control.csv'}: fewer than two control steps logged")
         start = min(float(nums["z1"][0]), float(nums["z2"][0])) if "z1" in nums and "z2" in nums else None
-        return [model_scene(nums, params, folder.name, texts.get("phase"), start, _y_axis(folder))]
+        return [model_scene(nums, params, _run_label(folder), texts.get("phase"), start, _y_axis(folder))]
     return [model_scene(cols, params, law) for law, cols in simulation_runs(folder).items()]
 
 
