@@ -179,6 +179,13 @@ def test_the_models_cables_end_where_the_logged_angles_put_them(sim_run: Path) -
             np.testing.assert_allclose(xy[0], top, atol=1e-12)
             np.testing.assert_allclose(xy[-1], end, atol=1e-12)
         np.testing.assert_allclose(panel.payload.get_xydata(), ends, atol=1e-12)
+        # the rotor bars at the model's attitude: perpendicular to thrust (-sin phi1, cos phi1), (sin phi2, cos phi2)
+        phi1, phi2 = cols["phi1"][row], cols["phi2"][row]
+        for bar, thrust in zip(panel.rotors, [(-math.sin(phi1), math.cos(phi1)), (math.sin(phi2), math.cos(phi2))],
+                               strict=True):  # fmt: skip
+            d = np.diff(bar.get_xydata(), axis=0)[0]
+            assert abs(d @ thrust) < 1e-12 and np.linalg.norm(d) == pytest.approx(2.0 / 2)  # l0 / 2
+        assert abs(phi1) > 1e-4, "the frame must show a tilt for the check to say anything"
         assert f"t = {cols['t'][row]:6.2f} s" in sf.clock.get_text()
         assert sf.panels[0].ax.get_aspect() == 1.0
     finally:

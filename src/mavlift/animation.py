@@ -15,7 +15,6 @@ from typing import Any, Literal
 import numpy as np
 
 from mavlift.animdata import (
-    ROTOR_HALF_M,
     Scene,
     cable_polyline,
     describe_tensions,
@@ -103,8 +102,9 @@ class ScenePanel:
         self.info = ax.text(0.98, 0.02, "", transform=ax.transAxes, ha="right", va="bottom", fontsize=7)
         states = ("taut", "slack") if scene.source.startswith("3-D") else ("taut", "pushing")
         names = {"taut": "taut cable", "slack": "slack cable", "pushing": "model link pushing (T < 0)"}
+        bar = {"3-D": " and rotor bar", "7-DOF": " and rotor bar (attitude φ)"}[scene.source.split(" ")[0]]
         self.handles = [Line2D([], [], marker="s", color=_UAV_COLOUR, linestyle="-", label="UAV" +
-                               (" and rotor bar" if scene.rotor_axis is not None else "")),
+                               (bar if scene.rotor_axis is not None else "")),
                         *(Line2D([], [], label=names[s], **CABLE_STYLE[s]) for s in states),
                         Line2D([], [], color=_LOAD_COLOUR, linewidth=4, label="payload (top; centre: dot)"),
                         Line2D([], [], color="0.35", label=scene.ground_label)]  # fmt: skip
@@ -113,10 +113,10 @@ class ScenePanel:
         sc = self.scene
         self.uavs.set_data(sc.uav[row, :, 0], sc.uav[row, :, 1])
         for i, bar in enumerate(self.rotors):
-            if sc.rotor_axis is None:
+            if sc.rotor_axis is None or not np.isfinite(sc.rotor_axis[row, i]).all():
                 bar.set_data([], [])
             else:
-                a = sc.rotor_axis[row, i] * ROTOR_HALF_M
+                a = sc.rotor_axis[row, i] * sc.rotor_half_m
                 c = sc.uav[row, i]
                 bar.set_data([c[0] - a[0], c[0] + a[0]], [c[1] - a[1], c[1] + a[1]])
         for j, line in enumerate(self.cables):

@@ -22,7 +22,7 @@ from mavlift.frames import quaternion_to_dcm
 from mavlift.model.dynamics import payload_point
 from mavlift.model.params import Q_NAMES, FloatArray, PlantParams
 from mavlift.model.tension import cable_ends, cable_tensions
-from mavlift.plotdata import PlotFolderError, folder_kind, read_csv, simulation_runs
+from mavlift.plotdata import PlotFolderError, folder_kind, read_csv, sent_mask, simulation_runs
 
 TRUTH_FILE = "plant_truth.csv"
 #: A 3-D cable counts as taut when its ends are this close to its length [m]: the plant's own slack-event
@@ -68,6 +68,7 @@ class Scene:
     y_label: str
     z_label: str
     theta_rad: FloatArray | None = None  # (n, 3) th1, th2, th3 where logged
+    rotor_half_m: float = 0.25  # half the drawn rotor bar [m]
 
 
 # --- what a folder records ----------------------------------------------------------------------------------
@@ -177,6 +178,7 @@ def truth_scene(cols: Mapping[str, FloatArray], cable_length_m: Sequence[float] 
         y_label=y_label,
         z_label=z_label,
         theta_rad=theta,
+        rotor_half_m=ROTOR_HALF_M,
     )
 
 
@@ -226,7 +228,7 @@ def model_scene(cols: Mapping[str, FloatArray], p: PlantParams, label: str, phas
         hook=uav.copy(),  # the paper's cables hang from the UAVs' centres
         end=cable_ends(q, p),
         payload=payload_point(q, p),
-        rotor_axis=None,
+        rotor_axis=model_rotor_axes(cols, keep, phase),
         taut=np.ones((len(t), 2), dtype=bool),
         tension_n=tension,
         cable_length_m=np.array([p.l1, p.l2]),
@@ -237,7 +239,23 @@ def model_scene(cols: Mapping[str, FloatArray], p: PlantParams, label: str, phas
         y_label=y_label,
         z_label=z_label,
         theta_rad=q[:, 4:7].copy(),
+        rotor_half_m=p.l0 / 4,  # the model's UAVs are points: a symbol, a quarter of the payload's span
     )
+
+
+def model_rotor_axes(cols: Mapping[str, FloatArray], keep: np.ndarray, phase: Sequence[str] | None
+                     ) -> FloatArray | None:  # fmt: skip
+    """Each UAV's rotor bar (n, 2, 2), perpendicular to its thrust, from the attitude phi1, phi2 the run logged:
+    thrust 1 along (-sin phi1, cos phi1), thrust 2 along (sin phi2, cos phi2) (eq. (1)'s u1, u3). Offline that is
+    the model's attitude; in a mission it is the commanded one, drawn only where it was sent (``SENT_PHASES``;
+    NaN, not drawn, elsewhere). None without the columns."""
+    if "phi1" not in cols or "phi2" not in cols:
+        return None
+    phi1, phi2 = cols["phi1"][keep], cols["phi2"][keep]
+    axes = np.stack([np.stack([np.cos(phi1), np.sin(phi1)], -1), np.stack([np.cos(phi2), -np.sin(phi2)], -1)], 1)
+    if phase is not None:
+        axes[~sent_mask([ph for ph, k in zip(phase, keep, strict=True) if k])] = np.nan
+    return axes
 
 
 def folder_scenes(folder: Path) -> list[Scene]:
