@@ -345,3 +345,26 @@ def test_a_state_without_the_angles_is_no_animation() -> None:
 def test_the_models_cable_ends_are_l_below_a_hanging_uav() -> None:
     ends = cable_ends(np.array([2.0, 10.0, 4.0, 10.0, 0.0, 0.0, 0.0]), P)
     np.testing.assert_allclose(ends, [[2.0, 2.0], [4.0, 2.0]])
+
+
+def test_a_model_cable_that_would_push_is_drawn_apart_from_a_taut_one() -> None:
+    """Pulled down at 2 g, the payload would have to be pushed: T = -m3 g / 2, drawn as the link pushing."""
+    from mavlift.animation import CABLE_STYLE, SceneFigure, cable_state
+
+    t = np.linspace(0.0, 1.0, 21)
+    cols = {"t": t, **{f"{n}_dot": np.zeros_like(t) for n in ("y1", "y2", "theta1", "theta2", "theta3")}}
+    cols.update(y1=np.full_like(t, 2.0), y2=np.full_like(t, 4.0), theta1=np.zeros_like(t), theta2=np.zeros_like(t),
+                theta3=np.zeros_like(t), z1=10.0 - P.g * t**2, z2=10.0 - P.g * t**2, z1_dot=-2 * P.g * t,
+                z2_dot=-2 * P.g * t)  # fmt: skip
+    scene = model_scene(cols, P, "down")
+    assert scene.tension_n is not None
+    np.testing.assert_allclose(scene.tension_n, -P.m3 * P.g / 2, rtol=1e-9)
+    assert cable_state(scene, 5, 0) == "pushing"
+    sf = SceneFigure([scene], max_frames=3)
+    try:
+        sf.draw(1)
+        line = sf.panels[0].cables[0]
+        assert line.get_linestyle() == ":" and line.get_color() == CABLE_STYLE["pushing"]["color"]
+        assert len(line.get_xydata()) == 2  # a rigid link: still straight
+    finally:
+        sf.close()
