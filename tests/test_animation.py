@@ -368,3 +368,14 @@ def test_a_model_cable_that_would_push_is_drawn_apart_from_a_taut_one() -> None:
         assert len(line.get_xydata()) == 2  # a rigid link: still straight
     finally:
         sf.close()
+
+
+def test_a_mission_flown_without_a_swing_sensor_or_plant_truth_is_no_animation(tmp_path: Path) -> None:
+    """PX4 SIH carries no payload: control.csv's angles are not measured, so no payload is drawn from them."""
+    folder = tmp_path / "sih"
+    folder.mkdir()
+    (folder / "control.csv").write_text("t,y1,z1,phase\n0,0,0,fly\n0.01,0,0,fly\n")
+    params = {"m1": 1.5, "m2": 1.5, "m3": 0.5, "l0": 1.0, "l1": 1.0, "l2": 1.0, "l3": 0.05}
+    (folder / "summary.json").write_text(json.dumps({"config": {"params": params, "mission": {"swing": "disabled"}}}))
+    with pytest.raises(NoAnimationDataError, match="swing was not measured"):
+        folder_scenes(folder)

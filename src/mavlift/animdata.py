@@ -104,6 +104,14 @@ def _run_label(folder: Path) -> str:
         return folder.name
 
 
+def _swing(folder: Path) -> str:
+    """A mission's ``mission.swing`` from summary.json ("required" where not recorded)."""
+    try:
+        return str(json.loads((folder / "summary.json").read_text())["config"]["mission"]["swing"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return "required"
+
+
 def _plane_labels(y_axis: str | None) -> tuple[str, str]:
     if y_axis is None:  # an offline run: no vehicle, no local frame
         return "paper Y [m] (North when flown, y_axis = north)", "paper Z = Up (-NED z, ENU z) [m]"
@@ -274,6 +282,9 @@ def folder_scenes(folder: Path) -> list[Scene]:
         raise NoAnimationDataError(f"{folder / 'summary.json'}: no config.params (the run's l0..l3; mission run "
                                    "and simulate write it)")  # fmt: skip
     if kind == "mission":
+        if _swing(folder) == "disabled":  # e.g. PX4 SIH with no payload: the angles in control.csv are not measured
+            raise NoAnimationDataError(f"{folder}: the swing was not measured (mission.swing = \"disabled\") and "
+                                       "there is no plant_truth.csv: nothing says where the payload was")  # fmt: skip
         nums, texts = read_csv(folder / "control.csv")
         if "t" not in nums or len(nums["t"]) < 2:
             raise NoAnimationDataError(f"{folder / 'control.csv'}: fewer than two control steps logged")
