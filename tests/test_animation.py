@@ -219,6 +219,41 @@ def test_mp4_without_ffmpeg_is_one_line_exit_2(sim_run: Path, tmp_path: Path) ->
     assert not (tmp_path / "o").exists(), "nothing is drawn before the format is known to work"
 
 
+def _ffmpeg_dir(tmp: Path) -> str | None:
+    """A folder with an ``ffmpeg`` to put first on PATH: the one on PATH, else imageio-ffmpeg's binary (if that
+    wheel is installed) linked as ``ffmpeg``; None if neither."""
+    found = shutil.which("ffmpeg")
+    if found:
+        return str(Path(found).parent)
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return None
+    (tmp / "bin").mkdir()
+    (tmp / "bin" / "ffmpeg").symlink_to(imageio_ffmpeg.get_ffmpeg_exe())
+    return str(tmp / "bin")
+
+
+def test_mp4_through_ffmpeg_has_the_asked_frames(sim_run: Path, tmp_path: Path) -> None:
+    import os
+
+    where = _ffmpeg_dir(tmp_path)
+    if where is None:
+        pytest.skip("no ffmpeg on PATH and no imageio-ffmpeg: MP4 cannot be written here")
+    env = {**os.environ, "PATH": where + os.pathsep + os.environ.get("PATH", "")}
+    out = tmp_path / "mp4"
+    r = subprocess.run([sys.executable, "-m", "mavlift", "plot", str(sim_run), "--out", str(out), "--animation-format",
+                        "mp4", "--frames", "8", "--fps", "4"], capture_output=True, text=True, cwd=ROOT, timeout=300,
+                       env=env)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    data = (out / "animation.mp4").read_bytes()
+    assert data[4:8] == b"ftyp"
+    probe = subprocess.run([str(Path(where) / "ffmpeg"), "-i", str(out / "animation.mp4"), "-map", "0:v:0", "-c",
+                            "copy", "-f", "null", "-"], capture_output=True, text=True, timeout=60)  # fmt: skip
+    frames = re.findall(r"frame=\s*(\d+)", probe.stderr)
+    assert frames and int(frames[-1]) == 8, probe.stderr[-500:]
+
+
 # --- a synthetic 3-D plant truth log -------------------------------------------------------------------------
 
 TRUTH_COLUMNS = (

@@ -173,10 +173,11 @@ class SceneFigure:
         _pyplot().close(self.fig)
 
 
-def _blit_pillow_writer(fps: int) -> Any:
-    """matplotlib's Pillow writer, taking each frame from the canvas as drawn (blitted) instead of redrawing the
-    whole figure per frame: the axes, ticks and legend are drawn once (a full redraw per frame cost ~0.1 s)."""
-    from matplotlib.animation import PillowWriter
+def _blit_writer(fmt: AnimationFormat, fps: int) -> Any:
+    """matplotlib's Pillow (GIF) or ffmpeg (MP4) writer, taking each frame from the canvas as drawn (blitted)
+    instead of redrawing the whole figure per frame: the axes, ticks and legend are drawn once (a full redraw per
+    frame cost ~0.1 s)."""
+    from matplotlib.animation import FFMpegWriter, PillowWriter
     from PIL import Image
 
     class BlitPillowWriter(PillowWriter):
@@ -191,38 +192,32 @@ def _blit_pillow_writer(fps: int) -> Any:
                 self.palette = im.quantize(colors=64)
             self._frames.append(im.quantize(palette=self.palette, dither=Image.Dither.NONE))
 
-    return BlitPillowWriter(fps=fps)
+    class BlitFFMpegWriter(FFMpegWriter):
+        def grab_frame(self, **savefig_kwargs: Any) -> None:
+            self._proc.stdin.write(bytes(self.fig.canvas.buffer_rgba()))  # frame_format "rgba", as setup() told ffmpeg
+
+    return BlitPillowWriter(fps=fps) if fmt == "gif" else BlitFFMpegWriter(fps=fps)
 
 
 def write_animation(scenes: Sequence[Scene], path: Path, fps: int = DEFAULT_FPS, max_frames: int = DEFAULT_FRAMES,
                     fmt: AnimationFormat = "gif") -> Path:  # fmt: skip
     """The animation as GIF (Pillow) or MP4 (ffmpeg) at ``path``: at most ``max_frames`` frames. The still parts are
     drawn once; each frame redraws only the moving artists on top of them."""
-    from matplotlib.animation import FFMpegWriter
-
     check_format(fmt)
     sf = SceneFigure(scenes, max_frames)
     try:
         canvas = sf.fig.canvas
-        moving = sf.draw(0)
-        for a in moving:
-            a.set_animated(True)
-        canvas.draw()
-        background = canvas.copy_from_bbox(sf.fig.bbox)
-        writer = _blit_pillow_writer(fps) if fmt == "gif" else FFMpegWriter(fps=fps)
-        with writer.saving(sf.fig, str(path), dpi=sf.fig.dpi):
+        writer = _blit_writer(fmt, fps)
+        with writer.saving(sf.fig, str(path), dpi=sf.fig.dpi):  # first: ffmpeg's writer may round the figure's size
+            for a in sf.draw(0):
+                a.set_animated(True)
+            canvas.draw()
+            background = canvas.copy_from_bbox(sf.fig.bbox)
             for k in range(len(sf)):
                 canvas.restore_region(background)
                 for a in sf.draw(k):
                     sf.fig.draw_artist(a)
-                if fmt == "gif":
-                    writer.grab_frame()
-                else:  # ffmpeg's writer saves the figure itself: a full redraw, with the artists shown
-                    for a in moving:
-                        a.set_animated(False)
-                    writer.grab_frame()
-                    for a in moving:
-                        a.set_animated(True)
+                writer.grab_frame()
     finally:
         sf.close()
     return path
