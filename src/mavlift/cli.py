@@ -338,10 +338,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("config", type=resolve_config, help=CONFIG_HELP)
     g.set_defaults(fn=cmd_gains)
 
-    pl = sub.add_parser("plot", help="figures of a run folder (mission, simulate or montecarlo)",
+    pl = sub.add_parser("plot", help="figures, cable tensions and an animation of a run folder (mission, simulate, "
+                        "montecarlo)",
                         epilog=EPILOG_PLOT, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    pl.add_argument("run_dir", help="a folder written by mission run, simulate or montecarlo")
-    pl.add_argument("--out", help="where to write the PNGs (default: the run folder)")
+    pl.add_argument("run_dir", help="a folder written by mission run, simulate or montecarlo, or a plant_truth.csv's")
+    pl.add_argument("--out", help="where to write the PNGs and the animation (default: the run folder)")
     pl.add_argument("--no-animation", action="store_true",
                     help="skip the animation and its still frame (the tension figure is still drawn)")  # fmt: skip
     pl.add_argument("--animation-format", default="gif", choices=["gif", "mp4"],
