@@ -21,8 +21,10 @@ from mavlift.animdata import (
     describe_time,
     folder_scenes,
     frame_rows,
+    hanging_tension_n,
     plot_limits,
     rows_at,
+    run_params,
     showcase_row,
 )
 from mavlift.errors import UsageError
@@ -70,7 +72,7 @@ def cable_state(scene: Scene, row: int, j: int) -> str:
     """How cable j is drawn at ``row``: taut, slack, or pushing (a rigid model cable with negative tension)."""
     if not scene.taut[row, j]:
         return "slack"
-    if scene.tension_n is not None and scene.source.startswith("7-DOF") and scene.tension_n[row, j] < 0:
+    if scene.tension_n is not None and scene.kind == "model" and scene.tension_n[row, j] < 0:
         return "pushing"
     return "taut"
 
@@ -100,9 +102,9 @@ class ScenePanel:
         self.centre = ax.plot([], [], "o", color="saddlebrown", markersize=3)[0]
         ax.set_title(scene.label, fontsize=8)
         self.info = ax.text(0.98, 0.02, "", transform=ax.transAxes, ha="right", va="bottom", fontsize=7)
-        states = ("taut", "slack") if scene.source.startswith("3-D") else ("taut", "pushing")
+        states = ("taut", "slack") if scene.kind == "plant3d" else ("taut", "pushing")
         names = {"taut": "taut cable", "slack": "slack cable", "pushing": "model link pushing (T < 0)"}
-        bar = {"3-D": " and rotor bar", "7-DOF": " and rotor bar (attitude φ)"}[scene.source.split(" ")[0]]
+        bar = " and rotor bar" if scene.kind == "plant3d" else " and rotor bar (attitude φ)"
         self.handles = [Line2D([], [], marker="s", color=_UAV_COLOUR, linestyle="-", label="UAV" +
                                (bar if scene.rotor_axis is not None else "")),
                         *(Line2D([], [], label=names[s], **CABLE_STYLE[s]) for s in states),
@@ -126,7 +128,7 @@ class ScenePanel:
             line.set(**CABLE_STYLE[state])
         e = sc.end[row]
         self.payload.set_data(e[:, 0], e[:, 1])
-        # The box below the attachments: its centre is as far below their midpoint as the box's bottom is above it.
+        # The box hangs below its attachments: its far side lies twice the centre's offset from their midpoint.
         down = 2.0 * (sc.payload[row] - e.mean(axis=0))
         self.body.set_xy(np.array([e[0], e[1], e[1] + down, e[0] + down]))
         self.centre.set_data([sc.payload[row, 0]], [sc.payload[row, 1]])
@@ -243,12 +245,13 @@ def plot_tensions(scenes: Sequence[Scene], path: Path, hanging_n: float | None =
     if not with_t:
         return None
     plt = _pyplot()
-    swing = [sc for sc in with_t if sc.source.startswith("3-D") and sc.theta_rad is not None]
+    swing = [sc for sc in with_t if sc.kind == "plant3d" and sc.theta_rad is not None]
     n = 2 + (1 if swing else 0)
     fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n + 0.4), sharex=True, squeeze=False)
     ax = axes[:, 0]
+    phase_patches: list[Any] = []
     for j in range(2):
-        top = 0.0
+        top, bottom = 0.0, 0.0
         for sc in with_t:
             assert sc.tension_n is not None
             finite = sc.tension_n[:, j][np.isfinite(sc.tension_n[:, j])]
@@ -257,19 +260,33 @@ def plot_tensions(scenes: Sequence[Scene], path: Path, hanging_n: float | None =
             ax[j].plot(sc.t_s, sc.tension_n[:, j], linewidth=1.0, label=label)
             if finite.size:
                 top = max(top, float(np.percentile(finite, 99.5)))
+                bottom = min(bottom, float(np.percentile(finite, 0.5)))
             if not sc.taut[:, j].all():
                 ax[j].fill_between(sc.t_s, 0, 1, where=~sc.taut[:, j], color="0.6", alpha=0.25, linewidth=0,
                                    transform=ax[j].get_xaxis_transform(), label="slack")  # fmt: skip
+        if len(with_t) == 1 and with_t[0].kind == "model" and with_t[0].phase is not None:  # a mission's phases
+            from matplotlib.patches import Patch
+
+            from mavlift.plotdata import phase_spans
+            from mavlift.plots import PHASE_COLOURS
+
+            spans = phase_spans(with_t[0].t_s, with_t[0].phase)
+            for span in spans:
+                ax[j].axvspan(span.t0_s, span.t1_s, color=PHASE_COLOURS.get(span.phase, "#eeeeee"), alpha=0.3, lw=0)
+            phase_patches = [Patch(color=PHASE_COLOURS.get(ph, "#eeeeee"), alpha=0.5, label=f"phase: {ph}")
+                             for ph in dict.fromkeys(sp.phase for sp in spans)]  # fmt: skip
         if hanging_n is not None:
             ax[j].axhline(
                 hanging_n, color="k", linestyle="--", linewidth=0.8, label=f"hanging m3 g/2 = {hanging_n:.3g}"
             )
         ax[j].axhline(0.0, color="0.4", linewidth=0.6)
-        if swing:  # the 3-D plant's snap loads at lift-off would flatten the rest: cut at the 99.5th percentile
-            ax[j].set_ylim(-0.05 * max(5.0, 1.3 * top), max(5.0, 1.3 * top))
+        # A snap load (the plant's at lift-off, the model's plastic touchdown) would flatten the rest: the axis
+        # holds 99 % of the samples, the label gives the peak.
+        top = max(top, hanging_n or 0.0, 1.0) * 1.3
+        ax[j].set_ylim(bottom - 0.05 * (top - bottom), top)
         ax[j].set_ylabel(f"cable {j + 1} tension [N]")
         ax[j].grid(alpha=0.3)
-        ax[j].legend(loc="best", fontsize=7)
+        ax[j].legend(handles=ax[j].get_legend_handles_labels()[0] + phase_patches, loc="best", fontsize=7)
     if swing:
         sc = swing[0]
         assert sc.theta_rad is not None
@@ -280,7 +297,7 @@ def plot_tensions(scenes: Sequence[Scene], path: Path, hanging_n: float | None =
         ax[2].legend(loc="best", fontsize=7)
     ax[-1].set_xlabel("t [s] (from the log's first sample)")
     note = ("the model's rigid cables: T = -(m3/2)(p'' + g e_z) . c_i (docs/model.md); negative: the link pushes"
-            if with_t[0].source.startswith("7-DOF") else "the plant's cable constraint forces")  # fmt: skip
+            if with_t[0].kind == "model" else "the plant's cable constraint forces")  # fmt: skip
     fig.suptitle(f"Cable tensions — {with_t[0].source}\n{note}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -293,14 +310,12 @@ def animate_folder(folder: Path, out_dir: Path | None = None, *, animation: bool
     """A run folder's tension figure (``tensions.png``) and, unless ``animation`` is False, its animation
     (``animation.gif``/``.mp4``) and one frame (``animation_frame.png``); NoAnimationDataError (one line) if the
     folder has no trajectory to draw."""
-    from mavlift.animdata import hanging_tension_n, run_params
-
     scenes = folder_scenes(folder)
     out = out_dir if out_dir is not None else folder
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     params = run_params(folder)
-    hanging = hanging_tension_n(params) if params is not None and scenes[0].source.startswith("7-DOF") else None
+    hanging = hanging_tension_n(params) if params is not None and scenes[0].kind == "model" else None
     tensions = plot_tensions(scenes, out / "tensions.png", hanging)
     if tensions is not None:
         written.append(tensions)

@@ -2,7 +2,7 @@
 
 Two sources, both in the paper's plane (Y = North with ``y_axis = "north"``, Z = Up) [m]:
 
-* the 3-D plant's ground truth (``plant_truth.csv``, the columns of ``sim_plant.px4_sim.server.TRUTH_COLUMNS``):
+* the 3-D plant's ground truth (``plant_truth.csv``, the plant's ``TRUTH_COLUMNS``, on PX4 or behind the emulator):
   vehicles with their attitude, the cables' hook and payload ends, the payload, the cables' lengths and tensions;
 * the paper's 7-DOF state (a mission's ``control.csv`` or a simulation's ``<law>.csv``) with the geometry l0..l3
   that ``summary.json`` records (``config.params``): the model's cables are rigid, their tensions are computed
@@ -15,6 +15,7 @@ import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -35,22 +36,28 @@ _TRUTH_NEEDS = ("t_s", "uav0_n", "uav0_u", "uav1_n", "uav1_u", "payload_n", "pay
                 "hook1_n", "hook1_u", "hook2_n", "hook2_u", "end1_n", "end1_u", "end2_n", "end2_u")  # fmt: skip
 
 
+#: Where a scene comes from: the 3-D plant's truth (cables that go slack) or the 7-DOF model (rigid cables).
+SceneKind = Literal["plant3d", "model"]
+
+
 class NoAnimationDataError(PlotFolderError):
     """A run folder without what an animation needs (one line naming what is missing)."""
 
 
 @dataclass(frozen=True, eq=False)
 class Scene:
-    """One run as an animation draws it: n samples in the paper's plane, (Y, Z) [m] in the last axis.
+    """One run as an animation draws it: n samples in the paper's plane, (Y, Z) [m] in the last axis; ``source``
+    says where they come from in words.
 
     ``uav``, ``hook``, ``end`` (n, 2, 2): vehicle i's centre, cable i's top and payload end; ``payload`` (n, 2) its
     centre (the 7-DOF model's payload point p); ``rotor_axis`` (n, 2, 2) the unit vector along each vehicle's rotor
     bar (body forward in the plane) or None if not logged; ``taut`` (n, 2) cable i straight; ``tension_n`` (n, 2)
     or None; ``cable_length_m`` (2,) the cables' lengths, ``plane_length_m`` (n, 2) as the plane shows them (less
-    their out-of-plane part); ``phase`` a label per sample or None; ``ground_z_m`` the
-    ground (or supports) height, with ``ground_label``."""
+    their out-of-plane part); ``phase`` a label per sample or None; ``ground_z_m`` the ground (or supports) height,
+    with ``ground_label``; ``theta_rad`` (n, 3) the swing angles (NaN where they say nothing)."""
 
     label: str
+    kind: SceneKind
     source: str
     t_s: FloatArray
     uav: FloatArray
@@ -67,21 +74,26 @@ class Scene:
     ground_label: str
     y_label: str
     z_label: str
-    theta_rad: FloatArray | None = None  # (n, 3) th1, th2, th3 where logged
-    rotor_half_m: float = 0.25  # half the drawn rotor bar [m]
+    theta_rad: FloatArray | None = None
+    rotor_half_m: float = ROTOR_HALF_M  # half the drawn rotor bar [m]
 
 
 # --- what a folder records ----------------------------------------------------------------------------------
 
 
+def _config(folder: Path) -> dict:  # type: ignore[type-arg]
+    """summary.json's ``config`` (what the run flew; mission run and simulate write it), or {}."""
+    try:
+        cfg = json.loads((folder / "summary.json").read_text())["config"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+    return cfg if isinstance(cfg, dict) else {}
+
+
 def run_params(folder: Path) -> PlantParams | None:
     """The plant's parameters a run recorded in summary.json (``config.params``), or None."""
-    path = folder / "summary.json"
-    if not path.is_file():
-        return None
     try:
-        params = json.loads(path.read_text())["config"]["params"]
-        return PlantParams(**params)
+        return PlantParams(**_config(folder)["params"])
     except (ValueError, KeyError, TypeError):
         return None
 
@@ -89,26 +101,22 @@ def run_params(folder: Path) -> PlantParams | None:
 def _y_axis(folder: Path) -> str:
     """Which local axis paper +Y is in a mission folder ("north" unless summary.json says otherwise)."""
     try:
-        vehicles = json.loads((folder / "summary.json").read_text())["config"]["vehicles"]
-        return str(vehicles[0]["mapping"]["y_axis"])
-    except (OSError, ValueError, KeyError, TypeError, IndexError):
+        return str(_config(folder)["vehicles"][0]["mapping"]["y_axis"])
+    except (KeyError, TypeError, IndexError):
         return "north"
 
 
 def _run_label(folder: Path) -> str:
     """A mission's scenario and law from summary.json ("px4_payload, law energy"), else the folder's name."""
-    try:
-        cfg = json.loads((folder / "summary.json").read_text())["config"]
-        return f"{cfg['scenario']}, law {cfg['law']}"
-    except (OSError, ValueError, KeyError, TypeError):
-        return folder.name
+    cfg = _config(folder)
+    return f"{cfg['scenario']}, law {cfg['law']}" if "scenario" in cfg and "law" in cfg else folder.name
 
 
 def _swing(folder: Path) -> str:
     """A mission's ``mission.swing`` from summary.json ("required" where not recorded)."""
     try:
-        return str(json.loads((folder / "summary.json").read_text())["config"]["mission"]["swing"])
-    except (OSError, ValueError, KeyError, TypeError):
+        return str(_config(folder)["mission"]["swing"])
+    except (KeyError, TypeError):
         return "required"
 
 
@@ -136,8 +144,8 @@ def truth_scene(cols: Mapping[str, FloatArray], cable_length_m: Sequence[float] 
         raise NoAnimationDataError(f"{TRUTH_FILE}: fewer than two samples")
 
     def pair(a: str, b: str) -> FloatArray:
-        return np.stack([np.stack([cols[f"{a}_n"], cols[f"{a}_u"]], -1), np.stack([cols[f"{b}_n"], cols[f"{b}_u"]],
-                                                                                     -1)], axis=1)  # fmt: skip
+        """(n, 2, 2): the (North, Up) of points a and b."""
+        return np.stack([np.stack([cols[f"{x}_n"], cols[f"{x}_u"]], axis=-1) for x in (a, b)], axis=1)
 
     uav, hook, end = pair("uav0", "uav1"), pair("hook1", "hook2"), pair("end1", "end2")
     chord = np.linalg.norm(end - hook, axis=-1)  # in the plane
@@ -169,6 +177,7 @@ def truth_scene(cols: Mapping[str, FloatArray], cable_length_m: Sequence[float] 
     y_label, z_label = _plane_labels("north")  # the plant's plane is North-Up (docs/plant3d.md)
     return Scene(
         label=label,
+        kind="plant3d",
         source="3-D plant truth (plant_truth.csv)",
         t_s=cols["t_s"] - cols["t_s"][0],
         uav=uav,
@@ -230,6 +239,7 @@ def model_scene(cols: Mapping[str, FloatArray], p: PlantParams, label: str, phas
     y_label, z_label = _plane_labels(y_axis)
     return Scene(
         label=label,
+        kind="model",
         source="7-DOF model state (rigid cables; tensions computed from the model)",
         t_s=t - t[0],
         uav=uav,
@@ -297,9 +307,9 @@ def folder_scenes(folder: Path) -> list[Scene]:
 
 
 def active_span(scene: Scene) -> tuple[int, int]:
-    """[lo, hi) of the rows worth animating: for the 3-D truth from the first to the last armed (or taut-cable)
-    sample, with a second either side; else every row."""
-    if scene.phase is None or not scene.source.startswith("3-D"):
+    """[lo, hi) of the rows worth animating: for the 3-D truth from the first to the last sample with a vehicle
+    armed, a second either side (PX4's EKF2 wait on the ground is left out); else every row."""
+    if scene.phase is None or scene.kind != "plant3d":
         return 0, len(scene.t_s)
     on = np.flatnonzero([p.startswith("armed") for p in scene.phase])
     if not len(on):
