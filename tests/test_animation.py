@@ -414,3 +414,20 @@ def test_a_mission_flown_without_a_swing_sensor_or_plant_truth_is_no_animation(t
     (folder / "summary.json").write_text(json.dumps({"config": {"params": params, "mission": {"swing": "disabled"}}}))
     with pytest.raises(NoAnimationDataError, match="swing was not measured"):
         folder_scenes(folder)
+
+
+def test_a_cable_out_of_the_plane_is_judged_taut_by_its_3d_length_and_drawn_with_its_plane_length() -> None:
+    """A payload swung East: cable 1 taut at 1 m in 3-D shows 0.8 m in the plane, still taut; cable 2, slack with
+    0.6 m of its 1 m out of the plane, is drawn 0.8 m long (regression: the plane's chord once read as slack)."""
+    from mavlift.animdata import cable_polyline, truth_scene
+
+    cols = {c: np.zeros(2) for c in TRUTH_COLUMNS}
+    cols.update(t_s=np.array([0.0, 0.02]), hook1_u=np.full(2, 2.0), end1_u=np.full(2, 1.2),  # 0.8 m in the plane
+                hook2_n=np.full(2, 1.0), hook2_u=np.full(2, 2.0), end2_n=np.full(2, 1.0), end2_u=np.full(2, 1.5),
+                cable1_len=np.full(2, 1.0), cable2_len=np.full(2, math.hypot(0.5, 0.6)))  # fmt: skip
+    scene = truth_scene(cols, (1.0, 1.0))
+    assert scene.taut[0].tolist() == [True, False]
+    assert scene.rotor_axis is not None and np.isnan(scene.rotor_axis).all()  # all-zero quaternions: no bars
+    assert scene.plane_length_m[0, 1] == pytest.approx(0.8)
+    drawn = cable_polyline(scene.hook[0, 1], scene.end[0, 1], float(scene.plane_length_m[0, 1]), taut=False)
+    assert np.sum(np.linalg.norm(np.diff(drawn, axis=0), axis=1)) == pytest.approx(0.8, rel=1e-3)

@@ -164,6 +164,9 @@ def truth_scene(cols: Mapping[str, FloatArray], cable_length_m: Sequence[float] 
         for i in range(2):
             q = np.stack([cols[f"uav{i}_q{k}"] for k in "wxyz"], axis=-1)
             for r in range(n):
+                if not np.isfinite(q[r]).all() or not np.any(q[r]):  # not logged: no bar
+                    rotor[r, i] = np.nan
+                    continue
                 R = quaternion_to_dcm(q[r])  # MuJoCo's [w, x, y, z]: body FLU relative to world ENU
                 rotor[r, i] = (R[1, 0], R[2, 0])  # body forward (x) in North, Up
     tension = None
