@@ -211,7 +211,13 @@ def test_a_bad_fps_or_frame_count_is_one_line_exit_2(sim_run: Path, args: tuple[
     assert r.stderr.count("\n") == 1 and args[0] in r.stderr and "Traceback" not in r.stderr
 
 
-@pytest.mark.skipif(shutil.which("ffmpeg") is not None, reason="ffmpeg is installed: mp4 can be written")
+def _has_ffmpeg() -> bool:
+    import importlib.util
+
+    return shutil.which("ffmpeg") is not None or importlib.util.find_spec("imageio_ffmpeg") is not None
+
+
+@pytest.mark.skipif(_has_ffmpeg(), reason="an ffmpeg is installed (PATH or imageio-ffmpeg): mp4 can be written")
 def test_mp4_without_ffmpeg_is_one_line_exit_2(sim_run: Path, tmp_path: Path) -> None:
     r = run_cli("plot", str(sim_run), "--animation-format", "mp4", "--out", str(tmp_path / "o"))
     assert r.returncode == 2
@@ -219,37 +225,21 @@ def test_mp4_without_ffmpeg_is_one_line_exit_2(sim_run: Path, tmp_path: Path) ->
     assert not (tmp_path / "o").exists(), "nothing is drawn before the format is known to work"
 
 
-def _ffmpeg_dir(tmp: Path) -> str | None:
-    """A folder with an ``ffmpeg`` to put first on PATH: the one on PATH, else imageio-ffmpeg's binary (if that
-    wheel is installed) linked as ``ffmpeg``; None if neither."""
-    found = shutil.which("ffmpeg")
-    if found:
-        return str(Path(found).parent)
-    try:
-        import imageio_ffmpeg
-    except ImportError:
-        return None
-    (tmp / "bin").mkdir()
-    (tmp / "bin" / "ffmpeg").symlink_to(imageio_ffmpeg.get_ffmpeg_exe())
-    return str(tmp / "bin")
-
-
+@pytest.mark.skipif(not _has_ffmpeg(), reason="no ffmpeg on PATH and no imageio-ffmpeg: MP4 cannot be written here")
 def test_mp4_through_ffmpeg_has_the_asked_frames(sim_run: Path, tmp_path: Path) -> None:
-    import os
-
-    where = _ffmpeg_dir(tmp_path)
-    if where is None:
-        pytest.skip("no ffmpeg on PATH and no imageio-ffmpeg: MP4 cannot be written here")
-    env = {**os.environ, "PATH": where + os.pathsep + os.environ.get("PATH", "")}
     out = tmp_path / "mp4"
-    r = subprocess.run([sys.executable, "-m", "mavlift", "plot", str(sim_run), "--out", str(out), "--animation-format",
-                        "mp4", "--frames", "8", "--fps", "4"], capture_output=True, text=True, cwd=ROOT, timeout=300,
-                       env=env)  # fmt: skip
+    r = run_cli("plot", str(sim_run), "--out", str(out), "--animation-format", "mp4", "--frames", "8", "--fps", "4")
     assert r.returncode == 0, r.stderr
     data = (out / "animation.mp4").read_bytes()
     assert data[4:8] == b"ftyp"
-    probe = subprocess.run([str(Path(where) / "ffmpeg"), "-i", str(out / "animation.mp4"), "-map", "0:v:0", "-c",
-                            "copy", "-f", "null", "-"], capture_output=True, text=True, timeout=60)  # fmt: skip
+    from mavlift.animation import mp4_available
+
+    assert mp4_available()
+    import matplotlib
+
+    probe = subprocess.run([matplotlib.rcParams["animation.ffmpeg_path"], "-i", str(out / "animation.mp4"), "-map",
+                            "0:v:0", "-c", "copy", "-f", "null", "-"], capture_output=True, text=True,
+                           timeout=60)  # fmt: skip
     frames = re.findall(r"frame=\s*(\d+)", probe.stderr)
     assert frames and int(frames[-1]) == 8, probe.stderr[-500:]
 

@@ -2,7 +2,7 @@
 the cable tensions over time (draws only: what is drawn comes from ``mavlift.animdata``).
 
 GIF through matplotlib's Pillow writer (Pillow comes with matplotlib); MP4 through its ffmpeg writer, only where
-an ``ffmpeg`` is on PATH.
+an ``ffmpeg`` is on PATH or the imageio-ffmpeg wheel is installed.
 """
 
 from __future__ import annotations
@@ -54,10 +54,19 @@ def _pyplot():  # type: ignore[no-untyped-def]
 
 
 def mp4_available() -> bool:
-    """Whether matplotlib finds an ffmpeg to write MP4."""
-    from matplotlib.animation import writers
+    """Whether matplotlib finds an ffmpeg to write MP4: on PATH (its ``animation.ffmpeg_path``), else the binary
+    the imageio-ffmpeg wheel carries, where that is installed (then matplotlib is pointed at it)."""
+    import matplotlib
+    from matplotlib.animation import FFMpegWriter
 
-    return bool(writers.is_available("ffmpeg"))
+    if FFMpegWriter.isAvailable():
+        return True
+    try:
+        import imageio_ffmpeg  # optional: a wheel with an ffmpeg inside, for machines without one
+    except ImportError:
+        return False
+    matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+    return bool(FFMpegWriter.isAvailable())
 
 
 def check_format(fmt: str) -> None:
@@ -65,7 +74,9 @@ def check_format(fmt: str) -> None:
     if fmt not in FORMATS:
         raise UsageError(f"--animation-format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     if fmt == "mp4" and not mp4_available():
-        raise UsageError("--animation-format mp4 needs ffmpeg on PATH (not found); use gif")
+        raise UsageError(
+            "--animation-format mp4 needs ffmpeg on PATH or the imageio-ffmpeg wheel (neither found); use gif"
+        )
 
 
 def cable_state(scene: Scene, row: int, j: int) -> str:

@@ -346,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--no-animation", action="store_true",
                     help="skip the animation and its still frame (the tension figure is still drawn)")  # fmt: skip
     pl.add_argument("--animation-format", default="gif", choices=["gif", "mp4"],
-                    help="animation.gif (Pillow, default) or animation.mp4 (needs ffmpeg on PATH)")  # fmt: skip
+                    help="animation.gif (Pillow, default) or .mp4 (ffmpeg on PATH or imageio-ffmpeg)")  # fmt: skip
     pl.add_argument("--fps", type=_positive_int("--fps", 1, 60), default=10, metavar="N",
                     help="animation frames per second (1-60, default 10)")  # fmt: skip
     pl.add_argument("--frames", type=_positive_int("--frames", 2, 2000), default=80, metavar="N",
