@@ -204,11 +204,16 @@ def test_a_folder_without_the_geometry_still_plots_and_says_why_in_one_line(sim_
     assert (old / "positions.png").is_file() and not (old / "animation.gif").exists()
 
 
-@pytest.mark.parametrize("args", [("--fps", "0"), ("--fps", "ten")])
-def test_a_bad_fps_or_frame_count_is_one_line_exit_2(sim_run: Path, args: tuple[str, str]) -> None:
-    r = run_cli("plot", str(sim_run), *args)
-    assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and args[0] in r.stderr and "Traceback" not in r.stderr
+@pytest.mark.parametrize("args", [("--fps", "0"), ("--fps", "ten"), ("--frames", "1")])
+def test_a_bad_fps_or_frame_count_is_one_line_exit_2(sim_run: Path, args: tuple[str, str],
+                                                     capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    from mavlift.cli import main
+
+    with pytest.raises(SystemExit) as exit_:  # argparse's error path, as `mavlift plot ... --fps 0` takes it
+        main(["plot", str(sim_run), *args])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2
+    assert err.count("\n") == 1 and args[0] in err and "Traceback" not in err
 
 
 def _has_ffmpeg() -> bool:
@@ -343,10 +348,12 @@ def test_a_truth_log_draws_taut_cables_straight_to_the_logged_ends_and_slack_one
         sf.close()
 
 
-def test_mavlift_plot_animates_a_truth_log_alone(tmp_path: Path) -> None:
+def test_mavlift_plot_animates_a_truth_log_alone(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from mavlift.cli import main
+
     synthetic_truth(tmp_path / "plant")
-    r = run_cli("plot", str(tmp_path / "plant"), "--frames", "7")
-    assert r.returncode == 0, r.stderr
+    assert main(["plot", str(tmp_path / "plant"), "--frames", "7"]) == 0
+    assert str(tmp_path / "plant" / "animation.gif") in capsys.readouterr().out
     with Image.open(tmp_path / "plant" / "animation.gif") as im:
         assert im.format == "GIF" and im.n_frames == 7
     assert (tmp_path / "plant" / "tensions.png").is_file()
