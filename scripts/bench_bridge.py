@@ -9,7 +9,9 @@
 3. **Against two PX4 SITL instances** (SIH, real time, started by ``mavlift.backends.px4_sitl`` on a free
    instance block; skipped with the reason when no PX4 build is found): ``configs/px4_sitl.toml`` flown by
    ``Mission`` (LOCAL_POSITION_NED at 100 Hz, the latency of part 1), then MAVSDK's loop of part 2 on a fresh
-   pair (a PX4 link answers its first partner only). Target: mavlift's p99 <= 1 ms.
+   pair (a PX4 link answers its first partner only). Target: mavlift's p99 <= 1 ms. PX4 SITL's own threads run
+   SCHED_FIFO (as root), so both loops are measured twice: at the normal policy, and at SCHED_FIFO
+   ``--rt-priority`` (mavlift: ``mission.rt_priority``; MAVSDK: the same for its threads).
 4. **Lockstep throughput**: group 1 in lockstep at the default 250 Hz, held for 100 s of flight: control
    steps per wall second and the mission's wall time (target: a 100 s mission in <= 5 s), with the
    emulator's pipelined lockstep (the default) against plain lockstep (``clock.lockstep_pipeline = false``)
@@ -115,8 +117,11 @@ def fly_mavlift(tmp: Path, cfg_path: Path, *, lockstep: bool, speed: float | Non
 
 
 def fly_mavsdk(tmp: Path, cfg_path: Path, seconds: float, px4_build: Path | None = None,
-               px4_range: tuple[int, int] = (0, px4_sitl.MAX_INSTANCES)) -> list[float]:  # fmt: skip
-    """MAVSDK's loop on a fresh emulator, or with ``px4_build`` on two fresh PX4 SITL instances."""
+               px4_range: tuple[int, int] = (0, px4_sitl.MAX_INSTANCES),
+               rt_priority: int = 0) -> list[float]:  # fmt: skip
+    """MAVSDK's loop on a fresh emulator, or with ``px4_build`` on two fresh PX4 SITL instances. ``rt_priority``:
+    this thread runs SCHED_FIFO at it from after PX4's start, so MAVSDK's own threads (created by its constructor,
+    inheriting the policy) do too, as mission.rt_priority runs mavlift's loop."""
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.offboard import Attitude, Offboard
@@ -138,6 +143,9 @@ def fly_mavsdk(tmp: Path, cfg_path: Path, seconds: float, px4_build: Path | None
         sitl = start_px4(px4_build, tmp, px4_range)
         stop = sitl.stop
         urls = [f"udpout://127.0.0.1:{14580 + i}" for i in sitl.instance_numbers]
+    old_policy = (os.sched_getscheduler(0), os.sched_getparam(0))
+    if rt_priority:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))  # raises where not permitted
     sdks, systems = [], []
     latencies: list[float] = []
     lock = threading.Lock()
@@ -200,6 +208,7 @@ def fly_mavsdk(tmp: Path, cfg_path: Path, seconds: float, px4_build: Path | None
     finally:
         for sdk in sdks:
             sdk.destroy()
+        os.sched_setscheduler(0, *old_policy)
         stop()
     return latencies
 
@@ -216,7 +225,7 @@ def start_px4(build: Path, tmp: Path, px4_range: tuple[int, int]) -> px4_sitl.Px
     return sitl
 
 
-def px4_config(tmp: Path, first: int, seconds: float) -> Path:
+def px4_config(tmp: Path, first: int, seconds: float, rt_priority: int = 0) -> Path:
     """configs/px4_sitl.toml for instances ``first`` and ``first + 1``: their sysids, and udpout to their API
     ports (mavlift talks first, so PX4 answers it: instances above 9 all send to 14549 until a peer talks)."""
     text = (ROOT / "configs/px4_sitl.toml").read_text()
@@ -225,17 +234,19 @@ def px4_config(tmp: Path, first: int, seconds: float) -> Path:
                             f'url = "udpout://127.0.0.1:{14580 + first + i}"\nsysid = {first + i + 1}')  # fmt: skip
     text = text.replace("settle_hold_s = 2.0", f"settle_hold_s = {seconds}")
     text = text.replace("timeout_s = 60.0", f"timeout_s = {seconds + 40.0}")
-    p = tmp / f"px4-{first}.toml"
+    text = text.replace("[mission]\n", f"[mission]\nrt_priority = {rt_priority}\n")
+    p = tmp / f"px4-{first}-rt{rt_priority}.toml"
     p.write_text(text)
     return p
 
 
-def fly_mavlift_px4(tmp: Path, build: Path, px4_range: tuple[int, int], seconds: float) -> dict:  # type: ignore[type-arg]
+def fly_mavlift_px4(tmp: Path, build: Path, px4_range: tuple[int, int], seconds: float,
+                    rt_priority: int = 0) -> dict:  # type: ignore[type-arg]  # fmt: skip
     """``Mission`` on two fresh PX4 SITL instances, real time; PX4 always stopped afterwards."""
     sitl = start_px4(build, tmp, px4_range)
     try:
         k = sitl.first_instance
-        cfg_path = px4_config(tmp, k, seconds)
+        cfg_path = px4_config(tmp, k, seconds, rt_priority)
         cfg = load_mission(cfg_path)
         run = RunFolder(tmp / f"run-px4-{time.monotonic_ns()}", config_file=cfg_path)
         links = [MavlinkLink(v.url, tlog=run.tlog) for v in cfg.vehicles]
@@ -249,6 +260,7 @@ def fly_mavlift_px4(tmp: Path, build: Path, px4_range: tuple[int, int], seconds:
             rx = {v.name: {"rx": v.link.stats.rx_packets, "bad": v.link.stats.rx_bad,
                            "unknown": v.link.stats.rx_unknown} for v in fleet.vehicles}  # fmt: skip
             return {"status": res.status.name, **res.summary, "flight": getattr(mission, "flight", None),
+                    "rt": res.summary.get("rt_priority"),
                     "instances": sitl.instance_numbers, "rx": rx}  # fmt: skip
         finally:
             for lk in links:
@@ -266,6 +278,13 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=15.0, help="real-time flight for the latency parts")
     ap.add_argument("--px4-only", action="store_true", help="only the latency rows (emulator, PX4, MAVSDK)")
+    ap.add_argument(
+        "--rt-priority",
+        type=int,
+        default=60,
+        metavar="N",
+        help="SCHED_FIFO priority of the second pair of PX4 rows (mission.rt_priority; default 60)",
+    )
     ap.add_argument("--px4-instances", default=f"0-{px4_sitl.MAX_INSTANCES - 1}", metavar="LO-HI",
                     help="PX4 instance numbers to pick a free pair from (default: any)")  # fmt: skip
     ap.add_argument("--keep", action="store_true", help="keep the run folders (tlogs, control.csv) and say where")
@@ -303,24 +322,32 @@ def bench(args: argparse.Namespace, tmp: Path) -> int:
     if build is None:
         print(f"PX4 rows skipped: {px4_sitl.why_no_px4_build()}")
     else:
-        try:
-            p = fly_mavlift_px4(tmp, build, px4_range, args.seconds)
-            pl = p["loop_latency_ms"]
-            print(f"{'mavlift on 2 PX4 SITL (both per step)':<44} p50 {pl['p50']:6.3f}  p99 {pl['p99']:6.3f}  "
-                  f"max {pl['max']:7.3f} ms  (n = {int(pl['n'])}; {p['status']}; instances {p['instances']}; "
-                  f"p99 target <= 1 ms: {'met' if pl['p99'] <= 1.0 else 'NOT met'})")  # fmt: skip
-            print(f"{'':<44} link: {p['rx']}")
-            print(f"mavlift p99 on PX4 / on the emulator = {pl['p99'] / lat['p99']:.2f}")
-        except Exception as exc:
-            print(f"mavlift on PX4 failed: {type(exc).__name__}: {exc}")
-        try:
-            pm = fly_mavsdk(tmp, ROOT / "configs/px4_sitl.toml", args.seconds, px4_build=build, px4_range=px4_range)
-            print(f"{'MAVSDK on 2 PX4 SITL, subscribe -> set_attitude':<44} {pct([x * 1e3 for x in pm])}")
-            pm_p99 = float(np.percentile(np.array(pm) * 1e3, 99))
-            if "pl" in locals():
-                print(f"mavlift p99 / MAVSDK p99 (PX4) = {pl['p99'] / pm_p99:.2f} (below 1: mavlift is faster)")
-        except Exception as exc:
-            print(f"MAVSDK on PX4 failed: {type(exc).__name__}: {exc}")
+        # PX4 SITL's threads run SCHED_FIFO 40-99 (as root): each row at the normal policy, then both loops at
+        # SCHED_FIFO RT (mission.rt_priority; MAVSDK's threads the same), where the system permits it.
+        for rt_prio in (0, args.rt_priority):
+            tag = "normal policy" if rt_prio == 0 else f"SCHED_FIFO {rt_prio}"
+            pl: dict | None = None  # type: ignore[type-arg]
+            try:
+                p = fly_mavlift_px4(tmp, build, px4_range, args.seconds, rt_priority=rt_prio)
+                pl = p["loop_latency_ms"]
+                granted = "" if rt_prio == 0 else f"; granted: {p['rt']['granted']}"
+                print(f"{'mavlift on 2 PX4 SITL, ' + tag:<44} p50 {pl['p50']:6.3f}  p99 {pl['p99']:6.3f}  "
+                      f"max {pl['max']:7.3f} ms  (n = {int(pl['n'])}; {p['status']}; instances {p['instances']}"
+                      f"{granted}; p99 target <= 1 ms: {'met' if pl['p99'] <= 1.0 else 'NOT met'})")  # fmt: skip
+                print(f"{'':<44} link: {p['rx']}")
+                print(f"mavlift p99 on PX4 / on the emulator = {pl['p99'] / lat['p99']:.2f}")
+            except Exception as exc:
+                print(f"mavlift on PX4 ({tag}) failed: {type(exc).__name__}: {exc}")
+            try:
+                pm = fly_mavsdk(tmp, ROOT / "configs/px4_sitl.toml", args.seconds, px4_build=build,
+                                px4_range=px4_range, rt_priority=rt_prio)  # fmt: skip
+                print(f"{'MAVSDK on 2 PX4 SITL, ' + tag:<44} {pct([x * 1e3 for x in pm])}")
+                pm_p99 = float(np.percentile(np.array(pm) * 1e3, 99))
+                if pl is not None:
+                    print(f"mavlift p99 / MAVSDK p99 (PX4, {tag}) = {pl['p99'] / pm_p99:.2f} (below 1: mavlift "
+                          "is faster)")  # fmt: skip
+            except Exception as exc:
+                print(f"MAVSDK on PX4 ({tag}) failed: {type(exc).__name__}: {exc}")
     print(f"machine after the latency rows: {conditions()}")
     if args.px4_only:
         return 0

@@ -7,8 +7,9 @@ tail (docs/offboard.md, "Latency on PX4"). On a companion computer the same hold
 
 ``rt_priority = N`` (1-99) runs the control loop's thread as SCHED_FIFO N for the mission, and back at its old
 policy afterwards. Only that thread: the scheduling class is per thread on Linux, and SCHED_RESET_ON_FORK keeps
-every process it starts (an emulator, PX4 SITL) at the normal policy. It needs CAP_SYS_NICE or an RLIMIT_RTPRIO
-of at least N (``ulimit -r N``); where the system refuses, the mission flies at the normal policy and says so.
+every thread and process it starts (an emulator, PX4 SITL) at the normal policy. It needs CAP_SYS_NICE or an
+RLIMIT_RTPRIO of at least N (``ulimit -r N``); where the system refuses, the mission flies at the normal policy and
+says so.
 The loop sleeps in ``select`` when no datagram is due (after at most ``busy_poll_us`` of looking), so a FIFO
 bridge leaves the CPU to others between steps.
 """
