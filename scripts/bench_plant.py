@@ -11,7 +11,11 @@ baseline measured in the same run.
    own loop without PX4 (part 1's figure at 4 physics steps per 250 Hz sensor step). The CPU time of each
    process over the window says where the time goes.
 
-Usage: python scripts/bench_plant.py [--seconds 5] [--px4 [BUILD_DIR]] [--px4-seconds 20]
+   Measured twice: the plant at the normal scheduling policy (baseline), then at SCHED_FIFO ``--rt-priority``
+   (PX4 SITL's own threads are SCHED_FIFO 40-99 when started by root), with the plant's own breakdown of its
+   step (PX4's answers, physics, sensors, truth log, pacing).
+
+Usage: python scripts/bench_plant.py [--seconds 5] [--px4 [BUILD_DIR]] [--px4-seconds 20] [--rt-priority 99]
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -75,7 +80,7 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def bench_px4(build: Path, seconds: float) -> dict[str, float]:
+def bench_px4(build: Path, seconds: float, busy_poll_us: int = 0, rt_priority: int = 0) -> dict[str, Any]:
     from mavlift.backends.px4_sitl import Px4Sitl, free_instance_block
 
     k = free_instance_block(2)
@@ -86,7 +91,8 @@ def bench_px4(build: Path, seconds: float) -> dict[str, float]:
         log = open(tmpd / "plant.log", "wb")  # noqa: SIM115
         plant = subprocess.Popen(
             [sys.executable, "-m", "sim_plant.px4_sim", str(ROOT / "configs" / "px4_payload.toml"), "--instance",
-             str(k), "--speed", "0", "-v"],
+             str(k), "--speed", "0", "--busy-poll-us", str(busy_poll_us), "--rt-priority",
+             str(rt_priority), "-v"],
             cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
         )  # fmt: skip
         try:
@@ -107,7 +113,9 @@ def bench_px4(build: Path, seconds: float) -> dict[str, float]:
             log.close()
         text = (tmpd / "plant.log").read_text(errors="replace")
     m = re.search(r"lockstep ([0-9.]+) sim-s per wall-s", text)
-    out = {"lockstep_sim_per_wall": float(m.group(1)) if m else float("nan")}
+    out: dict[str, Any] = {"lockstep_sim_per_wall": float(m.group(1)) if m else float("nan")}
+    w = re.search(r"lockstep (per step .*)", text)
+    out["where"] = w.group(1) if w else "n/a (the plant printed no breakdown)"
     out.update({f"cpu {k_} [cores]": v for k_, v in cpu.items()})
     return out
 
@@ -117,6 +125,13 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--px4", nargs="?", const="", default=None, metavar="BUILD_DIR")
     ap.add_argument("--px4-seconds", type=float, default=20.0)
+    ap.add_argument(
+        "--rt-priority",
+        type=int,
+        default=99,
+        metavar="N",
+        help="SCHED_FIFO priority of the plant in the second PX4 row (default 99, PX4's highest)",
+    )
     args = ap.parse_args()
     dt = Plant3dParams().timestep_s
     plant, base = bench_plant(args.seconds)
@@ -128,13 +143,22 @@ def main() -> int:
         from mavlift.backends.px4_sitl import require_px4_build
 
         build = require_px4_build(args.px4 or None)
-        r = bench_px4(build, args.px4_seconds)
         ceiling = plant * dt
-        print(f"PX4 lockstep, 2 PX4, speed 0 {r['lockstep_sim_per_wall']:9.2f} sim-s/wall-s "
-              f"({r['lockstep_sim_per_wall'] / ceiling:.2f} x the plant alone)")  # fmt: skip
-        for k, v in r.items():
-            if k.startswith("cpu"):
-                print(f"  {k:28s} {v:6.2f}")
+        rates = {}
+        # PX4 SITL's threads run SCHED_FIFO 40-99 (as root) and preempt a normal-policy plant whenever they wake;
+        # the baseline row is the plant at the normal policy, the second the plant at SCHED_FIFO --rt-priority.
+        for rt in (0, args.rt_priority):
+            tag = "normal policy" if rt == 0 else f"SCHED_FIFO {rt}"
+            r = bench_px4(build, args.px4_seconds, rt_priority=rt)
+            rates[rt] = r["lockstep_sim_per_wall"]
+            print(f"PX4 lockstep, 2 PX4, speed 0, plant at {tag}: {r['lockstep_sim_per_wall']:6.2f} sim-s/wall-s "
+                  f"({r['lockstep_sim_per_wall'] / ceiling:.2f} x the plant alone)")  # fmt: skip
+            print(f"  the plant's loop, {r['where']}")
+            for k, v in r.items():
+                if k.startswith("cpu"):
+                    print(f"  {k:28s} {v:6.2f}")
+        if rates[0] > 0:
+            print(f"SCHED_FIFO {args.rt_priority} / normal policy = {rates[args.rt_priority] / rates[0]:.2f}")
     return 0
 
 

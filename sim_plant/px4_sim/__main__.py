@@ -38,6 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a PX4 silent this long (wall) counts as lost")  # fmt: skip
     p.add_argument("--busy-poll-us", type=int, default=0, metavar="US",
                    help="look for PX4's answers without sleeping for up to US microseconds (default 0)")  # fmt: skip
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run the loop as SCHED_FIFO N (1-99, 0 off; default: plant.rt_priority)")  # fmt: skip
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -46,6 +48,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
                         format="px4_sim: %(message)s")  # fmt: skip
+    from mavlift.offboard.realtime import RealtimeScheduling
     from sim_plant.plant3d.world import World3d
     from sim_plant.px4_sim.config import PlantConfigError, load_plant
     from sim_plant.px4_sim.server import Px4Simulator, SimSettings, SimulatorError, describe
@@ -59,6 +62,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             connect_timeout_s=args.connect_timeout, answer_timeout_s=args.answer_timeout,
             busy_poll_us=args.busy_poll_us,
         )  # fmt: skip
+        rt = RealtimeScheduling(setup.rt_priority if args.rt_priority is None else args.rt_priority)
         sim = Px4Simulator(World3d(setup.params, setup.start), settings)
     except (PlantConfigError, SimulatorError, ValueError) as exc:
         print(f"px4_sim: error: {exc}", file=sys.stderr)
@@ -72,7 +76,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"px4_sim: pid {os.getpid()} listening on TCP 127.0.0.1:{settings.sim_ports[0]} and "
           f":{settings.sim_ports[1]}", flush=True)  # fmt: skip
     try:
-        lost = sim.run(max_sim_s=args.duration)
+        with rt:
+            if rt.refusal:
+                print(f"px4_sim: warning: {rt.refusal}", file=sys.stderr)
+            lost = sim.run(max_sim_s=args.duration)
     except SimulatorError as exc:
         print(f"px4_sim: error: {exc}", file=sys.stderr)
         sim.close()

@@ -14,6 +14,7 @@ seed = 1
 home = [47.397742, 8.545594, 489.4]   # lat [deg], lon [deg], alt [m MSL] of the world origin
 noise = "sih"              # or "zero"
 gps_std_m = [0.2, 0.5]     # GPS white noise, horizontal / vertical [m] (default SIH's)
+rt_priority = 0            # 1-99: the lockstep loop runs SCHED_FIFO at this priority (PX4 SITL's threads do)
 ```
 """
 
@@ -31,7 +32,7 @@ from sim_plant.plant3d.model import VEHICLE_HALF_SIZE_M, Plant3dParams, Start3d,
 from sim_plant.px4_sim.sensors import Home, SensorNoise
 
 PLANT_KEYS = {"kind", "hook_below_m", "drag_n_s_m", "payload_width_m", "wind_enu_m_s", "gust_std_m_s", "gust_tau_s",
-              "seed", "home", "noise", "gps_std_m"}  # fmt: skip
+              "seed", "home", "noise", "gps_std_m", "rt_priority"}  # fmt: skip
 
 
 class PlantConfigError(MavliftError, ValueError):
@@ -45,6 +46,7 @@ class PlantSetup:
     home: Home
     noise: SensorNoise
     seed: int
+    rt_priority: int = 0  # the loop's SCHED_FIFO priority (0: the normal policy); mavlift.offboard.realtime
 
 
 def _num(table: dict[str, Any], key: str, where: str, default: float | None = None) -> float:
@@ -125,4 +127,7 @@ def plant_from_doc(doc: dict[str, Any]) -> PlantSetup:
         if not (isinstance(g, list) and len(g) == 2 and all(isinstance(v, int | float) and v >= 0 for v in g)):
             raise PlantConfigError(f"plant.gps_std_m: must be [horizontal, vertical] >= 0, got {g!r}")
         sn = dataclasses.replace(sn, gps_pos_std_m=(float(g[0]), float(g[1])))
-    return PlantSetup(params, start, h, sn, seed)
+    rt = pt.get("rt_priority", 0)
+    if isinstance(rt, bool) or not isinstance(rt, int) or not 0 <= rt <= 99:
+        raise PlantConfigError(f"plant.rt_priority: must be an integer in 0..99 (0: off), got {rt!r}")
+    return PlantSetup(params, start, h, sn, seed, rt)

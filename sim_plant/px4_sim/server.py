@@ -168,10 +168,14 @@ class _Px4Link:
         return True
 
     def send(self, msg: Any) -> None:
+        self.send_bytes(msg.pack(self.mav))
+
+    def send_bytes(self, data: bytes) -> None:
+        """Frames already packed with this link's ``mav`` (its sequence numbers), in one write."""
         if self.conn is None or self.lost:
             return
         try:
-            self.conn.sendall(msg.pack(self.mav))
+            self.conn.sendall(data)
         except OSError as exc:
             self._lose(f"send failed: {exc.strerror or exc}")
 
@@ -394,18 +398,24 @@ class Px4Simulator:
             self.swing.sample(self.t_usec, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     def _send_sensors(self, step: int, live: list[_Px4Link]) -> None:
+        """Every live PX4's messages of this instant, all built first and then sent back to back: a send wakes
+        that PX4's (real-time) threads, which would otherwise hold up building the next vehicle's."""
         s, t = self.settings, self.t_usec
+        batches = []
         for x in live:
             v = self.world.vehicle(x.index)
             flying = bool(np.any(self.world.omega[x.index] > 1.0))
-            x.answered = False
-            x.send(x.mav.hil_sensor_encode(**sensors.hil_sensor(t, v, flying, s.home, s.noise, self.rng)))
+            msgs = [x.mav.hil_sensor_encode(**sensors.hil_sensor(t, v, flying, s.home, s.noise, self.rng))]
             if t % s.gps_period_us < s.sensor_period_us:
-                x.send(x.mav.hil_gps_encode(**sensors.hil_gps(t, v, s.home, s.noise, self.rng)))
+                msgs.append(x.mav.hil_gps_encode(**sensors.hil_gps(t, v, s.home, s.noise, self.rng)))
             if s.state_period_us and t % s.state_period_us < s.sensor_period_us:
-                x.send(x.mav.hil_state_quaternion_encode(**sensors.hil_state_quaternion(t, v, s.home)))
+                msgs.append(x.mav.hil_state_quaternion_encode(**sensors.hil_state_quaternion(t, v, s.home)))
             if t % s.heartbeat_period_us < s.sensor_period_us:
-                x.send(x.mav.heartbeat_encode(mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+                msgs.append(x.mav.heartbeat_encode(mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+            batches.append((x, b"".join(m.pack(x.mav) for m in msgs)))
+        for x, data in batches:
+            x.answered = False
+            x.send_bytes(data)
 
     def _wait_answers(self, live: list[_Px4Link]) -> None:
         """Read every PX4; block until each that has answered before answers this HIL_SENSOR too."""
