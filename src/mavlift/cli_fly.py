@@ -327,7 +327,11 @@ class _Plant3d:
 
     @staticmethod
     def watchdog(run: Any, abort: Any, status: Any) -> Any:
+        """Raise ``abort(status, why)`` when the plant or a PX4 instance has died. A dead PX4 is reported once,
+        so the abort's landing of the other vehicle runs to its end; a dead plant every time: its world (and PX4's
+        clock) has stopped, and no landing can be flown in it."""
         next_check = 0.0
+        reported: set[str] = set()
 
         def alive() -> None:
             nonlocal next_check
@@ -338,7 +342,10 @@ class _Plant3d:
             try:
                 run.check_alive()
             except Exception as exc:  # Px4StartError: the plant or a PX4 died
-                raise abort(status, str(exc)) from None
+                why = str(exc)
+                if why not in reported or (run.plant is not None and run.plant.poll() is not None):
+                    reported.add(why)
+                    raise abort(status, why) from None
 
         return alive
 

@@ -88,8 +88,10 @@ def with_endpoints(cfg: MissionConfig, endpoints: Sequence[Px4Endpoint]) -> Miss
 
 def mission_watchdog(sitl: Px4Sitl, abort: Callable[[str], BaseException],
                      every_s: float = 0.05) -> Callable[[], None]:  # fmt: skip
-    """A fleet watchdog: raise ``abort(reason)`` once a PX4 instance has exited (checked every ``every_s``)."""
+    """A fleet watchdog: raise ``abort(reason)`` once a PX4 instance has exited (checked every ``every_s``), once
+    per instance: the abort's own waits (the other vehicle landing) run on with the same watchdog."""
     next_check = 0.0
+    reported: set[int] = set()
 
     def check() -> None:
         nonlocal next_check
@@ -98,7 +100,8 @@ def mission_watchdog(sitl: Px4Sitl, abort: Callable[[str], BaseException],
             return
         next_check = now + every_s
         for x in sitl.instances:
-            if x.proc is not None and x.proc.poll() is not None:
+            if x.proc is not None and x.proc.poll() is not None and x.index not in reported:
+                reported.add(x.index)
                 raise abort(f"PX4 instance {x.index} exited ({x.proc.returncode}): {x.last_words()}")
 
     return check
