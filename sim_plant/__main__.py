@@ -43,6 +43,9 @@ def build_parser(prog: str = "sim_plant") -> argparse.ArgumentParser:
     g.add_argument("--lockstep", action="store_true", help="step only when the offboard controller has answered")
     p.add_argument("--bind", default=None, help="address to bind the MAVLink links to (default 127.0.0.1)")
     p.add_argument("--log-level", default="warning", choices=["debug", "info", "warning", "error"])
+    p.add_argument("--truth-log", default=None, metavar="CSV",
+                   help='write the plant\'s ground truth here, 50 Hz (the 3-D plant, [plant] model = "3d"; '
+                        "docs/plant3d.md)")  # fmt: skip
     return p
 
 
@@ -53,12 +56,13 @@ def emulate_main(argv: Sequence[str] | None = None, prog: str = "sim_plant") -> 
                         format=f"{prog}: %(levelname)s: %(message)s")  # fmt: skip
     # Imports after argument parsing so --help is instant.
     from dataclasses import replace
+    from pathlib import Path
 
     from mavlift.config import ConfigError, load_scenario
     from sim_plant.clock import ClockSettings
     from sim_plant.config import load_emulator_config
     from sim_plant.plant import PlantError
-    from sim_plant.server import BindError, Server
+    from sim_plant.server import BindError, Server, build_plant
 
     def fail(msg: str) -> int:
         sys.stderr.write(f"{prog}: error: {msg}\n")
@@ -72,8 +76,11 @@ def emulate_main(argv: Sequence[str] | None = None, prog: str = "sim_plant") -> 
         if args.bind is not None:
             cfg = replace(cfg, network=replace(cfg.network, bind=args.bind))
         clock = ClockSettings.from_args(args.speed, args.lockstep, cfg.clock)
-        server = Server(scenario, cfg, clock)
-    except (ConfigError, ValueError) as exc:
+        if args.truth_log is not None and cfg.plant.model != "3d":
+            return fail('--truth-log: only the 3-D plant keeps a truth log ([plant] model = "3d")')
+        truth = Path(args.truth_log) if args.truth_log is not None else None
+        server = Server(scenario, cfg, clock, plant=build_plant(scenario, cfg, truth))
+    except (ConfigError, ValueError, OSError) as exc:
         return fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     try:
         ready = server.open()

@@ -18,6 +18,7 @@ from mavlift.configfile import ConfigError, Table, build, defaults_of, key_file,
 from mavlift.errors import FieldError
 from mavlift.px4 import SWING_COMPONENT_ID
 from sim_plant.plant import GustConfig, PlantConfig, VehicleModel
+from sim_plant.plant3d.config import Plant3dConfig
 
 __all__ = [
     "AutopilotConfig",
@@ -278,13 +279,18 @@ class FaultConfig:
 
 @dataclass(frozen=True)
 class PlantSetup:
-    """How the physics is built: the plant's own config plus the plane's placement in NED."""
+    """How the physics is built: ``model`` "paper" (the paper's planar 7-DOF model, ``sim_plant.plant``: its
+    config plus the plane's placement in NED) or "3d" (the MuJoCo plant, ``sim_plant.plant3d``: ``plant3d``)."""
 
     plant: PlantConfig = field(default_factory=PlantConfig)
     y_axis: Literal["north", "east"] = "north"
     yaw_deg: float = 0.0
+    model: Literal["paper", "3d"] = "paper"
+    plant3d: Plant3dConfig | None = None
 
     def __post_init__(self) -> None:
+        if self.model not in ("paper", "3d"):
+            raise FieldError("plant", "model", f"must be 'paper' or '3d', got {self.model!r}")
         if self.y_axis not in ("north", "east"):
             raise FieldError("plant", "y_axis", f"must be 'north' or 'east', got {self.y_axis!r}")
         if not math.isfinite(self.yaw_deg):
@@ -346,7 +352,14 @@ PLANT_KEYS: dict[str, Any] = {
     "gust": None,
     "y_axis": PlantSetup.y_axis,
     "yaw_deg": PlantSetup.yaw_deg,
+    "model": PlantSetup.model,  # "paper" (sim_plant.plant) or "3d" (sim_plant.plant3d)
 }
+#: The 3-D plant's keys (``model = "3d"``), defaults from Plant3dConfig; physics_rate_hz and tilt_max_deg are
+#: shared with the paper model (a different default each).
+PLANT3D_KEYS: dict[str, Any] = {**defaults_of(Plant3dConfig), "wind_enu_m_s": list(Plant3dConfig.wind_enu_m_s)}
+_PAPER_ONLY = [k for k in PLANT_KEYS if k not in PLANT3D_KEYS and k != "model"]
+_3D_ONLY = [k for k in PLANT3D_KEYS if k not in PLANT_KEYS]
+PLANT_KEYS.update({k: PLANT3D_KEYS[k] for k in _3D_ONLY})
 GUST_KEYS = defaults_of(GustConfig)
 SIGNING_KEYS: dict[str, Any] = {"key_file": ""}  # a path, or [vehicle 0, vehicle 1]; "" = no key
 
@@ -478,8 +491,31 @@ def _faults(root: Table) -> FaultConfig:
     return faults
 
 
+def _plant3d(plt: Table) -> PlantSetup:
+    """``[plant] model = "3d"``: the 3-D plant's keys only."""
+    for key in _PAPER_ONLY:
+        if plt.has(key):
+            raise plt.err(key, f'a key of model = "paper", not of model = "3d" (its keys: {", ".join(PLANT3D_KEYS)})')
+    d = PLANT3D_KEYS
+    cfg = build(
+        plt, Plant3dConfig,
+        hook_below_m=plt.number("hook_below_m"), drag_n_s_m=plt.number("drag_n_s_m"),
+        payload_width_m=plt.number("payload_width_m"), wind_enu_m_s=tuple(plt.numbers("wind_enu_m_s", 3)),
+        gust_std_m_s=plt.number("gust_std_m_s"), gust_tau_s=plt.number("gust_tau_s"), seed=plt.integer("seed"),
+        physics_rate_hz=plt.number("physics_rate_hz", d["physics_rate_hz"]),
+        attitude_rate_hz=plt.number("attitude_rate_hz"), tilt_max_deg=plt.number("tilt_max_deg", d["tilt_max_deg"]),
+    )  # fmt: skip
+    plt.done()
+    return PlantSetup(model="3d", plant3d=cfg)
+
+
 def _plant(root: Table) -> PlantSetup:
     plt = root.sub_or_empty("plant", PLANT_KEYS)
+    if plt.string("model", ("paper", "3d")) == "3d":
+        return _plant3d(plt)
+    for key in _3D_ONLY:
+        if plt.has(key):
+            raise plt.err(key, 'a key of model = "3d" (the 3-D plant); this [plant] is model = "paper"')
     tau = _pair(plt, "tau_s")
     tilt = _pair(plt, "tilt_max_deg", positive=True)
     if not all(v < 90 for v in tilt):

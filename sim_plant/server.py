@@ -28,12 +28,14 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mavlift import frames
 from mavlift.config import ConfigError
+from mavlift.errors import FieldError
 from mavlift.frames import PlaneAttitudeMap
 from mavlift.px4 import AUTOPILOT_COMPONENT_ID, COMPONENT_ID_ALL, ned_to_global
 from mavlift.sim.scenario import Scenario
@@ -83,6 +85,25 @@ def planar_plant(scenario: Scenario, cfg: EmulatorConfig) -> Plant:
     return Plant(scenario, replace(setup.plant, mappings=mappings))
 
 
+def build_plant(scenario: Scenario, cfg: EmulatorConfig, truth_log: Path | None = None) -> PlantBackend:
+    """The plant the config's ``[plant] model`` names: the paper's planar model (``planar_plant``) or the 3-D
+    MuJoCo plant (``sim_plant.plant3d.backend``, which writes ``truth_log`` if given). ConfigError (one line) if the
+    scenario does not fit the 3-D plant or the mujoco wheel is missing."""
+    setup = cfg.plant
+    if setup.model == "paper":
+        return planar_plant(scenario, cfg)
+    try:
+        from sim_plant.plant3d.backend import Plant3dBackend
+    except ImportError as exc:
+        raise ConfigError(
+            f"plant.model: \"3d\" needs the mujoco wheel (pip install -e '.[payload3d]'): {exc}"
+        ) from None
+    try:
+        return Plant3dBackend(scenario, setup.plant3d, truth_log=truth_log)
+    except FieldError as exc:
+        raise ConfigError(exc.problem, file=scenario.name, field=exc.key) from None
+
+
 class Server:
     """Two PX4-like vehicles over UDP around one plant. ``open()`` binds, ``run(should_stop)`` loops.
 
@@ -96,7 +117,7 @@ class Server:
         self.wall_now = now  # wall clock [s] (pacing, gate timeouts, log rate limits)
         setup = cfg.plant
         start = scenario.start.q
-        self.plant: PlantBackend = plant if plant is not None else planar_plant(scenario, cfg)
+        self.plant: PlantBackend = plant if plant is not None else build_plant(scenario, cfg)
         self.dt = self.plant.dt_s
         self.attitude_maps = [PlaneAttitudeMap(i, self.plant.mappings[i]) for i in range(2)]
         self.unix_epoch_us = int(time.time() * 1e6)
@@ -110,11 +131,17 @@ class Server:
             self.origins.append((lat, lon, cfg.home.alt_m - float(d)))
         self.sysids = [1, 2]
         self.autopilots: list[Autopilot] = []
+        # A plant with vehicle models of its own (the 3-D plant) reports those; the paper plant's are the config's.
+        vehicles = getattr(self.plant, "vehicle_models", setup.plant.vehicles)
+        # Optional plant capabilities: the full local state for telemetry (a plant that is not planar) and the
+        # arming state (a plant that runs the motors itself).
+        self.local_state: Callable[[int], Any] | None = getattr(self.plant, "local_state", None)
+        self._set_armed: Callable[[int, bool], None] | None = getattr(self.plant, "set_armed", None)
         for i in range(2):
-            vm = setup.plant.vehicles[i]
+            vm = vehicles[i]
             tm = self.plant.thrust_maps[i]
             defs = param_table(i, self.plant.params, vm.tau_s, vm.tilt_max_rad, vm.hover_thrust_norm, tm.max_thrust_n,
-                               setup.plant.physics_rate_hz)  # fmt: skip
+                               1.0 / self.plant.dt_s)  # fmt: skip
             try:
                 params = Params(defs, cfg.autopilot.params_of(i))
             except ValueError as exc:
@@ -195,6 +222,9 @@ class Server:
                 link.sock.close()
         if self.control_sock is not None:
             self.control_sock.close()
+        close_plant = getattr(self.plant, "close", None)
+        if close_plant is not None:
+            close_plant()  # the 3-D plant's truth log
 
     def links_of(self, i: int) -> list[Link]:
         return self.links[i]
@@ -361,6 +391,8 @@ class Server:
         ACK must go first: then the caller reports after it)."""
         ap = self.autopilots[i]
         cmd = ap.update(self.t, self.view(i))
+        if self._set_armed is not None:
+            self._set_armed(i, ap.armed)
         if cmd is not None:
             self.apply(i, cmd)
         if report:
@@ -457,4 +489,4 @@ class Server:
                 return
 
 
-__all__ = ["DEFAULT_RATES", "HANDLERS", "BindError", "PlantError", "Ready", "Server", "planar_plant"]
+__all__ = ["DEFAULT_RATES", "HANDLERS", "BindError", "PlantError", "Ready", "Server", "build_plant", "planar_plant"]

@@ -104,6 +104,10 @@ class Sample:
         """(position NED [m], velocity NED [m/s], on_support, thrust [N])."""
         if self._pos is None:
             p = self.srv.plant
+            if self.srv.local_state is not None:  # a 3-D plant: its full state, lateral axis included
+                ls = self.srv.local_state(self.i)
+                self._pos = (ls.pos_ned_m, ls.vel_ned_m_s, p.on_support(self.i), p.thrust_n(self.i))
+                return self._pos
             k = p.plane_kinematics(self.i)
             m = p.mappings[self.i]
             pn = frames.paper_to_ned(k.y_m, k.z_m, m)
@@ -120,6 +124,10 @@ class Sample:
         """(q [w, x, y, z], (roll, pitch, yaw) [rad], body rates FRD [rad/s])."""
         if self._att is None:
             p = self.srv.plant
+            if self.srv.local_state is not None:
+                ls = self.srv.local_state(self.i)
+                self._att = (ls.q, quaternion_to_euler_scalar(ls.q), ls.omega_frd_rad_s)
+                return self._att
             amap = self.srv.attitude_maps[self.i]
             phi = p.attitude_rad(self.i)
             q = amap.quaternion(phi)
@@ -129,6 +137,9 @@ class Sample:
     def acc(self) -> tuple[float, float, float]:
         """Acceleration NED [m/s^2]."""
         if self._acc is None:
+            if self.srv.local_state is not None:
+                self._acc = self.srv.local_state(self.i).acc_ned_m_s2
+                return self._acc
             a = self.srv.accelerations()
             m = self.srv.plant.mappings[self.i]
             an = frames.paper_velocity_to_ned(float(a[2 * self.i]), float(a[2 * self.i + 1]), m)

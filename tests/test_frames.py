@@ -327,6 +327,17 @@ def test_scalar_euler_and_ned_to_frd_equal_the_array_versions_and_round_trip(q: 
     assert R @ np.array(body) == pytest.approx(v, abs=1e-9)  # and back to NED
 
 
+@settings(max_examples=200, deadline=None)
+@given(q=_unit_quats)
+def test_scalar_enu_flu_to_ned_frd_equals_the_array_version(q: list[float]) -> None:
+    from mavlift.frames import quaternion_enu_flu_to_ned_frd_scalar
+
+    qt = _unit(q)
+    fast = quaternion_enu_flu_to_ned_frd_scalar(*qt)
+    assert fast[0] >= 0
+    assert same_rotation(np.array(fast), quaternion_enu_flu_to_ned_frd(np.array(qt)))
+
+
 @pytest.mark.parametrize(
     "m",
     [PlaneMapping(), PlaneMapping(y_axis="east", origin_y_m=2.0), PlaneMapping(yaw_rad=math.radians(30)),

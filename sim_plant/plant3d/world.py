@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from mavlift.frames import FLU_TO_FRD, enu_to_ned, quaternion_enu_flu_to_ned_frd
+from mavlift._jit import njit
+from mavlift.frames import FLU_TO_FRD, enu_to_ned, quaternion_enu_flu_to_ned_frd_scalar
 from mavlift.model.params import FloatArray
 from sim_plant.plant3d.iris import omega_command
 from sim_plant.plant3d.model import Plant3dParams, Start3d, build_mjcf
@@ -52,6 +53,43 @@ def _angle_and_rate(a: float, b: float, a_dot: float, b_dot: float) -> tuple[flo
     return math.atan2(a, b), (b * a_dot - a * b_dot) / r2 if r2 > 0 else 0.0
 
 
+@njit
+def _applied_forces_kernel(xf: FloatArray, om: FloatArray, cmd: FloatArray, alpha_up: float, alpha_down: float,
+                           k_f: float, eff_flu_t: FloatArray, xmat: FloatArray, qvel: FloatArray,
+                           uav_vel: np.ndarray, payload_vel: int, payload: int, wind: FloatArray, drag: float,
+                           free_vehicles: bool) -> None:  # fmt: skip
+    """One step's applied forces into MuJoCo's ``xfrc_applied``: each rotor's motor lag (exact first-order step,
+    ``iris.motor_step``), the rotor wrench (``iris.rotor_wrench_frd``, per newton of thrust in body FLU through
+    ``eff_flu_t``) turned into the world frame by the body's rotation, and linear drag against the wind. One compiled
+    call instead of a dozen small numpy ones per physics step. Vehicles are bodies 1 and 2 (``build_mjcf``)."""
+    xf[:, :] = 0.0
+    if free_vehicles:
+        for i in range(2):
+            b = i + 1
+            w6 = np.zeros(6)
+            for k in range(4):
+                a = alpha_up if cmd[i, k] >= om[i, k] else alpha_down
+                om[i, k] = cmd[i, k] + (om[i, k] - cmd[i, k]) * a
+                t = k_f * om[i, k] * om[i, k]
+                for c in range(6):
+                    w6[c] += t * eff_flu_t[k, c]
+            for r in range(3):
+                f = 0.0
+                tq = 0.0
+                for c in range(3):
+                    f += xmat[b, 3 * r + c] * w6[c]
+                    tq += xmat[b, 3 * r + c] * w6[3 + c]
+                xf[b, r] = f
+                xf[b, 3 + r] = tq
+            if drag > 0:
+                v = uav_vel[i]
+                for r in range(3):
+                    xf[b, r] -= drag * (qvel[v + r] - wind[r])
+    if drag > 0:
+        for r in range(3):
+            xf[payload, r] -= drag * (qvel[payload_vel + r] - wind[r])
+
+
 class World3d:
     """Two Iris airframes, two cables, one payload; ``step()`` advances one physics step."""
 
@@ -68,6 +106,7 @@ class World3d:
         self._end = [name(m, mujoco.mjtObj.mjOBJ_SITE, f"payload_end{j + 1}") for j in range(2)]
         self._mid = name(m, mujoco.mjtObj.mjOBJ_SITE, "payload_mid")
         self._cable = [name(m, mujoco.mjtObj.mjOBJ_TENDON, f"cable{j + 1}") for j in range(2)]
+        self._body_geom = [name(m, mujoco.mjtObj.mjOBJ_GEOM, f"uav{i}_body") for i in range(N_VEHICLES)]
         self._cable_len = (params.l1, params.l2)
         self._accel_adr = [m.sensor_adr[name(m, mujoco.mjtObj.mjOBJ_SENSOR, f"uav{i}_accel")] for i in range(2)]
         self._gyro_adr = [m.sensor_adr[name(m, mujoco.mjtObj.mjOBJ_SENSOR, f"uav{i}_gyro")] for i in range(2)]
@@ -94,6 +133,7 @@ class World3d:
         if not fixed_vehicles:  # each free joint's first 3 dofs: the body's linear velocity, world frame
             v0, v1 = (int(m.jnt_dofadr[m.body_jntadr[b]]) for b in self._uav)
             self._uav_vel = np.array([[v0, v0 + 1, v0 + 2], [v1, v1 + 1, v1 + 2]])
+        self._uav_vel_flat = np.array([-1, -1] if fixed_vehicles else [v0, v1], dtype=np.int64)
         self.omega = np.zeros((N_VEHICLES, 4))  # rotor speeds [rad/s]
         self.slack_events = [0, 0]
         self._taut = [False, False]
@@ -141,19 +181,10 @@ class World3d:
                 a = math.exp(-dt / w.gust_tau_s)
                 self._gust = a * self._gust + w.gust_std_m_s * math.sqrt(1 - a * a) * self._rng.standard_normal(3)
             wind = self._wind_mean + self._gust if w.gust_std_m_s > 0 else self._wind_mean
-            xf = self._xfrc
-            xf[:] = 0.0
-            if not self.fixed_vehicles:
-                om, cmd = self.omega, self._omega_cmd
-                om[:] = cmd + (om - cmd) * np.where(cmd >= om, self._alpha[0], self._alpha[1])  # motor lag
-                w_flu = (p.iris.k_f * om * om) @ self._eff_flu_t  # (2, 6): force, torque in body FLU
-                r = self._xmat[self._uavs].reshape(N_VEHICLES, 3, 3)  # v_enu = r v_flu
-                xf[self._uavs, :3] = np.matmul(r, w_flu[:, :3, None])[:, :, 0]
-                xf[self._uavs, 3:] = np.matmul(r, w_flu[:, 3:, None])[:, :, 0]
-                if p.drag_n_s_m > 0:
-                    xf[self._uavs, :3] -= p.drag_n_s_m * (self._qvel[self._uav_vel] - wind)
-            if p.drag_n_s_m > 0:
-                xf[self._payload, :3] -= p.drag_n_s_m * (self._qvel[self._payload_vel] - wind)
+            _applied_forces_kernel(self._xfrc, self.omega, self._omega_cmd, self._alpha[0], self._alpha[1],
+                                   p.iris.k_f, self._eff_flu_t, self._xmat, self._qvel, self._uav_vel_flat,
+                                   self._payload_vel.start, self._payload, np.asarray(wind, dtype=np.float64),
+                                   p.drag_n_s_m, not self.fixed_vehicles)  # fmt: skip
             mujoco.mj_step(self.model, d)
             self.steps += 1
             self._count_slack()
@@ -191,6 +222,26 @@ class World3d:
                 total += float(d.efc_force[k])
         return total
 
+    def attitude_and_rate(self, i: int) -> tuple[FloatArray, FloatArray]:
+        """Vehicle i's attitude q [w, x, y, z] (NED -> FRD) and gyro rate FRD [rad/s]: what an attitude controller
+        reads, without the rest of ``vehicle`` (cheap: it runs at the controller's rate)."""
+        d = self.data
+        w, x, y, z = d.xquat[self._uav[i]]
+        q = np.array(quaternion_enu_flu_to_ned_frd_scalar(float(w), float(x), float(y), float(z)))
+        a = self._gyro_adr[i]
+        g = d.sensordata[a : a + 3]
+        return q, np.array([float(g[0]), -float(g[1]), -float(g[2])])  # FLU -> FRD
+
+    def in_contact(self, i: int) -> bool:
+        """Whether vehicle i's body rests on something now (a contact of the last step: the ground, or the payload
+        it landed on, as PX4's land detector counts any support)."""
+        d = self.data
+        b = self._body_geom[i]
+        if d.ncon == 0:
+            return False
+        g = d.contact.geom
+        return bool(np.any(g[: d.ncon] == b))
+
     def vehicle(self, i: int) -> VehicleTruth:
         d = self.data
         b = self._uav[i]
@@ -203,7 +254,7 @@ class World3d:
         return VehicleTruth(
             pos_ned_m=enu_to_ned(d.xpos[b]),
             vel_ned_m_s=enu_to_ned(v6[3:]),
-            q_ned_frd=quaternion_enu_flu_to_ned_frd(d.xquat[b]),
+            q_ned_frd=np.array(quaternion_enu_flu_to_ned_frd_scalar(*(float(v) for v in d.xquat[b]))),
             omega_frd_rad_s=FLU_TO_FRD @ gyro,
             specific_force_frd_m_s2=FLU_TO_FRD @ acc,
             acc_ned_m_s2=enu_to_ned(a6[3:] + np.array([0.0, 0.0, -self.params.g])),  # MuJoCo's cacc holds -gravity
@@ -232,6 +283,15 @@ class World3d:
         th2, w2 = _angle_and_rate(-d2[1], -d2[2], -dv2[1], -dv2[2])
         th3, w3 = _angle_and_rate(d3[1], -d3[2], dv3[1], -dv3[2])
         return SwingTruth((th1, th2, th3), (w1, w2, w3))
+
+    def swing_sensed(self) -> SwingTruth:
+        """What the swing sensor reports: ``swing()`` while both cables are taut, else the payload plumb at rest
+        (0, 0, 0). The law's model has no slack cable: while a cable is slack (the payload on the ground, or tossed)
+        its direction says nothing about a swing, so a tension-gated cable-angle sensor reports plumb
+        (docs/plant3d.md). The one definition, for PX4's simulator and the bundled emulator."""
+        if self.cable_taut(0) and self.cable_taut(1):
+            return self.swing()
+        return SwingTruth((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     def payload_pos_enu_m(self) -> FloatArray:
         return self.data.xipos[self._payload].copy()

@@ -38,6 +38,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlift import px4
 from mavlift.errors import MavliftError
+from sim_plant.plant3d.truth_log import TRUTH_COLUMNS, format_row, truth_row
 from sim_plant.plant3d.world import N_VEHICLES, World3d
 from sim_plant.px4_sim import sensors
 from sim_plant.px4_sim.sensors import Home, SensorNoise
@@ -227,16 +228,6 @@ class _SwingSensor:
         self.sock.close()
 
 
-TRUTH_COLUMNS = (
-    ["t_s"]
-    + [f"uav{i}_{k}" for i in range(2)
-       for k in ("e", "n", "u", "qw", "qx", "qy", "qz", "m0", "m1", "m2", "m3", "armed")]
-    + ["payload_e", "payload_n", "payload_u", "cable1_len", "cable2_len", "cable1_tension_n", "cable2_tension_n",
-       "th1", "th2", "th3", "th1_dot", "th2_dot", "th3_dot", "slack1", "slack2",
-       "hook1_n", "hook1_u", "hook2_n", "hook2_u", "end1_n", "end1_u", "end2_n", "end2_u"]
-)  # fmt: skip
-
-
 class Px4Simulator:
     """The world plus one TCP server per PX4 instance; ``run()`` until stopped or every PX4 is gone."""
 
@@ -341,16 +332,10 @@ class Px4Simulator:
         return sum(1 for x in self.links if x.lost)
 
     def _sample_swing(self) -> None:
-        """One swing sample. The law's model has no slack cable: while a cable is slack (the payload on the ground,
-        or tossed) its direction says nothing about a swing, so the sensor reports the payload plumb (0, 0, 0)
-        at rest, as a tension-gated cable-angle sensor would (docs/plant3d.md)."""
+        """One swing sample, gated on both cables being taut (``World3d.swing_sensed``, docs/plant3d.md)."""
         assert self.swing is not None
-        w = self.world
-        if w.cable_taut(0) and w.cable_taut(1):
-            sw = w.swing()
-            self.swing.sample(self.t_usec, sw.theta_rad, sw.theta_dot_rad_s)
-        else:
-            self.swing.sample(self.t_usec, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        sw = self.world.swing_sensed()
+        self.swing.sample(self.t_usec, sw.theta_rad, sw.theta_dot_rad_s)
 
     def _send_sensors(self, step: int, live: list[_Px4Link]) -> None:
         s, t = self.settings, self.t_usec
@@ -389,19 +374,8 @@ class Px4Simulator:
                 return
 
     def _log_truth(self) -> None:
-        w = self.world
         assert self._truth is not None
-        row: list[float] = [w.time_s]
-        for x in self.links:
-            b = w.data.xpos[w._uav[x.index]]
-            q = w.data.xquat[w._uav[x.index]]
-            row += [*b, *q, *w.motor_cmd[x.index], float(x.armed)]
-        sw = w.swing()
-        row += [*w.payload_pos_enu_m(), w.cable_length_m(0), w.cable_length_m(1), w.cable_tension_n(0),
-                w.cable_tension_n(1), *sw.theta_rad, *sw.theta_dot_rad_s, *w.slack_events]  # fmt: skip
-        for site in (*w._hook, *w._end):  # ENU: North (index 1) and Up (index 2), for pictures of the plane
-            row += [float(w.data.site_xpos[site][1]), float(w.data.site_xpos[site][2])]
-        self._truth.write(",".join(f"{v:.6g}" for v in row) + "\n")
+        self._truth.write(format_row(truth_row(self.world, [x.armed for x in self.links])))
 
 
 def describe(sim: Px4Simulator, out: TextIO = sys.stderr) -> None:

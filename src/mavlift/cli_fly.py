@@ -63,7 +63,10 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
     r.add_argument("config", type=resolve_config,
                    help="scenario TOML with optional [[vehicle]] and [mission] tables, or a shipped name "
                         "(mavlift configs)")  # fmt: skip
-    r.add_argument("--emulator", action="store_true", help="start the bundled emulator (lockstep) and fly it")
+    r.add_argument("--emulator", nargs="?", const=True, default=False, type=resolve_config, metavar="EMULATOR_TOML",
+                   help="start the bundled emulator (lockstep) and fly it; EMULATOR_TOML: its settings without "
+                        "[network] (e.g. emulator_3d.toml: the 3-D plant, docs/plant3d.md). A config with "
+                        '[plant] kind = "3d" gets emulator_3d.toml')  # fmt: skip
     r.add_argument("--url", action="append", metavar="URL", help="vehicle URL (give twice: UAV 1, then UAV 2)")
     r.add_argument("--law", type=_one_law, metavar="LAW", help=f"override mission.law: {LAW_HELP}")
     r.add_argument("--out", help="run folder (default: runs/<time>-<config>)")
@@ -142,6 +145,7 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     if (args.px4_sitl is not None or args.px4_instance is not None) and (args.emulator or urls):
         raise FlyUsageError("--px4-sitl / --px4-instance name the vehicles: not with --emulator or --url")
     plant3d = _plant3d(args, urls)  # a [plant] kind = "3d": PX4 in external mode on the 3-D plant
+    emu_cfg = _emulator_config(args) if args.emulator else None
     cfg = load_mission(args.config, urls=(urls[0], urls[1]) if urls else (None, None))
     if plant3d is not None:
         cfg = plant3d.mission_config(cfg)
@@ -183,7 +187,17 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
             emu = start_emulator(Path(args.config), l1.endpoint.port, lockstep=True,
                                  log_dir=run.path if run is not None else None,
                                  signing_key_files=(cfg.vehicles[0].signing_key_file,
-                                                    cfg.vehicles[1].signing_key_file))  # fmt: skip
+                                                    cfg.vehicles[1].signing_key_file),
+                                 emulator_config=emu_cfg)  # fmt: skip
+            try:
+                emu.wait_ready(60.0)
+            except EmulatorError:
+                if emu.proc.poll() == 2:  # bad input the emulator named (its config, the scenario for its plant)
+                    sys.stderr.write(f"mavlift: error: {emu.last_words().removeprefix('sim_plant: error: ')}\n")
+                    if run is not None:
+                        run.close()
+                    return 2
+                raise
             links = [l1, l2]
             sysids = [1, 2]
         else:
@@ -253,6 +267,32 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     if run is not None:
         print(f"results in {run.path}")
     return result.status.exit_code
+
+
+def _emulator_config(args: argparse.Namespace) -> Path | None:
+    """The emulator settings file of ``--emulator [FILE]``: the one given, else the shipped emulator_3d.toml for a
+    config whose ``[plant]`` is the 3-D plant (kind = "3d"), else none (the emulator's defaults)."""
+    import tomllib
+
+    from mavlift.emulator_process import EmulatorError, user_emulator_config
+
+    if isinstance(args.emulator, str):
+        try:
+            user_emulator_config(Path(args.emulator), signing=False)
+        except EmulatorError as exc:
+            raise FlyUsageError(f"--emulator {exc}") from None
+        return Path(args.emulator)
+
+    from mavlift.shipped_configs import shipped_config
+
+    try:
+        doc = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError):
+        return None
+    plant = doc.get("plant")
+    if isinstance(plant, dict) and plant.get("kind") == "3d":
+        return Path(shipped_config("emulator_3d"))
+    return None
 
 
 def holds_a_flight(out: Path) -> bool:
@@ -358,6 +398,8 @@ def _plant3d(args: argparse.Namespace, urls: list[str]) -> _Plant3d | None:
         return None  # --px4-sitl without a [plant]: PX4's SIH (_start_px4)
     if not (isinstance(plant, dict) and plant.get("kind") == "3d"):
         raise FlyUsageError('plant.kind: must be "3d"')
+    if args.emulator and args.px4_sitl is None:
+        return None  # the 3-D plant behind the bundled emulator (_emulator_config)
     if args.px4_sitl is None:
         raise FlyUsageError(
             "this config's [plant] is the 3-D plant, PX4's external simulator: give --px4-sitl BUILD_DIR"

@@ -214,11 +214,33 @@ def emulator_config_toml(api_remote: int | tuple[int, int], *, gcs_remote: int |
     )
 
 
+def user_emulator_config(path: Path | None, *, signing: bool) -> tuple[str, bool]:
+    """(the text of the user's emulator TOML, whether its plant is the 3-D one); EmulatorError (one line) if it
+    cannot be read or holds tables the run sets itself."""
+    if path is None:
+        return "", False
+    import tomllib
+
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+        doc = tomllib.loads(text)
+    except OSError as exc:
+        raise EmulatorError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise EmulatorError(f"{path}: not valid TOML: {exc}") from None
+    if "network" in doc:
+        raise EmulatorError(f"{path}: network: the mission sets the emulator's ports; remove this table")
+    if signing and "signing" in doc:
+        raise EmulatorError(f"{path}: signing: the vehicles' signing_key_file sets the keys; remove this table")
+    plant = doc.get("plant")
+    return text, isinstance(plant, dict) and plant.get("model") == "3d"
+
+
 def start_emulator(scenario: Path, api_remote: int | tuple[int, int], *, lockstep: bool = True,
                    speed: float | None = None, extra_toml: str = "", log_dir: Path | None = None,
                    signing_key_files: tuple[str | None, str | None] = (None, None),
                    gcs_remote: int | None = None, control: bool = True, separate_stderr: bool = False,
-                   cwd: Path | None = None) -> EmulatorProcess:  # fmt: skip
+                   cwd: Path | None = None, emulator_config: Path | None = None) -> EmulatorProcess:  # fmt: skip
     """Run ``python -m sim_plant`` for ``scenario`` in a process group of its own, sending vehicle i's API traffic
     to ``api_remote + i`` (or ``api_remote[i]``); the config is ``emulator_config_toml``'s.
 
@@ -226,10 +248,16 @@ def start_emulator(scenario: Path, api_remote: int | tuple[int, int], *, lockste
     key file (docs/signing.md), None for none. Output goes to ``log_dir/emulator.log`` (a temporary folder's
     when None, removed by ``stop``), stderr to ``emulator.err`` beside it with ``separate_stderr``. Returns at
     once; ``wait_ready`` waits for the ready line.
+
+    ``emulator_config``: an emulator TOML of the user's (the plant, faults, parameters...) put before the generated
+    tables; its ``[network]`` is the run's to set (EmulatorError if it has one). With ``[plant] model = "3d"`` and a
+    ``log_dir``, the 3-D plant writes its truth to ``log_dir/plant_truth.csv``.
     """
+    user_text, plant3d = user_emulator_config(emulator_config, signing=any(signing_key_files))
     tmp = tempfile.TemporaryDirectory(prefix="mavlift-emu-")
     cfg = Path(tmp.name) / "emulator.toml"
-    cfg.write_text(emulator_config_toml(api_remote, gcs_remote=gcs_remote, control=control, extra=extra_toml))
+    generated = emulator_config_toml(api_remote, gcs_remote=gcs_remote, control=control, extra=extra_toml)
+    cfg.write_text(user_text + "\n" + generated if user_text else generated)
     if any(signing_key_files):
         names = [json.dumps(str(Path(f).resolve())) if f else '""' for f in signing_key_files]
         with cfg.open("a") as fh:
@@ -239,6 +267,8 @@ def start_emulator(scenario: Path, api_remote: int | tuple[int, int], *, lockste
         args.append("--lockstep")
     elif speed is not None:
         args += ["--speed", f"{speed:g}"]
+    if plant3d and log_dir is not None:
+        args += ["--truth-log", str(log_dir / "plant_truth.csv")]
     log_path = (log_dir or Path(tmp.name)) / "emulator.log"
     err_path = log_path.with_suffix(".err") if separate_stderr else None
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # every line in the log as it is written

@@ -380,6 +380,14 @@ def quaternion_to_euler_scalar(q: Quat4) -> Vec3:
     return math.atan2(r21, r22), math.asin(max(-1.0, min(1.0, -r20))), math.atan2(r10, r00)
 
 
+def quaternion_enu_flu_to_ned_frd_scalar(w: float, x: float, y: float, z: float) -> Quat4:
+    """``quaternion_enu_flu_to_ned_frd`` of a unit q (w >= 0 out): q_T * q * q_F with q_T = (0, 1, 1, 0) / sqrt 2
+    (ENU <-> NED, 180 deg about the North-East diagonal) and q_F = (0, 1, 0, 0) (FLU <-> FRD)."""
+    s = math.sqrt(0.5)
+    q = (-s * (w + z), -s * (x + y), s * (y - x), -s * (w - z))
+    return canonical_quaternion(q)
+
+
 def ned_to_frd_scalar(q: Quat4, v: Vec3) -> Vec3:
     """R(q)^T v, a NED vector in body FRD for a unit q (``quaternion_to_dcm(q).T @ v``)."""
     w, x, y, z = q
