@@ -101,7 +101,7 @@ def build_plant(scenario: Scenario, cfg: EmulatorConfig, truth_log: Path | None 
     try:
         return Plant3dBackend(scenario, setup.plant3d, truth_log=truth_log)
     except FieldError as exc:
-        raise ConfigError(exc.problem, file=scenario.name, field=exc.key) from None
+        raise ConfigError(exc.problem, file=f"scenario {scenario.name}", field=f"{exc.owner}.{exc.key}") from None
 
 
 class Server:

@@ -1,0 +1,197 @@
+"""The 3-D plant (MuJoCo) behind the bundled emulator (``[plant] model = "3d"``, docs/plant3d.md): its PX4-like
+attitude controller and mixer on the real world, a real emulator process on free ports answering a MAVLink
+client, a whole mission with the energy law, and bad input.
+
+Skipped (with the reason) only when the mujoco wheel is missing; CI installs it (the payload3d extra).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco", reason="the 3-D plant needs the mujoco wheel (pip install -e '.[payload3d]')")
+
+from emulator_fixtures import start_emulator
+from pymavlink.dialects.v20 import common as mavlink
+
+from mavlift.frames import PlaneMapping, plane_angle_to_quaternion, quaternion_to_euler, quaternion_to_plane_angle
+from sim_plant.plant3d.attitude_control import AttitudeController, Mixer
+from sim_plant.plant3d.iris import IrisParams, omega_command, rotor_wrench_frd
+from sim_plant.plant3d.model import Plant3dParams, Start3d
+from sim_plant.plant3d.truth_log import TRUTH_COLUMNS
+from sim_plant.plant3d.world import World3d
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO = REPO / "configs" / "px4_payload.toml"
+EMULATOR_3D = REPO / "configs" / "emulator_3d.toml"
+
+
+def run(*args: str, timeout: float = 150.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=REPO, timeout=timeout)
+
+
+# --- the attitude controller and the mixer on the world -------------------------------------------------------
+
+
+def test_the_attitude_controller_settles_a_step_in_the_plane_on_the_3d_world() -> None:
+    # Both vehicles hover with the payload hanging (hook at the centre of mass: the cable pulls through it and
+    # adds no torque, so this is the loop alone); vehicle 0 is asked for a 10 deg step of its paper angle.
+    # PX4's attitude loop is a P of MC_PITCH_P = 4 /s over a much faster rate loop: a time constant of ~0.25 s,
+    # so the angle, read from MuJoCo's body orientation, should be within 1 deg of the step after about 3 of them.
+    p = Plant3dParams(m3=0.5, l0=1.2, l1=1.0, l2=1.0, l3=0.05, hook_below_m=0.0)
+    w = World3d(p, Start3d.hanging(0.0, 3.0, p))
+    hover = p.iris.hover_command(p.m3 / 2, p.g)
+    for i in range(2):
+        w.set_rotor_speeds(i, np.full(4, p.iris.omega_max_rad_s * math.sqrt(hover)))
+    ctrl = [AttitudeController(p.iris, 0.004) for _ in range(2)]
+    m = PlaneMapping()
+    step, t_step = math.radians(10.0), 0.1
+    t, phi, yaw = [], [], []
+    while w.time_s < 1.6:
+        for i in range(2):
+            q, om = w.attitude_and_rate(i)
+            target = step if (i == 0 and w.time_s >= t_step - 1e-9) else 0.0
+            w.set_motor_commands(i, ctrl[i].update(q, om, plane_angle_to_quaternion(target, i, m), hover, True, False))
+        w.step(4)  # 250 Hz, PX4 SITL's rate
+        q0, _ = w.attitude_and_rate(0)
+        t.append(w.time_s)
+        phi.append(quaternion_to_plane_angle(q0, 0, m)[0])
+        yaw.append(quaternion_to_euler(q0)[2])
+    t_a, err = np.array(t), np.abs(np.array(phi) - step)
+    outside = t_a[(err > math.radians(1.0)) & (t_a >= t_step)]
+    settle = float(outside[-1]) - t_step
+    assert 0.25 < settle < 0.75, f"settled within 1 deg {settle:.3f} s after the step"
+    assert max(phi) < step + math.radians(1.0)  # no overshoot beyond the band
+    assert max(abs(y) for y in yaw) < math.radians(0.5)  # the heading held
+
+
+def test_the_mixer_inverts_the_iris_rotor_effectiveness() -> None:
+    # Torque and thrust asked -> motor commands -> the world's own rotor model (iris.rotor_wrench_frd on the ESC's
+    # rotor speeds) -> the same torque axes and the collective thrust back, nothing on the other axes.
+    ip = IrisParams()
+    mixer = Mixer.for_iris(ip)
+    rng = np.random.default_rng(3)
+    seen = []
+    for _ in range(50):
+        tau = rng.uniform(-0.05, 0.05, 3)
+        thrust = rng.uniform(0.3, 0.7)
+        u = mixer.allocate(tau, thrust)
+        assert np.all((u > 0) & (u < 1))  # small torques: no saturation, so an exact inverse is expected
+        force, torque = rotor_wrench_frd(omega_command(u, ip), ip)
+        assert force[2] == pytest.approx(-thrust * 4 * ip.k_f * ip.omega_max_rad_s**2, rel=1e-9)
+        seen.append((tau, torque))
+    # One physical torque per unit of normalised torque on each axis (PX4's normalised allocation), and no
+    # cross-coupling: torque_k = s_k tau_k for every sample with one s_k per axis.
+    taus = np.array([s[0] for s in seen])
+    torques = np.array([s[1] for s in seen])
+    for k in range(3):
+        s_k = float(np.linalg.lstsq(taus[:, [k]], torques[:, k], rcond=None)[0][0])
+        assert torques[:, k] == pytest.approx(s_k * taus[:, k], abs=1e-9)
+        assert s_k > 0
+    # PX4 normalises roll and pitch by the RMS of the larger column over half the rotors: that column's RMS is 1.
+    rms = [math.sqrt(float(mixer.mix[:, k] @ mixer.mix[:, k]) / 2) for k in (0, 1)]
+    assert max(rms) == pytest.approx(1.0, abs=1e-12)
+    # Saturation: a huge roll asked at full thrust keeps every command in [0, 1] and still rolls the right way.
+    u = mixer.allocate(np.array([5.0, 0.0, 0.0]), 0.95)
+    assert np.all((u >= 0) & (u <= 1))
+    assert rotor_wrench_frd(omega_command(u, ip), ip)[1][0] > 0
+
+
+# --- a real emulator process with the 3-D plant ---------------------------------------------------------------
+
+
+def test_an_emulator_on_the_3d_plant_answers_and_flies_a_takeoff_and_hover(tmp_path: Path) -> None:
+    # Free-running (4x real time) emulator on free ports; a pymavlink-framed client on each vehicle's API link arms
+    # it and sends NAV_TAKEOFF: the emulator's own position controller flies the 3-D plant through the attitude
+    # controller, and both vehicles lift the payload between them (each carries half of it, as the hold's thrust
+    # feed-forward assumes; the emulator's hold has no integrator, unlike PX4's).
+    emu = start_emulator(tmp_path, clock=4.0, extra='[plant]\nmodel = "3d"\n', scenario=SCENARIO)
+    try:
+        emu.connect()
+        for i, c in enumerate(emu.clients):
+            hb = c.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1)
+            assert hb is not None and hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+            ack = c.command_ack(i + 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+            ack = c.command_ack(i + 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        for c in emu.clients:
+            c.drain(1.5)  # 12 s of emulator time in all: climb to MIS_TAKEOFF_ALT (2.5 m) and hold
+        for i, c in enumerate(emu.clients):
+            z = [m.z for m in c.drain(0.5) if m.get_type() == "LOCAL_POSITION_NED"]
+            assert z, f"no position telemetry from vehicle {i}"
+            assert np.mean(z) == pytest.approx(-2.5, abs=0.25)  # NED down, from its boot point on the ground
+            assert np.ptp(z) < 0.2  # holding, not climbing through
+        st = emu.state()
+        for i in range(2):
+            assert st["vehicles"][i]["armed"] and not st["vehicles"][i]["on_support"]
+            # the plant's own truth: the vehicle's centre 2.5 m above where it stood (0.1 m)
+            assert st["q"][2 * i + 1] == pytest.approx(2.6, abs=0.25)
+    finally:
+        code, _ = emu.stop()
+    assert code == 0
+
+
+def test_the_energy_law_completes_the_payload_mission_on_the_3d_plant_behind_the_emulator(tmp_path: Path) -> None:
+    # A bare --emulator on a config whose [plant] is the 3-D plant: the emulator runs emulator_3d.toml (lockstep).
+    out = tmp_path / "run"
+    r = run("-m", "mavlift", "mission", "run", str(SCENARIO), "--emulator", "--law", "energy", "--out", str(out))
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["exit_status"] == "COMPLETE"
+    lines = (out / "plant_truth.csv").read_text().splitlines()
+    assert lines[0].split(",") == list(TRUTH_COLUMNS)
+    rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+    col = {name: k for k, name in enumerate(TRUTH_COLUMNS)}
+    assert np.allclose(np.diff(rows[:, col["t_s"]]), 0.02, atol=1e-6)  # 50 Hz of plant time, no gap
+    # The physics, not the law's model: the payload left the ground (it lies at l3 = 0.05 m) and came back.
+    up = rows[:, col["payload_u"]]
+    assert up.max() > 1.5 and up[-1] < 0.1
+    assert rows[:, col["uav0_armed"]].max() == 1.0 and rows[-1, col["uav0_armed"]] == 0.0
+    assert rows[:, col["cable1_tension_n"]].max() > 2.0  # it carried the payload (m3 g / 2 = 2.45 N hanging)
+
+
+# --- bad input ------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("table", "expect"),
+    [
+        ('[plant]\nmodel = "3d"\nhook_below = 0.05\n', "plant.hook_below: unknown key (did you mean hook_below_m?)"),
+        ('[plant]\nmodel = "3D"\n', "plant.model: must be one of 'paper', '3d', got '3D' (did you mean '3d'?)"),
+        ('[plant]\nmodel = "3d"\ntau_s = 0.05\n', 'plant.tau_s: a key of model = "paper"'),
+        ('[plant]\nmodel = "3d"\nattitude_rate_hz = 300.0\n', "plant.attitude_rate_hz: must divide"),
+    ],
+)  # fmt: skip
+def test_a_bad_plant_table_is_one_line_and_exit_2(tmp_path: Path, table: str, expect: str) -> None:
+    bad = tmp_path / "emu.toml"
+    bad.write_text(table)
+    r = run("-m", "sim_plant", "--scenario", str(SCENARIO), "--config", str(bad), timeout=30)
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and expect in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_bad_plant_table_through_the_mission_is_one_line_exit_2_and_nothing_flown(tmp_path: Path) -> None:
+    bad = tmp_path / "emu.toml"
+    bad.write_text('[plant]\nmodel = "3d"\nhook_below = 0.05\n')
+    out = tmp_path / "o"
+    r = run("-m", "mavlift", "mission", "run", str(SCENARIO), "--emulator", str(bad), "--out", str(out), timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert "plant.hook_below: unknown key (did you mean hook_below_m?)" in r.stderr
+    assert not (out / "summary.json").exists() or "ARMED" not in (out / "summary.json").read_text()
+
+
+def test_a_scenario_the_iris_cannot_fly_is_refused_by_name(tmp_path: Path) -> None:
+    # The paper's group 1 (2 kg vehicles, 8 m up) on the 3-D plant, whose vehicles are PX4's 1.5 kg Iris.
+    r = run("-m", "sim_plant", "--scenario", str(REPO / "configs" / "paper_group1.toml"), "--config", str(EMULATOR_3D),
+            timeout=30)  # fmt: skip
+    assert r.returncode == 2
+    assert "params.m1: the 3-D plant flies PX4's Iris (1.5 kg)" in r.stderr and r.stderr.count("\n") == 1
