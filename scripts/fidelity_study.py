@@ -23,7 +23,6 @@ import argparse
 import csv
 import json
 import math
-import os
 import subprocess
 import sys
 import tempfile
@@ -121,14 +120,14 @@ def flown(config: Path, law: str, out: Path, extra: list[str], l1: float, l2: fl
 
 
 def px4_build(arg: str | None, disabled: bool) -> tuple[Path | None, str]:
-    """(the PX4 build to use, or None and why not)."""
+    """(the PX4 build to use, or None and why not): mavlift's one lookup (``--px4 BUILD``, else
+    ``MAVLIFT_PX4_BUILD``, else ``../shared/px4-sitl`` beside the repository)."""
+    from mavlift.backends.px4_sitl import find_px4_build, why_no_px4_build
+
     if disabled:
         return None, "--no-px4 given"
-    cands = [arg] if arg else [os.environ.get("MAVLIFT_PX4_BUILD"), str(ROOT.parent / "shared" / "px4-sitl")]
-    for c in cands:
-        if c and (Path(c) / "bin" / "px4").exists():
-            return Path(c), ""
-    return None, "no PX4 build found (--px4 BUILD, MAVLIFT_PX4_BUILD, or ../shared/px4-sitl beside the repository)"
+    build = find_px4_build(arg or None)
+    return (build, "") if build is not None else (None, why_no_px4_build(arg or None))
 
 
 def _num(v: Any, fmt: str) -> str:
