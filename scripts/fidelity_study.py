@@ -73,6 +73,7 @@ def truth_figures(path: Path, l1: float, l2: float) -> dict[str, Any] | None:
     peak = [0.0, 0.0, 0.0]
     lift_off: float | None = None
     last_over = None  # the last time |th3| > 1 deg while airborne with both cables taut
+    t_peak3 = None
     airborne_s = 0.0
     slack_air = 0
     tension = 0.0
@@ -85,6 +86,8 @@ def truth_figures(path: Path, l1: float, l2: float) -> dict[str, Any] | None:
             t = float(r["t_s"])
             lift_off = t if lift_off is None else lift_off
             if taut:
+                if abs(math.degrees(float(r["th3"]))) > peak[2]:
+                    t_peak3 = t
                 for k in range(3):
                     peak[k] = max(peak[k], abs(math.degrees(float(r[f"th{k + 1}"]))))
                 if abs(math.degrees(float(r["th3"]))) > 1.0:
@@ -100,6 +103,7 @@ def truth_figures(path: Path, l1: float, l2: float) -> dict[str, Any] | None:
         "peak_theta_true_deg": peak, "airborne_s": round(airborne_s, 2), "slack_events_airborne": slack_air,
         "slack_events_total": int(float(last["slack1"]) + float(last["slack2"])), "peak_tension_n": tension,
         "lift_off_s": lift_off,
+        "t_peak_th3_after_lift_off_s": None if lift_off is None or t_peak3 is None else round(t_peak3 - lift_off, 2),
         "th3_under_1deg_after_lift_off_s": None if lift_off is None else round((last_over or lift_off) - lift_off, 2),
     }  # fmt: skip
 
@@ -141,22 +145,45 @@ def peak_th3(cell: dict[str, Any]) -> float | None:
     return None if not m else float(m["peak_theta_deg"][2])
 
 
+def recovery(cell: dict[str, Any]) -> float | None:
+    tr = cell.get("truth")
+    return None if not tr else tr.get("th3_under_1deg_after_lift_off_s")
+
+
 def verdict(cells: dict[str, dict[str, Any]]) -> tuple[str, str]:
-    """(verdict, why) of the claim "the energy law damps th3 better than PD and LQR, and its th3 peak is small"."""
-    p = {law: peak_th3(c) for law, c in cells.items() if c.get("status") == "COMPLETE"}
-    if "energy" not in p or not any(k in p for k in ("pd", "lqr")):
+    """(verdict, why) of the claim "the energy law damps th3 better than PD and LQR, and its th3 peak is small":
+    better = a lower peak |th3| than both baselines and, where the plant's truth says how long the swing lasted
+    after lift-off, a swing back under 1 deg no later than theirs; small = under ``SMALL_TH3_DEG``."""
+    done = {law: c for law, c in cells.items() if c.get("status") == "COMPLETE" and c.get("metrics")}
+    if "energy" not in done or not any(k in done for k in ("pd", "lqr")):
         return "not judged", "the energy law or both baselines did not complete"
+    p = {law: float(c["metrics"]["peak_theta_deg"][2]) for law, c in done.items()}
+    rec = {law: recovery(c) for law, c in done.items()}
+    base = [k for k in ("pd", "lqr") if k in done]
     e = p["energy"]
-    base = {k: v for k, v in p.items() if k in ("pd", "lqr") and v is not None}
-    better = all(e < v for v in base.values())
+    lower_peak = all(e < p[k] for k in base)
+    faster = all(rec["energy"] is None or rec[k] is None or rec["energy"] <= rec[k] for k in base)
     small = e < SMALL_TH3_DEG
-    nums = ", ".join(f"{k} {v:.1f} deg" for k, v in p.items() if v is not None)
-    if better and small:
-        return "survives", f"peak |th3|: {nums}; the energy law's is the lowest and under {SMALL_TH3_DEG:g} deg"
-    if better:
-        return "partly", f"peak |th3|: {nums}; the energy law's is the lowest but not small (>= {SMALL_TH3_DEG:g} deg)"
-    worse = ", ".join(k for k, v in base.items() if v <= e)
-    return "does not survive", f"peak |th3|: {nums}; {worse} swing(s) the payload less than the energy law"
+    nums = ", ".join(f"{k} {v:.1f} deg" for k, v in p.items())
+    why = f"peak |th3|: {nums}"
+    if any(v is not None for v in rec.values()):
+        why += "; |th3| under 1 deg for good after lift-off: " + ", ".join(
+            f"{k} {v:.1f} s" for k, v in rec.items() if v is not None
+        )
+    if lower_peak and faster and small:
+        over = ", over soonest" if rec["energy"] is not None else ""
+        return "survives", why + f"; the energy law's swing is the smallest{over} and under {SMALL_TH3_DEG:g} deg"
+    if lower_peak or faster:
+        parts = [w for w, ok in (("the lowest peak", lower_peak), ("the soonest recovery", faster)) if ok]
+        return "partly", why + f"; the energy law has {' and '.join(parts)}, not all of the claim" + (
+            "" if small else f" (its peak is not under {SMALL_TH3_DEG:g} deg)"
+        )
+    worse = " and ".join(k for k in base if p[k] <= e)
+    sooner = " and ".join(
+        k for k in base if rec["energy"] is not None and rec[k] is not None and rec[k] < rec["energy"]
+    )
+    tail = f"; {worse} swing the payload less" + (f", {sooner} bring it back under 1 deg sooner" if sooner else "")
+    return "does not survive", why + tail + ", than the energy law"
 
 
 def table(results: dict[str, dict[str, dict[str, Any]]], laws: list[str]) -> list[str]:
@@ -193,6 +220,21 @@ def table(results: dict[str, dict[str, dict[str, Any]]], laws: list[str]) -> lis
     return lines
 
 
+def command_line(step: str) -> str:
+    """This run's command as a reader would type it (the run folders' place left out: it is the machine's)."""
+    args, skip = [], False
+    for a in sys.argv[1:]:
+        if skip:
+            skip = False
+            continue
+        if a == "--runs":
+            skip = True
+            continue
+        if not a.startswith("--runs="):
+            args.append(a)
+    return " ".join(["python scripts/fidelity_study.py", *args])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default=str(ROOT / "configs" / "px4_payload.toml"))
@@ -201,7 +243,11 @@ def main() -> int:
                     help="PX4 build for step (c) (default: MAVLIFT_PX4_BUILD, else ../shared/px4-sitl)")  # fmt: skip
     ap.add_argument("--no-px4", action="store_true", help="skip step (c)")
     ap.add_argument("--px4-instance", type=int, default=None, metavar="K", help="first PX4 instance for step (c)")
-    ap.add_argument("--steps", default="a,b,c", help="which steps to run (a, b, c)")
+    ap.add_argument(
+        "--steps",
+        default="a,b,c",
+        help="which steps to run (a, b, c; 'none' with --merge: re-write the table from fidelity.json)",
+    )
     ap.add_argument("--runs", default=None, help="keep the run folders here (default: a temporary folder)")
     ap.add_argument("--out", default=str(ROOT / "docs" / "results"))
     ap.add_argument("--merge", action="store_true", help="keep the steps of an earlier fidelity.json not run now")
@@ -213,8 +259,10 @@ def main() -> int:
         warnings.simplefilter("ignore")
         s = load_scenario(config)
     l1, l2 = s.params.l1, s.params.l2
-    runs = Path(args.runs) if args.runs else Path(tempfile.mkdtemp(prefix="mavlift-fidelity-"))
-    runs.mkdir(parents=True, exist_ok=True)
+    flying = any(x in steps for x in ("b", "c"))
+    runs = Path(args.runs) if args.runs else Path(tempfile.mkdtemp(prefix="mavlift-fidelity-")) if flying else Path()
+    if flying:
+        runs.mkdir(parents=True, exist_ok=True)
     out = Path(args.out)
     before = conditions()
     print(f"conditions before: {before.describe()}", flush=True)
@@ -224,6 +272,7 @@ def main() -> int:
     results: dict[str, dict[str, dict[str, Any]]] = {k: v for k, v in old.get("results", {}).items() if k not in steps}
     notes: dict[str, str] = {k: v for k, v in old.get("notes", {}).items() if k not in steps}
     conds: dict[str, str] = {k: v for k, v in old.get("conditions", {}).items() if k not in steps}
+    commands: dict[str, str] = {k: v for k, v in old.get("commands", {}).items() if k not in steps}
     build, why = px4_build(args.px4, args.no_px4)
     for step in ("a", "b", "c"):
         if step not in steps:
@@ -247,11 +296,12 @@ def main() -> int:
             print(f"({step}) {law}: {cells[law]['status']}, peak |th3| {peak_th3(cells[law])}", flush=True)
         results[step] = cells
         conds[step] = f"before: {c0}; after: {conditions().describe()}"
+        commands[step] = command_line(step)
     after = conditions()
     print(f"conditions after: {after.describe()}", flush=True)
     verdicts = {step: verdict(cells) for step, cells in results.items()}
     doc = {"config": str(config.relative_to(ROOT)) if config.is_relative_to(ROOT) else config.name, "laws": laws,
-           "results": results, "verdicts": verdicts, "notes": notes, "conditions": conds,
+           "results": results, "verdicts": verdicts, "notes": notes, "conditions": conds, "commands": commands,
            "small_th3_deg": SMALL_TH3_DEG}  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     (out / "fidelity.json").write_text(json.dumps(doc, indent=1, allow_nan=True) + "\n")
@@ -263,7 +313,12 @@ def main() -> int:
         "each step is flown). Swing angles in the paper's convention; *law's view* = mavlift's metrics "
         "(`mavlift.sim.metrics`: offline from the model, flown from the bridge's control.csv, where the swing "
         "sensor reports the payload plumb while a cable is slack); *true* = the plant's `plant_truth.csv` while "
-        f"both cables are taut and the payload's centre is above {AIRBORNE_M:g} m.",
+        f"both cables are taut and the payload's centre is above {AIRBORNE_M:g} m. (a) starts in the air with the "
+        "payload hanging plumb (the model has no ground and no slack cable); (b) and (c) start on the ground and lift "
+        "the payload off, so their swing includes the lift-off (the cables come taut at ~20 deg); (b) flies the "
+        "emulator's PX4-like attitude controller on the true state, (c) PX4's EKF2, attitude controller and mixer on "
+        "the plant's noisy sensors. Settling is mavlift's (from the switch to OFFBOARD into the 5 cm / 2 % band for "
+        "good); the flown missions end at the config's 0.2 m band, so *never* is common there.",
         "",
         *table(results, laws),
         "",
@@ -278,12 +333,13 @@ def main() -> int:
             md.append(f"- **({step}) {STEPS[step]}: {v}.** {why_v}.")
         elif step in notes:
             md.append(f"- **({step}) {STEPS[step]}:** {notes[step]}.")
-    md += ["", "## Conditions", ""]
+    md += ["", "## Commands and conditions", ""]
     for step in ("a", "b", "c"):
         if step in conds:
-            md.append(f"- ({step}) {conds[step]}")
+            cmd = f"`{commands[step]}`; " if step in commands else ""
+            md.append(f"- ({step}) {cmd}machine {conds[step]}")
     (out / "fidelity.md").write_text("\n".join(md) + "\n")
-    print(f"wrote {out / 'fidelity.md'} and fidelity.json (runs in {runs})")
+    print(f"wrote {out / 'fidelity.md'} and fidelity.json" + (f" (runs in {runs})" if flying else ""))
     return 0
 
 
