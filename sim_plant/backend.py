@@ -2,10 +2,16 @@
 
 ``sim_plant.server.Server`` drives any object of the ``PlantBackend`` shape: it steps it (``step``), reads
 each vehicle's state for telemetry and the autopilot, and commands it (``command_attitude`` from offboard
-attitude setpoints, ``command_plane`` from the autopilot's own position controller). ``sim_plant.plant.Plant``
-(the paper's planar 7-DOF model) is the one in use; a 3-D plant plugs in behind the same emulator by offering
-these members (``Server(..., plant=...)``), with its state seen in each vehicle's paper plane where the
-autopilot, which flies that plane, needs it (``plane_kinematics``, ``attitude_rad``, ``command_plane``).
+attitude setpoints, ``command_plane`` from the autopilot's own position controller). Two plants offer it, chosen by
+the emulator config's ``[plant] model`` (``sim_plant.server.build_plant``): ``sim_plant.plant.Plant`` (the paper's
+planar 7-DOF model, the default) and ``sim_plant.plant3d.backend.Plant3dBackend`` (the 3-D MuJoCo plant, its state
+seen in each vehicle's paper plane where the autopilot, which flies that plane, needs it: ``plane_kinematics``,
+``attitude_rad``, ``command_plane``).
+
+Optional members the server uses when a plant has them: ``vehicle_models`` (the ``VehicleModel`` pair reported as
+SIM_* parameters, instead of the config's), ``local_state(i)`` (the full state in the vehicle's local NED for
+telemetry: a plant that is not planar), ``set_armed(i, armed)`` (a plant that runs its motors itself) and
+``close()`` (files it writes).
 
 Conventions: vehicle index i in {0, 1}; times in emulator seconds; the paper plane maps into vehicle i's local
 NED frame through ``mappings[i]`` (``mavlift.frames``); quaternions [w, x, y, z], body FRD relative to NED.

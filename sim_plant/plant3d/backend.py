@@ -28,7 +28,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mavlift.control.remarks import ActuatorLimits
 from mavlift.frames import (
     PlaneMapping,
     ThrustMap,
@@ -240,11 +239,6 @@ class Plant3dBackend:
         q = [k[0].y_m, k[0].z_m, k[1].y_m, k[1].z_m, *sw.theta_rad]
         qd = [k[0].y_dot_m_s, k[0].z_dot_m_s, k[1].y_dot_m_s, k[1].z_dot_m_s, *sw.theta_dot_rad_s]
         return State(q=np.array(q), q_dot=np.array(qd))
-
-    def flight_limits(self) -> ActuatorLimits:
-        return ActuatorLimits(
-            f_max_n=(self.iris.max_thrust_n,) * 2, tilt_max_rad=math.radians(self.config.tilt_max_deg)
-        )
 
     # -- commands --
 
