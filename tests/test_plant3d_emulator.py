@@ -104,6 +104,25 @@ def test_the_mixer_inverts_the_iris_rotor_effectiveness() -> None:
     assert rotor_wrench_frd(omega_command(u, ip), ip)[1][0] > 0
 
 
+def test_the_backend_starts_on_the_ground_and_its_swing_sensor_reads_plumb_while_the_cables_are_slack() -> None:
+    from mavlift.config import load_scenario
+    from sim_plant.plant3d.backend import Plant3dBackend
+
+    b = Plant3dBackend(load_scenario(SCENARIO))
+    b.step(200)  # 0.2 s, disarmed: everything settles on the ground
+    for i in range(2):
+        assert b.on_support(i) and b.thrust_n(i) == 0.0
+        k = b.plane_kinematics(i)
+        assert k.z_m == pytest.approx(0.1, abs=2e-3)  # the Iris's centre above its feet
+    # The payload lies between them: its cables run sideways and slack; the true angles say so, the sensor
+    # (World3d.swing_sensed, as on PX4) reports the payload plumb at rest.
+    assert not (b.world.cable_taut(0) or b.world.cable_taut(1))
+    assert abs(b.world.swing().theta_rad[0]) > 1.0
+    th, th_dot = b.swing()
+    assert np.all(th == 0.0) and np.all(th_dot == 0.0)
+    assert b.paper_state().q[4] == pytest.approx(b.world.swing().theta_rad[0])  # the truth keeps the real angle
+
+
 # --- a real emulator process with the 3-D plant ---------------------------------------------------------------
 
 
