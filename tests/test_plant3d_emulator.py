@@ -187,30 +187,40 @@ def test_the_energy_law_completes_the_payload_mission_on_the_3d_plant_behind_the
         ('[plant]\nmodel = "3D"\n', "plant.model: must be one of 'paper', '3d', got '3D' (did you mean '3d'?)"),
         ('[plant]\nmodel = "3d"\ntau_s = 0.05\n', 'plant.tau_s: a key of model = "paper"'),
         ('[plant]\nmodel = "3d"\nattitude_rate_hz = 300.0\n', "plant.attitude_rate_hz: must divide"),
+        ('[plant]\nattitude_rate_hz = 250.0\n', 'plant.attitude_rate_hz: a key of model = "3d"'),
     ],
 )  # fmt: skip
-def test_a_bad_plant_table_is_one_line_and_exit_2(tmp_path: Path, table: str, expect: str) -> None:
+def test_a_bad_plant_table_is_named_in_one_line(tmp_path: Path, table: str, expect: str) -> None:
+    from sim_plant.config import ConfigError, load_emulator_config
+
     bad = tmp_path / "emu.toml"
     bad.write_text(table)
+    with pytest.raises(ConfigError) as err:
+        load_emulator_config(bad)
+    assert str(err.value).startswith(f"{bad}: ") and expect in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_bad_plant_key_ends_the_emulator_and_the_mission_with_one_line_and_exit_2(tmp_path: Path) -> None:
+    bad = tmp_path / "emu.toml"
+    bad.write_text('[plant]\nmodel = "3d"\nhook_below = 0.05\n')
+    expect = "plant.hook_below: unknown key (did you mean hook_below_m?)"
     r = run("-m", "sim_plant", "--scenario", str(SCENARIO), "--config", str(bad), timeout=30)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and expect in r.stderr and "Traceback" not in r.stderr
-
-
-def test_a_bad_plant_table_through_the_mission_is_one_line_exit_2_and_nothing_flown(tmp_path: Path) -> None:
-    bad = tmp_path / "emu.toml"
-    bad.write_text('[plant]\nmodel = "3d"\nhook_below = 0.05\n')
+    # the same file through the mission: one line, exit 2, nothing flown
     out = tmp_path / "o"
     r = run("-m", "mavlift", "mission", "run", str(SCENARIO), "--emulator", str(bad), "--out", str(out), timeout=60)
     assert r.returncode == 2, r.stdout + r.stderr
-    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
-    assert "plant.hook_below: unknown key (did you mean hook_below_m?)" in r.stderr
-    assert not (out / "summary.json").exists() or "ARMED" not in (out / "summary.json").read_text()
+    assert r.stderr.count("\n") == 1 and expect in r.stderr and "Traceback" not in r.stderr
+    assert not (out / "control.csv").exists() or len((out / "control.csv").read_text().splitlines()) <= 1
 
 
-def test_a_scenario_the_iris_cannot_fly_is_refused_by_name(tmp_path: Path) -> None:
-    # The paper's group 1 (2 kg vehicles, 8 m up) on the 3-D plant, whose vehicles are PX4's 1.5 kg Iris.
-    r = run("-m", "sim_plant", "--scenario", str(REPO / "configs" / "paper_group1.toml"), "--config", str(EMULATOR_3D),
-            timeout=30)  # fmt: skip
-    assert r.returncode == 2
-    assert "params.m1: the 3-D plant flies PX4's Iris (1.5 kg)" in r.stderr and r.stderr.count("\n") == 1
+def test_a_scenario_the_iris_cannot_fly_is_refused_by_name() -> None:
+    # The paper's group 1 (10 kg vehicles, 8 m up) on the 3-D plant, whose vehicles are PX4's 1.5 kg Iris.
+    from mavlift.config import load_scenario
+    from sim_plant.config import ConfigError, load_emulator_config
+    from sim_plant.server import build_plant
+
+    with pytest.raises(ConfigError) as err:
+        build_plant(load_scenario(REPO / "configs" / "paper_group1.toml"), load_emulator_config(EMULATOR_3D))
+    assert "params.m1: the 3-D plant flies PX4's Iris (1.5 kg): must be 1.5, got 10" in str(err.value)
