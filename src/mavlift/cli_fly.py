@@ -30,6 +30,8 @@ from mavlift.shipped_configs import resolve_config
 
 EPILOG_MISSION = """examples:
   mavlift mission run configs/paper_group1.toml --emulator
+  mavlift mission run configs/px4_payload.toml --emulator        # the 3-D plant: emulator_3d.toml
+  mavlift mission run configs/px4_payload.toml --emulator configs/emulator_3d.toml --law pd
   mavlift mission run configs/px4_sitl.toml --dry-run
   mavlift mission run configs/paper_group1.toml --url udpin://0.0.0.0:14540 --url udpin://0.0.0.0:14541
   mavlift mission run configs/px4_sitl.toml --resume      # take over vehicles left in the air by a dead run
