@@ -105,3 +105,14 @@ def test_emulate_passes_its_arguments_to_the_emulator() -> None:
     assert r.returncode == 0 and r.stdout.startswith("usage: mavlift emulate"), r.stdout[:80]
     r = run("emulate", "--speed", "-3")
     assert r.returncode == 2 and "--speed" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_mission_run_takes_the_config_after_a_bare_emulator_flag(tmp_path: Path) -> None:
+    # `--emulator` takes an optional emulator file, so `mission run --emulator CONFIG` gave argparse's "config
+    # required"; with no other config the value is the scenario, flown on the default emulator.
+    r = run("mission", "run", "--emulator", str(G1), "--dry-run", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "DRY_RUN" in r.stdout + r.stderr
+    r = run("mission", "run", "--dry-run", cwd=tmp_path)
+    assert r.returncode == 2 and r.stderr.strip().splitlines()[-1].endswith("required: config"), r.stderr
+    assert "Traceback" not in r.stderr

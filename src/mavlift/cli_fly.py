@@ -62,7 +62,7 @@ def add_fly_commands(sub: Any, parser_class: type[argparse.ArgumentParser]) -> N
     msub = m.add_subparsers(dest="mission_command", required=True, parser_class=parser_class)
     r = msub.add_parser("run", help="connect, arm, fly the law to the targets, settle, land", epilog=EPILOG_MISSION,
                         formatter_class=fmt)  # fmt: skip
-    r.add_argument("config", type=resolve_config,
+    r.add_argument("config", type=resolve_config, nargs="?",
                    help="scenario TOML with optional [[vehicle]] and [mission] tables, or a shipped name "
                         "(mavlift configs)")  # fmt: skip
     r.add_argument("--emulator", nargs="?", const=True, default=False, type=resolve_config, metavar="EMULATOR_TOML",
@@ -137,6 +137,13 @@ def cmd_mission_run(args: argparse.Namespace) -> int:
     from mavlift.runlog.run import RunFolder, default_run_dir
     from mavlift.sim.metrics import metrics_table
 
+    if args.config is None:
+        if isinstance(args.emulator, str):
+            # `mission run --emulator CONFIG`: the optional value of --emulator took the scenario; with no other
+            # config given, the value is the scenario and the emulator its default.
+            args.config, args.emulator = args.emulator, True
+        else:
+            raise FlyUsageError("the following arguments are required: config")
     urls = list(args.url or [])
     if args.emulator and urls:
         raise FlyUsageError("--emulator and --url exclude each other")
