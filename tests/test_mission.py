@@ -64,6 +64,11 @@ class Flight:
         self.cfg = load_mission(cfg_path)
         self.run = RunFolder(tmp / "run", config_file=cfg_path)
         l1, l2 = open_link_pair(tlog=self.run.tlog)
+        if "[clock]" not in extra_toml:
+            # Before OFFBOARD the lockstep emulator runs free at clock.free_speed (4x by default): a bridge held
+            # off the CPU for 0.25 s of wall time (two test workers, emulators and PX4 on two cores) is then a
+            # setpoint stream 1 s old, COM_OF_LOSS_T, and the OFFBOARD switch is refused. 2x halves that risk.
+            extra_toml += "\n[clock]\nfree_speed = 2.0\n"
         self.emu = start_emulator(cfg_path, l1.endpoint.port, lockstep=True, extra_toml=extra_toml, log_dir=tmp)
         self.fleet = Fleet([Vehicle(0, 1, l1), Vehicle(1, 2, l2)], MonotonicClock())
         self.mission = Mission(self.cfg, self.fleet, self.run, out=sys.stderr)
