@@ -118,3 +118,29 @@ def test_command_all_names_the_vehicle_that_refused() -> None:
         assert len(aps[0].arrived) == 1 and len(aps[1].arrived) == 1  # a refusal is final: no retry
     finally:
         _close(fleet, aps)
+
+
+def test_a_vehicle_that_accepted_the_arm_is_disarmed_when_the_other_refused() -> None:
+    """PX4 shows an arming in its HEARTBEAT only at its next 1 Hz tick. Vehicle 1 ACCEPTS the arm, vehicle 2
+    refuses it (TEMPORARILY_REJECTED), and vehicle 1's HEARTBEAT still reads disarmed: the abort must disarm
+    vehicle 1 anyway (seen on PX4 SITL: it was left armed, and the next mission found it "already armed")."""
+    import io
+    from pathlib import Path
+
+    from mavlift.config import load_mission
+    from mavlift.offboard.mission import Mission
+
+    ok, no = px4.Result.ACCEPTED, px4.Result.TEMPORARILY_REJECTED
+    fleet, aps = _two_autopilots([ok], [no])
+    try:
+        cfg = load_mission(Path(__file__).resolve().parents[1] / "configs" / "paper_group1.toml")
+        mission = Mission(cfg, fleet, None, out=io.StringIO())
+        with pytest.raises(CommandError, match="TEMPORARILY_REJECTED"):
+            fleet.command_all(fleet.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", timeout_s=0.3,
+                              retries=1)  # fmt: skip
+        assert not fleet.vehicles[0].cache.heartbeat.value.armed  # type: ignore[union-attr]  # PX4's lag
+        mission.procedures.disarm_on_ground()
+        assert len(aps[0].arrived) == 2, "vehicle 1 (armed, HEARTBEAT not yet showing it) got no disarm"
+        assert len(aps[1].arrived) == 1, "vehicle 2 refused the arm: nothing to disarm"
+    finally:
+        _close(fleet, aps)

@@ -153,8 +153,18 @@ def test_a_px4_lost_in_flight_ends_named_and_safe(build: Path, tmp_path: Path) -
     logs = sorted(out.glob(f"px4-{k}*.ulg"))
     assert logs, sorted(f.name for f in out.iterdir())
     u = ULog(str(logs[-1]), ["vehicle_status", "vehicle_land_detected"])
-    assert int(_topic(u, "vehicle_status")["arming_state"][-1]) == 1, "the survivor is still armed"  # STANDBY
     assert int(_topic(u, "vehicle_land_detected")["landed"][-1]) == 1, "the survivor never landed"
+    # The disarmed vehicle_status sample itself may miss the ULog (PX4's logger closes the file at the disarm):
+    # then PX4's last HEARTBEAT in the bridge's tlog says it.
+    if int(_topic(u, "vehicle_status")["arming_state"][-1]) != 1:
+        from pymavlink import mavutil
+
+        log = mavutil.mavlink_connection(str(out / "flight.tlog"))
+        armed = None
+        while (m := log.recv_match(type="HEARTBEAT")) is not None:
+            if m.get_srcSystem() == k + 1 and m.get_srcComponent() == 1:
+                armed = bool(m.base_mode & 128)
+        assert armed is False, "the survivor is still armed"
 
 
 def test_the_plant_lost_in_flight_ends_named_and_safe(build: Path, tmp_path: Path) -> None:

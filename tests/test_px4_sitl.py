@@ -142,6 +142,19 @@ def wait_for_line(proc: subprocess.Popen[str], pattern: str, timeout_s: float) -
     raise AssertionError(f"no line matching {pattern!r} within {timeout_s:g} s; last: {lines[-5:]}")
 
 
+def last_heartbeat_armed(run: Path, sysid: int) -> bool:
+    """Whether the last autopilot HEARTBEAT of ``sysid`` in the run's tlog says armed (PX4's own word)."""
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(run / "flight.tlog"))
+    armed = None
+    while (m := log.recv_match(type="HEARTBEAT")) is not None:
+        if m.get_srcSystem() == sysid and m.get_srcComponent() == 1:
+            armed = bool(m.base_mode & 128)
+    assert armed is not None, f"no HEARTBEAT of system {sysid} in the tlog"
+    return armed
+
+
 def summary(run: Path) -> dict[str, object]:
     data: dict[str, object] = json.loads((run / "summary.json").read_text())
     return data
@@ -242,9 +255,11 @@ def test_px4_sitl_ctrl_c_lands_both_then_stops_px4(px4_build: Path, tmp_path: Pa
         assert flew_offboard, f"instance {i} never flew OFFBOARD"
         after = range(flew_offboard[-1], len(nav))
         assert any(nav[j] == NAV_LAND for j in after), f"instance {i} did not land after the interrupt"
-        assert arm[-1] != ARMED, f"instance {i} was still armed when PX4 stopped"
         landed = logs["vehicle_land_detected"]
         assert bool(landed["landed"][-1]), f"instance {i}: PX4's land detector did not say landed"  # type: ignore[index]
+        # PX4's logger closes the file at the disarm (SDLOG_MODE 0), so the disarmed vehicle_status sample may be
+        # missing from the ULog; PX4's last HEARTBEAT in the bridge's tlog says it too.
+        assert arm[-1] != ARMED or not last_heartbeat_armed(run, i + 1), f"instance {i} was still armed at the end"
 
 
 # --- loss of the bridge: kill -9 and a frozen link -------------------------------------------------------------

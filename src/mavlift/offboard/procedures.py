@@ -46,6 +46,17 @@ def shows(v: Vehicle, mode: px4.Px4Mode | None = None, *, armed: bool | None = T
     return mode is None or hb.value.mode is mode
 
 
+def maybe_armed(v: Vehicle) -> bool:
+    """Whether ``v`` may be armed: its HEARTBEAT says so, or it ACCEPTED this mission's arm command. PX4 shows
+    the arming in its HEARTBEAT only at the next 1 Hz tick (docs/conformance.md), so right after the other
+    vehicle refused to arm, the one that accepted still reads disarmed, and would have been left armed."""
+    hb = v.cache.heartbeat
+    if hb is not None and hb.value.armed:
+        return True
+    a = v.acks.get(int(px4.Cmd.COMPONENT_ARM_DISARM))
+    return a is not None and a.result == px4.Result.ACCEPTED
+
+
 class Procedures:
     """The steps of one mission on ``fleet``, driven by ``Mission.run``; ``loop`` ticks through their waits."""
 
@@ -306,8 +317,7 @@ class Procedures:
         self.loop.streamer.active = False
         landing = []
         for v in self.vehicles:
-            hb = v.cache.heartbeat
-            if hb is None or not hb.value.armed:
+            if not maybe_armed(v):
                 continue
             try:
                 self.fleet.command(v, px4.Cmd.COMPONENT_ARM_DISARM, (0.0,), label="disarm")
