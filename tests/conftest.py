@@ -158,14 +158,3 @@ def basic_law_paper(e: FloatArray, e_dot: FloatArray, s: Scenario) -> FloatArray
 def pd_law_paper(e: FloatArray, e_dot: FloatArray, s: Scenario) -> FloatArray:
     """§4's PD baseline: u_i = -k_pi e_i - k_di e_i_dot."""
     return -np.array(s.gains.pd.k_p) * np.asarray(e) - np.array(s.gains.pd.k_d) * np.asarray(e_dot)
-
-
-@pytest.hookimpl(trylast=True)
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    # The suite runs on pytest-xdist workers (``-n auto --dist loadgroup`` in pyproject.toml): a test module stays on
-    # one worker, so its module-scoped emulator or PX4 pair starts once; and every PX4 test is in one group, run
-    # one after the other on one worker while the others take the rest: two PX4 pairs at once would take both
-    # cores of a small machine. The largest group (PX4) is scheduled first.
-    for item in items:
-        group = "px4" if item.get_closest_marker("px4") is not None else item.nodeid.split("::", 1)[0]
-        item.add_marker(pytest.mark.xdist_group(group))

@@ -52,9 +52,7 @@ NAV_OFFBOARD, NAV_LAND = 14, 18
 ARMED = 2  # vehicle_status.arming_state
 #: PX4_SIM_SPEED_FACTOR of the shared pair: SIH runs that much faster, and PX4's startup scales COM_OF_LOSS_T
 #: and the other loss timeouts by it (the failsafe checks read COM_OF_LOSS_T from the ULog, on PX4's clock).
-#: 1.5, not 2: with the suite's other worker busy on the second core, a pair at 2x once starved (SIH's
-#: magnetometer timed out, "Preflight Fail: No valid data from Compass 0", and PX4 refused to arm).
-SPEED = 1.5
+SPEED = 2.0
 HOLD_S = 20.0  # s of vehicle time the fault tests hold at the targets (the fault comes a few s into it)
 
 

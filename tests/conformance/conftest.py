@@ -242,7 +242,7 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     out = os.environ.get("MAVLIFT_CONFORMANCE_OUT")
     if out and _RESULTS:
-        # Each pytest-xdist worker merges its own checks into the file, one at a time (the lock).
+        # Each process that ran checks (pytest-xdist workers, when used) merges its own, one at a time (the lock).
         p = Path(out)
         with open(p.with_name(p.name + ".lock"), "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
