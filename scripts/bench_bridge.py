@@ -57,9 +57,9 @@ from mavlift.link.transport import MavlinkLink  # noqa: E402
 from mavlift.machine import conditions as machine_conditions  # noqa: E402
 from mavlift.offboard.fleet import Fleet  # noqa: E402
 from mavlift.offboard.mission import Mission  # noqa: E402
-from mavlift.offboard.settings import MissionSettings  # noqa: E402
 from mavlift.offboard.step import ZERO_SWING, VehicleSnapshot, control_step  # noqa: E402
 from mavlift.offboard.vehicle import Vehicle  # noqa: E402
+from mavlift.rules.settings import MissionSettings  # noqa: E402
 from mavlift.runlog.run import RunFolder  # noqa: E402
 
 

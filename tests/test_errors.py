@@ -55,7 +55,7 @@ def test_every_exception_class_derives_from_mavlift_error() -> None:
         ("mavlift.px4", "UnsupportedModeError", ValueError),
         ("mavlift.link.transport", "LinkError", ConnectionError),
         ("mavlift.offboard.fleet", "WaitTimeoutError", TimeoutError),
-        ("mavlift.offboard.fleet", "CommandError", RuntimeError),
+        ("mavlift.offboard.actions", "CommandError", RuntimeError),
         ("mavlift.emulator_process", "EmulatorError", RuntimeError),
         ("sim_plant.plant", "PlantError", RuntimeError),
         ("sim_plant.server", "BindError", OSError),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +27,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from mavlift.config import ConfigError, load_mission
 from mavlift.control import (
     LAW_NAMES,
     ActuatorLimits,
@@ -41,9 +43,12 @@ from mavlift.control import (
     remark2,
 )
 from mavlift.control.kernels import LAW_ENERGY, pack_energy
+from mavlift.control.laws import law_min_rate_hz
 from mavlift.model.params import FloatArray, PlantParams, State
 from mavlift.sim import simulate
 from mavlift.sim.scenario import Scenario
+
+ROOT = Path(__file__).resolve().parents[1]
 
 HYP = settings(
     max_examples=150, deadline=None, database=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
@@ -501,3 +506,21 @@ def test_coordination_term_damps_relative_velocity(group1: Scenario) -> None:
     x[7:11] = [0.4, -0.2, 0.4, -0.2]
     np.testing.assert_array_equal(with_c.update(State.from_x(x), s.target).as_tuple(),
                                   without.update(State.from_x(x), s.target).as_tuple())  # fmt: skip
+
+
+def test_the_slowest_stable_loop_is_a_fact_the_law_states(group1: Scenario, tmp_path: Path) -> None:
+    # The paper's group-1 gains and masses: the coordination term's mode (k_d + k_z (k_z1^2 + k_z2^2)) / m
+    # = (12 + 10 * 200) / 10 = 201.2 1/s, so a zero-order-hold loop needs more than 100.6 Hz; the basic law's
+    # k_d / m = 1.2 1/s, 0.6 Hz. PD and LQR state no limit (the mission does not refuse a slow loop for them).
+    p = group1.controller_params
+    assert law_min_rate_hz(group1.law("energy"), p) == pytest.approx(100.6)
+    assert law_min_rate_hz(group1.law("energy-basic"), p) == pytest.approx(0.6)
+    assert law_min_rate_hz(group1.law("pd"), p) is None and law_min_rate_hz(group1.law("lqr"), p) is None
+    # The mission's check asks the law: 50 Hz is refused for the energy law, flown for PD.
+    base = (ROOT / "configs" / "paper_group1.toml").read_text()
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(base + '\n[mission]\nrate_hz = 50.0\nlaw = "energy"\n')
+    with pytest.raises(ConfigError, match=r"mission.rate_hz: 50 Hz is too slow.*more than 101 Hz"):
+        load_mission(cfg)
+    cfg.write_text(base + '\n[mission]\nrate_hz = 50.0\nlaw = "pd"\n')
+    assert load_mission(cfg).mission.rate_hz == 50.0

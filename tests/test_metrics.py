@@ -114,6 +114,6 @@ def test_flown_rows_and_an_offline_result_are_scored_by_one_definition() -> None
     s = cfg.scenario
     r = simulate(s, "energy")
     offline = result_metrics(r, s, cfg.mission)
-    flown = mission_metrics(r.table(), cfg, r.status.name, [(d.start_s, d.end_s) for d in s.disturbances])
+    flown = mission_metrics(r.table(), s, cfg.mission, r.status.name, [(d.start_s, d.end_s) for d in s.disturbances])
     assert flown == offline
     assert offline.v_monotonic is True and offline.would_stop == "none"

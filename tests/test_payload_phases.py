@@ -22,18 +22,18 @@ from emulator_fixtures import fast_emulator_3d
 
 from mavlift import px4
 from mavlift.config import ConfigError, load_mission
+from mavlift.model.dynamics import payload_height_m
 from mavlift.model.params import PlantParams
 from mavlift.offboard.phases import (
     DEBOUNCE_S,
     Latch,
     VerticalHold,
     load_share_n,
-    payload_height_m,
     plumb_positions,
     taut_height_m,
 )
-from mavlift.offboard.settings import MissionSettings
-from mavlift.offboard.status import MissionStatus, Phase
+from mavlift.rules.settings import MissionSettings
+from mavlift.rules.status import MissionStatus, Phase
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "configs" / "px4_payload.toml"

@@ -15,9 +15,8 @@ import pytest
 
 from mavlift import px4
 from mavlift.config import load_mission
-from mavlift.offboard.settings import MissionSettings
-from mavlift.offboard.status import MissionStatus, Phase
-from mavlift.offboard.supervisor import (
+from mavlift.offboard.telemetry import HeartbeatInfo, not_flying, offboard_verdict
+from mavlift.rules.safety import (
     SaturationWindow,
     SettleTracker,
     fence_verdict,
@@ -25,12 +24,11 @@ from mavlift.offboard.supervisor import (
     flight_timeout_verdict,
     judge_run,
     link_verdict,
-    not_flying,
-    offboard_verdict,
     settled,
     swing_verdict,
 )
-from mavlift.offboard.telemetry import HeartbeatInfo
+from mavlift.rules.settings import MissionSettings
+from mavlift.rules.status import MissionStatus, Phase
 from mavlift.sim.metrics import settle_time
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

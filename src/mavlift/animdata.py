@@ -218,6 +218,17 @@ def truth_scene(cols: Mapping[str, FloatArray], cable_length_m: Sequence[float] 
     )
 
 
+def truth_angles_deg(t: FloatArray, truth_cols: Mapping[str, FloatArray], t_origin_s: float,
+                     cable_length_m: Sequence[float] | None = None) -> dict[str, FloatArray]:  # fmt: skip
+    """The 3-D plant's swing angles [deg] at control.csv's times ``t`` ({theta1..3}; NaN where a cable is slack or
+    outside the log); ``t_origin_s``: the plant time of t = 0 (summary.json's ``time_origin_vehicle_s``)."""
+    sc = truth_scene(truth_cols, cable_length_m, t_origin_s=t_origin_s)
+    if sc.theta_rad is None:
+        return {}
+    return {f"theta{k + 1}": np.interp(t, sc.t_s, np.degrees(sc.theta_rad[:, k]), left=np.nan, right=np.nan)
+            for k in range(3)}  # fmt: skip
+
+
 def truth_swing_peak_deg(cols: Mapping[str, FloatArray], t0_s: float, t1_s: float,
                          cable_length_m: Sequence[float] | None = None
                          ) -> tuple[float, float, float] | None:  # fmt: skip

@@ -22,15 +22,16 @@ import numpy as np
 
 from mavlift.configfile import REQUIRED, ConfigError, Table, build, defaults_of, key_file, read_toml
 from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
-from mavlift.control.laws import Target
+from mavlift.control.laws import Target, law_min_rate_hz
 from mavlift.control.payload import PayloadGains, payload_bounds
 from mavlift.control.registry import UnknownLawError, check_law_name
-from mavlift.control.remarks import ActuatorLimits, min_loop_rate_hz, remark2
+from mavlift.control.remarks import ActuatorLimits, remark2
 from mavlift.errors import FieldError
 from mavlift.frames import PlaneMapping, ThrustMap
 from mavlift.link.urls import LinkUrlError, parse_url
 from mavlift.model.params import PlantParams, State
-from mavlift.offboard.settings import POSITIVE_SETTINGS, MissionConfig, MissionSettings, VehicleLink, default_url
+from mavlift.offboard.settings import MissionConfig, VehicleLink, default_url
+from mavlift.rules.settings import POSITIVE_SETTINGS, MissionSettings
 from mavlift.sim.disturbance import Disturbance
 from mavlift.sim.plant_spec import PLANT_PAYLOAD_KEYS, Plant3dSpec, QuadraticDrag
 from mavlift.sim.scenario import GainSet, Scenario
@@ -460,12 +461,15 @@ def mission_from_dict(
             raise ConfigError(f"UAV {label} target ({y:g}, {z:g}) is outside the geofence "
                               f"y {list(settings.geofence_y_m)}, z {list(settings.geofence_z_m)}",
                               file=src, field="target")  # fmt: skip
-    if settings.law in ("energy", "energy-basic"):
-        need = min_loop_rate_hz(scenario.gains.energy, scenario.controller_params, basic=settings.law == "energy-basic")
-        if settings.rate_hz <= need and not settings.allow_low_rate:
-            raise ConfigError(
-                f"{settings.rate_hz:g} Hz is too slow for these gains: the {settings.law} law's fastest mode needs "
-                f"more than {need:.0f} Hz (docs/model.md); set mission.allow_low_rate = true to fly it anyway",
-                file=src, field="mission.rate_hz",
-            )  # fmt: skip
+    # The law's own fact (``min_loop_rate_hz``, on the energy laws); building it also checks that it can be built.
+    try:
+        need = law_min_rate_hz(scenario.law(settings.law), scenario.controller_params)
+    except UnknownLawError as exc:
+        raise ConfigError(str(exc), file=src, field="mission.law") from None
+    if need is not None and settings.rate_hz <= need and not settings.allow_low_rate:
+        raise ConfigError(
+            f"{settings.rate_hz:g} Hz is too slow for these gains: the {settings.law} law's fastest mode needs "
+            f"more than {need:.0f} Hz (docs/model.md); set mission.allow_low_rate = true to fly it anyway",
+            file=src, field="mission.rate_hz",
+        )  # fmt: skip
     return cfg

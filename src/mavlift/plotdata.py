@@ -146,7 +146,7 @@ def mission_panels(cols: Mapping[str, FloatArray], phase: Sequence[str], *, swin
     targets. Thrust and attitude are the law's output: drawn as sent in ``SENT_PHASES`` and, separately, as
     "not sent" in the others, where PX4 flew its own mode. A blind flight (``swing_measured`` False,
     ``mission.swing = "disabled"``) logged th = 0, which is no measurement: its angle panels draw the plant's
-    truth where given (``truth_deg`` {theta1..3: [deg] on ``cols["t"]``, ``truth_angles_deg``}), labelled so,
+    truth where given (``truth_deg`` {theta1..3: [deg] on ``cols["t"]``, ``animdata.truth_angles_deg``}), labelled so,
     else say "not measured"."""
     sent = sent_mask(phase)
     deg = 180.0 / math.pi
@@ -201,19 +201,6 @@ def fit_panel(lines: Sequence[Series]) -> tuple[tuple[float, float] | None, list
             ln = Series(label, np.where((y >= lo) & (y <= hi), y, np.nan), ln.kind)
         drawn.append(ln)
     return (lo, hi), drawn
-
-
-def truth_angles_deg(t: FloatArray, truth_cols: Mapping[str, FloatArray], t_origin_s: float,
-                     cable_length_m: Sequence[float] | None = None) -> dict[str, FloatArray]:  # fmt: skip
-    """The 3-D plant's swing angles [deg] at control.csv's times ``t`` ({theta1..3}; NaN where a cable is slack or
-    outside the log); ``t_origin_s``: the plant time of t = 0 (summary.json's ``time_origin_vehicle_s``)."""
-    from mavlift.animdata import truth_scene  # the truth's format and its taut rule live there
-
-    sc = truth_scene(truth_cols, cable_length_m, t_origin_s=t_origin_s)
-    if sc.theta_rad is None:
-        return {}
-    return {f"theta{k + 1}": np.interp(t, sc.t_s, np.degrees(sc.theta_rad[:, k]), left=np.nan, right=np.nan)
-            for k in range(3)}  # fmt: skip
 
 
 # --- a Monte Carlo study -------------------------------------------------------------------------------------

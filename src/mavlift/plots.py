@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mavlift.animdata import truth_angles_deg
 from mavlift.model.params import FloatArray
 from mavlift.plotdata import (
     MISSION_TIME_LABEL,
@@ -25,7 +26,6 @@ from mavlift.plotdata import (
     phase_spans,
     read_csv,
     simulation_runs,
-    truth_angles_deg,
 )
 
 #: Panels per figure: (file stem, title, [(csv column, label, scale)], y label).

@@ -17,8 +17,8 @@ import numpy as np
 from mavlift.control.gains import EnergyGains, LQRGains, PDGains
 from mavlift.control.kernels import LAW_ENERGY, LAW_LINEAR, LAW_NONE, N_GAINS, law_kernel, pack_energy, pack_linear
 from mavlift.control.lqr import linear_gain_matrix
-from mavlift.control.remarks import ForceCommand
-from mavlift.model.params import FloatArray, State
+from mavlift.control.remarks import ForceCommand, min_loop_rate_hz
+from mavlift.model.params import FloatArray, PlantParams, State
 
 #: The paper's laws (``--law all`` flies these four).
 LAW_NAMES: tuple[str, ...] = ("energy", "energy-basic", "pd", "lqr")
@@ -91,6 +91,19 @@ class CompiledLaw(Law, Protocol):
 NO_KERNEL = KernelSpec(LAW_NONE, np.zeros(N_GAINS))
 
 
+class RateBoundLaw(Law, Protocol):
+    """A law that knows the slowest loop it stays stable at: ``min_loop_rate_hz(p)`` [Hz] for the controller's
+    plant ``p`` (the mission refuses a slower ``rate_hz`` unless ``allow_low_rate``, and warns under twice it)."""
+
+    def min_loop_rate_hz(self, p: PlantParams) -> float: ...
+
+
+def law_min_rate_hz(law: Law, p: PlantParams) -> float | None:
+    """The law's ``min_loop_rate_hz(p)`` [Hz], or None for a law that states none (PD, LQR, a plain law)."""
+    fn = getattr(law, "min_loop_rate_hz", None)
+    return None if fn is None else float(fn(p))
+
+
 def compiled_spec(law: Law) -> KernelSpec | None:
     """The law's ``kernel_spec()``, or None for a plain-Python law (which then runs through ``update``)."""
     fn = getattr(law, "kernel_spec", None)
@@ -158,6 +171,10 @@ class EnergyLaw:
         g = self.gains
         return KernelSpec(LAW_ENERGY, pack_energy(g.k_p, g.k_d, g.k, (g.k_y, g.k_y1, g.k_y2), (g.k_z, g.k_z1, g.k_z2)))
 
+    def min_loop_rate_hz(self, p: PlantParams) -> float:
+        """Half the fastest mode the coordination term (14) puts on the UAVs [Hz] (``remarks.min_loop_rate_hz``)."""
+        return min_loop_rate_hz(self.gains, p)
+
     def update(self, state: State, target: Target) -> ForceCommand:
         return _run(self.kernel_spec(), state, target)
 
@@ -172,6 +189,10 @@ class BasicEnergyLaw:
     def kernel_spec(self) -> KernelSpec:
         g = self.gains
         return KernelSpec(LAW_ENERGY, pack_energy(g.k_p, g.k_d, np.zeros(4), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+
+    def min_loop_rate_hz(self, p: PlantParams) -> float:
+        """Half the fastest mode k_d / m puts on the UAVs [Hz] (``remarks.min_loop_rate_hz``, basic)."""
+        return min_loop_rate_hz(self.gains, p, basic=True)
 
     def update(self, state: State, target: Target) -> ForceCommand:
         return _run(self.kernel_spec(), state, target)

@@ -35,8 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import mavlift.estimation.geometry as geo
 from mavlift.errors import FieldError
-from mavlift.estimation import geometry as geo
 from mavlift.frames import PlaneMapping, quaternion_to_dcm
 from mavlift.model.params import FloatArray, PlantParams
 

@@ -18,6 +18,7 @@ The kernels below are scalar code compiled by numba (``mavlift._jit``); the nump
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -146,6 +147,14 @@ def payload_point(q: FloatArray, p: PlantParams) -> FloatArray:
     py = (y1 + p.l1 * np.sin(th1) + y2 - p.l2 * np.sin(th2)) / 2 + p.l3 * np.sin(th3)
     pz = (z1 + z2 - p.l1 * np.cos(th1) - p.l2 * np.cos(th2)) / 2 - p.l3 * np.cos(th3)
     return np.stack([py, pz], axis=-1)
+
+
+def payload_height_m(x: Sequence[float], p: PlantParams) -> float:
+    """The payload's centre height [m] in the paper's plane from the state's leading [y1, z1, y2, z2, th1, th2, th3]
+    (``payload_point``'s height, for one state in plain floats: cables taut; with the sensor's plumb angles while
+    slack, an upper bound)."""
+    z1, z2, th1, th2, th3 = x[1], x[3], x[4], x[5], x[6]
+    return 0.5 * (z1 + z2 - p.l1 * math.cos(th1) - p.l2 * math.cos(th2)) - p.l3 * math.cos(th3)
 
 
 def payload_jacobian(q: FloatArray, p: PlantParams) -> FloatArray:

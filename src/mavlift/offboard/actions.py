@@ -16,6 +16,7 @@ from enum import Enum
 from typing import TYPE_CHECKING
 
 from mavlift import px4
+from mavlift.errors import MavliftError
 
 if TYPE_CHECKING:
     from mavlift.offboard.fleet import Fleet
@@ -74,6 +75,25 @@ HOLD = set_mode(px4.Px4Mode.AUTO_LOITER, "hold")
 OFFBOARD = set_mode(px4.Px4Mode.OFFBOARD)
 
 
+class CommandError(MavliftError, RuntimeError):
+    """A command a vehicle refused or never answered; says which vehicle, which command, what came back.
+
+    ``result``: the typed answer (``actions.ActionResult``: DENIED, TEMPORARILY_REJECTED, ..., NO_ANSWER);
+    ``detail``: what the message says for it (the MAV_RESULT's name, or how long it waited); ``texts``: the
+    vehicle's last STATUSTEXTs (its reason)."""
+
+    def __init__(self, vehicle: Vehicle, command: str, result: ActionResult, detail: str = "") -> None:
+        texts = tuple(t for _, _, t in list(vehicle.cache.statustext)[-2:])
+        detail = detail or result.name
+        why = f" ({'; '.join(texts)})" if texts else ""
+        super().__init__(f"{vehicle.name}: {command}: {detail}{why}")
+        self.vehicle = vehicle
+        self.command = command
+        self.result = result
+        self.detail = detail
+        self.texts = texts
+
+
 @dataclass(frozen=True)
 class ActionOutcome:
     """What one vehicle answered: the result, the final ACKs seen ([MAV_RESULT names], oldest first, of every
@@ -99,8 +119,6 @@ def perform(fleet: Fleet, vehicles: list[Vehicle], action: Action, *, timeout_s:
             retries: int = 5) -> list[ActionOutcome]:  # fmt: skip
     """``action`` on every vehicle at once (``Fleet.act``), and each vehicle's outcome; nothing raised for a
     refusal or silence (the outcome says so)."""
-    from mavlift.offboard.fleet import CommandError
-
     failed: dict[int, CommandError] = {}
     t0 = fleet.clock.now()  # the ACKs of this action: received from now on (bridge clock)
     with contextlib.suppress(CommandError):  # every vehicle's error is in ``failed``

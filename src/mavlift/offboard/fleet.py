@@ -16,27 +16,8 @@ from mavlift import px4
 from mavlift.errors import MavliftError
 from mavlift.link.busy import wait_readable
 from mavlift.link.clock import Clock
-from mavlift.offboard.actions import Action, ActionResult, result_name
+from mavlift.offboard.actions import Action, ActionResult, CommandError, result_name
 from mavlift.offboard.vehicle import Ack, Vehicle
-
-
-class CommandError(MavliftError, RuntimeError):
-    """A command a vehicle refused or never answered; says which vehicle, which command, what came back.
-
-    ``result``: the typed answer (``actions.ActionResult``: DENIED, TEMPORARILY_REJECTED, ..., NO_ANSWER);
-    ``detail``: what the message says for it (the MAV_RESULT's name, or how long it waited); ``texts``: the
-    vehicle's last STATUSTEXTs (its reason)."""
-
-    def __init__(self, vehicle: Vehicle, command: str, result: ActionResult, detail: str = "") -> None:
-        texts = tuple(t for _, _, t in list(vehicle.cache.statustext)[-2:])
-        detail = detail or result.name
-        why = f" ({'; '.join(texts)})" if texts else ""
-        super().__init__(f"{vehicle.name}: {command}: {detail}{why}")
-        self.vehicle = vehicle
-        self.command = command
-        self.result = result
-        self.detail = detail
-        self.texts = texts
 
 
 class WaitTimeoutError(MavliftError, TimeoutError):

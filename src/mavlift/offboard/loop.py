@@ -16,13 +16,13 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from mavlift.control.laws import Law
 from mavlift.frames import PlaneMapping
 from mavlift.offboard.fleet import Fleet
 from mavlift.offboard.flightlog import Ages, FlightLog
 from mavlift.offboard.latency import LatencyHistogram
 from mavlift.offboard.phases import SetDown, TensionUp
 from mavlift.offboard.settings import MissionConfig
-from mavlift.offboard.status import MissionStatus, Phase, Verdict
 from mavlift.offboard.step import (
     OUT,
     ZERO_SWING,
@@ -37,7 +37,10 @@ from mavlift.offboard.step import (
     step_vector,
 )
 from mavlift.offboard.streamer import SetpointStreamer
-from mavlift.offboard.supervisor import (
+from mavlift.offboard.swing_source import THRUST_UNKNOWN, ObserverFeed
+from mavlift.offboard.telemetry import HeartbeatInfo, offboard_verdict
+from mavlift.offboard.vehicle import Vehicle
+from mavlift.rules.safety import (
     Box,
     SaturationWindow,
     SettleTracker,
@@ -45,21 +48,19 @@ from mavlift.offboard.supervisor import (
     flight_box,
     flight_timeout_verdict,
     link_verdict,
-    offboard_verdict,
     payload_low_verdict,
     settled,
     swing_verdict,
 )
-from mavlift.offboard.swing_source import THRUST_UNKNOWN, ObserverFeed
-from mavlift.offboard.telemetry import HeartbeatInfo
-from mavlift.offboard.vehicle import Vehicle
+from mavlift.rules.status import MissionStatus, Phase, Verdict
 from mavlift.sim.pylaw import LawError
 
 
 class ControlLoop:
-    """The tick of one mission on ``fleet``; ``phase`` is set by the procedures, read here."""
+    """The tick of one mission on ``fleet``, flying ``law`` (the mission's, built once by ``Mission``);
+    ``phase`` is set by the procedures, read here."""
 
-    def __init__(self, cfg: MissionConfig, fleet: Fleet, log: FlightLog, streamer: SetpointStreamer, *,
+    def __init__(self, cfg: MissionConfig, fleet: Fleet, law: Law, log: FlightLog, streamer: SetpointStreamer, *,
                  out: TextIO, status_period_s: float = 1.0) -> None:  # fmt: skip
         self.cfg = cfg
         self.m = cfg.mission
@@ -69,7 +70,7 @@ class ControlLoop:
         self.streamer = streamer
         self.out = out
         self.status_period_s = status_period_s
-        self.law = cfg.scenario.law(cfg.mission.law)
+        self.law = law
         m = cfg.mission
         self.lateral_hold = LateralHold(m.lateral_kp_1_s2, m.lateral_kd_1_s, math.radians(m.lateral_tilt_max_deg))
         self.target_q = cfg.scenario.target_state()

@@ -42,10 +42,10 @@ from mavlift.offboard.loop import ControlLoop
 from mavlift.offboard.procedures import UNUSED_STREAMS, Procedures, shows
 from mavlift.offboard.realtime import RealtimeScheduling
 from mavlift.offboard.settings import MissionConfig
-from mavlift.offboard.status import MissionAbortError, MissionStatus, Phase
 from mavlift.offboard.step import N_SNAPSHOT, run_step
 from mavlift.offboard.streamer import SetpointStreamer
 from mavlift.offboard.vehicle import Vehicle
+from mavlift.rules.status import MissionAbortError, MissionStatus, Phase
 from mavlift.runlog.run import RunFolder
 from mavlift.sim.metrics import Metrics, blind_swing, mission_metrics
 from mavlift.sim.pylaw import LawError
@@ -85,13 +85,13 @@ class Mission:
         self.run_folder = run
         self.out = out
         self.dry_run = dry_run
-        law = cfg.scenario.law(cfg.mission.law)
+        law = cfg.scenario.law(cfg.mission.law)  # the one build of the law for this mission
         # Built once (the gains are frozen) rather than at every logged step: each law term's masked gains.
         gains = np.array(list(term_gains(law).values()))
         target_q = cfg.scenario.target_state()
         self.streamer = SetpointStreamer(fleet.vehicles, fleet.clock)
         self.log = FlightLog(cfg, run, gains, target_q)
-        self.loop = ControlLoop(cfg, fleet, self.log, self.streamer, out=out, status_period_s=status_period_s)
+        self.loop = ControlLoop(cfg, fleet, law, self.log, self.streamer, out=out, status_period_s=status_period_s)
         # The law's kernel id as the step planned it (LAW_NONE for a plain-Python law), for the logged terms.
         self.log.law_id = self.loop.plan.law_id
         self.procedures = Procedures(cfg, fleet, self.loop, out=out, resume=resume)
@@ -295,7 +295,9 @@ class Mission:
                       for v in self.vehicles},
         }  # fmt: skip
         arr = log.phase_rows(Phase.FLY)
-        m = mission_metrics(arr, self.cfg, status.name, self._flight_disturbances(arr)) if len(arr) else None
+        m = None
+        if len(arr):
+            m = mission_metrics(arr, self.cfg.scenario, self.cfg.mission, status.name, self._flight_disturbances(arr))
         if m is not None and self.cfg.mission.swing == "disabled":
             m = blind_swing(m, self._truth_swing_peak(arr))  # the angles logged are th = 0, not a measurement
         origin = self._time_origin_vehicle_s()

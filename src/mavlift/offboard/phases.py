@@ -17,8 +17,8 @@ midway between the vehicles' start positions, its attachments ``l0`` apart), unt
 ground, and hand over to the law. ``SetDown``: descend at ``set_down_rate_m_s`` until the load is gone, then
 ``set_down_below_m`` lower, then move each vehicle ``set_down_apart_m`` outward; then the mission lands both.
 
-Pure pieces (``load_share_n``, ``plumb_positions``, ``payload_height_m``) and small state classes; positions in the
-paper's plane (Y, Z up) [m], forces [N], times in vehicle seconds.
+Pure pieces (``load_share_n``, ``plumb_positions``; the payload's height is ``model.dynamics.payload_height_m``)
+and small state classes; positions in the paper's plane (Y, Z up) [m], forces [N], times in vehicle seconds.
 """
 
 from __future__ import annotations
@@ -28,9 +28,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from mavlift.model.dynamics import payload_height_m
 from mavlift.model.params import PlantParams
-from mavlift.offboard.settings import MissionSettings
-from mavlift.offboard.status import MissionStatus, Verdict
+from mavlift.rules.settings import MissionSettings
+from mavlift.rules.status import MissionStatus, Verdict
 
 #: Time constant of the low-pass on each vehicle's vertical thrust [s] (the load estimate).
 THRUST_TAU_S = 0.5
@@ -96,13 +97,6 @@ def taut_height_m(p: PlantParams, i: int, ground_z_m: float) -> float:
 def near_taut(x: Sequence[float], p: PlantParams, ground_z_m: float) -> list[bool]:
     """Per vehicle, whether its height estimate is within ``NEAR_GROUND_M`` of ``taut_height_m``."""
     return [abs(x[2 * i + 1] - taut_height_m(p, i, ground_z_m)) < NEAR_GROUND_M for i in range(2)]
-
-
-def payload_height_m(x: Sequence[float], p: PlantParams) -> float:
-    """The payload's centre height [m] in the paper's plane from the state's leading [y1, z1, y2, z2, th1, th2, th3]
-    (model.dynamics.payload_point: cables taut; with the sensor's plumb angles while slack, an upper bound)."""
-    z1, z2, th1, th2, th3 = x[1], x[3], x[4], x[5], x[6]
-    return 0.5 * (z1 + z2 - p.l1 * math.cos(th1) - p.l2 * math.cos(th2)) - p.l3 * math.cos(th3)
 
 
 class VerticalHold:

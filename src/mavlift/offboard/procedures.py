@@ -23,10 +23,10 @@ from mavlift.offboard.actions import ActionResult, result_name
 from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError, wait_for_heartbeats
 from mavlift.offboard.loop import ControlLoop
 from mavlift.offboard.settings import MissionConfig
-from mavlift.offboard.status import MissionAbortError, MissionStatus, Phase
-from mavlift.offboard.supervisor import not_flying
 from mavlift.offboard.swing_source import OBSERVER_RATE_HZ
+from mavlift.offboard.telemetry import not_flying
 from mavlift.offboard.vehicle import Vehicle
+from mavlift.rules.status import MissionAbortError, MissionStatus, Phase
 
 #: Streams of PX4's onboard (API) link the bridge never reads; ``mission.quiet_streams`` turns them off on
 #: that link (SET_MESSAGE_INTERVAL -1), which spares the link and both ends' CPU. The GCS link keeps them.

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, Generic, TypeVar
@@ -17,6 +18,7 @@ import numpy as np
 
 from mavlift import px4
 from mavlift.model.params import FloatArray
+from mavlift.rules.status import MissionStatus, Verdict
 
 T = TypeVar("T")
 
@@ -180,3 +182,19 @@ class TelemetryCache:
     def age_s(self, entry: Stamped[Any] | None, now_s: float) -> float:
         """Age [s] on the bridge clock; infinite if never received."""
         return math.inf if entry is None else now_s - entry.rx_s
+
+
+def not_flying(heartbeats: Sequence[tuple[str, HeartbeatInfo | None]]) -> list[str]:
+    """Each named vehicle whose latest HEARTBEAT is not 'armed in OFFBOARD', with what it says instead."""
+    out = []
+    for name, hb in heartbeats:
+        if hb is None or not hb.armed or hb.mode is not px4.Px4Mode.OFFBOARD:
+            state = "no heartbeat" if hb is None else f"{hb.mode_label}, {'armed' if hb.armed else 'disarmed'}"
+            out.append(f"{name} is {state}")
+    return out
+
+
+def offboard_verdict(heartbeats: Sequence[tuple[str, HeartbeatInfo | None]]) -> Verdict | None:
+    """OFFBOARD_LOST in flight when a vehicle left OFFBOARD or disarmed on its own (failsafe, operator, kill)."""
+    gone = not_flying(heartbeats)
+    return Verdict(MissionStatus.OFFBOARD_LOST, "; ".join(gone)) if gone else None

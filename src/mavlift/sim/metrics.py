@@ -12,17 +12,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mavlift.model.dynamics import kinetic_energy, swing_potential
 from mavlift.model.params import FloatArray, PlantParams
+from mavlift.rules.safety import judge_run
+from mavlift.rules.settings import MissionSettings
 from mavlift.sim.result import CSV_COLUMNS, Result
 from mavlift.sim.scenario import Scenario
-
-if TYPE_CHECKING:
-    from mavlift.offboard.settings import MissionConfig, MissionSettings
 
 #: Swing level for "recovered" after a disturbance [deg] and the start of "residual" swing [s].
 TH3_RECOVERY_DEG = 0.5
@@ -193,7 +191,8 @@ def compute_metrics(
     The 2 % band is 2 % of each axis's commanded step |target - start| (axes without a step use the 5 cm
     band); ``disturbances`` are (start_s, end_s) windows: th3 recovery is timed from each start until
     |th3| stays under 0.5 deg, within the time before the next disturbance (None if it never does).
-    ``rules``: the mission's settings to replay its in-flight safety rules with (``would_stop``).
+    ``rules``: the mission's settings to replay its in-flight safety rules with (``would_stop``,
+    ``rules.safety.judge_run``).
     ``q_dot`` (n, 7) and ``storage`` (the energy law's k_p and the parameters V was computed with) split V's
     largest rise into its terms (``StorageRise.terms_j``); ``phase`` names the window (``StorageRise.phase``).
     ``settle_band_m``: the mission's settling band [m] (max |error| per axis, as ``supervisor.SettleTracker``
@@ -242,8 +241,6 @@ def compute_metrics(
                                    k_p=k_p, params=prm)  # fmt: skip
     would_stop = None
     if rules is not None:
-        from mavlift.offboard.supervisor import judge_run
-
         would_stop = judge_run(t, q, np.zeros(t.size) if clip is None else clip, target, rules).describe()
     return Metrics(
         exit_status=exit_status,
@@ -271,8 +268,6 @@ def result_metrics(r: Result, s: Scenario, rules: MissionSettings | None = None)
     """Metrics of an offline run of scenario ``s``; ``would_stop`` by ``rules`` (default: the mission's
     default settings, ``MissionSettings()``)."""
     if rules is None:
-        from mavlift.offboard.settings import MissionSettings
-
         rules = MissionSettings()
     return compute_metrics(
         r.t, r.q, s.target_state(), s.start.q[:4], f=r.f, phi=r.phi, a=r.a, clip=r.clip, V=r.V,
@@ -281,19 +276,18 @@ def result_metrics(r: Result, s: Scenario, rules: MissionSettings | None = None)
     )  # fmt: skip
 
 
-def mission_metrics(rows: FloatArray, cfg: MissionConfig, exit_status: str,
+def mission_metrics(rows: FloatArray, s: Scenario, rules: MissionSettings, exit_status: str,
                     disturbances: Sequence[tuple[float, float]] = ()) -> Metrics:  # fmt: skip
-    """Metrics of a flown mission from control.csv's flight rows (the simulator's columns, ``CSV_COLUMNS``):
-    scored like the simulator, from the switch to OFFBOARD (t = 0) to the start of the landing, with the
-    mission's own rules for ``would_stop``. ``disturbances``: (start_s, end_s) on that same time axis."""
-    s = cfg.scenario
+    """Metrics of a flown mission of scenario ``s`` from control.csv's flight rows (the simulator's columns,
+    ``CSV_COLUMNS``): scored like the simulator, from the switch to OFFBOARD (t = 0) to the start of the landing,
+    with the mission's own ``rules`` for ``would_stop``. ``disturbances``: (start_s, end_s) on that same time axis."""
     col = {name: k for k, name in enumerate(CSV_COLUMNS)}
     t = rows[:, col["t"]] - rows[0, col["t"]]
     return compute_metrics(
         t, rows[:, col["y1"] : col["theta3"] + 1], s.target_state(), s.start.q[:4],
         f=rows[:, [col["f1"], col["f2"]]], phi=rows[:, [col["phi1"], col["phi2"]]],
         a=rows[:, [col["a1"], col["a2"]]], clip=rows[:, col["clip_flags"]].astype(int), V=rows[:, col["V"]],
-        disturbances=disturbances, exit_status=exit_status, rules=cfg.mission,
+        disturbances=disturbances, exit_status=exit_status, rules=rules,
         q_dot=rows[:, col["y1_dot"] : col["theta3_dot"] + 1], storage=(s.gains.energy.k_p, s.params), phase="fly",
     )  # fmt: skip
 

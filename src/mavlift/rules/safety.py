@@ -2,6 +2,8 @@
 
 Nothing here reads a socket or a clock: the control loop hands in ages, positions and flags it has, and the
 same rules judge an offline run (``judge_run``), so a simulation can say where the bridge would have stopped.
+The rules on what a vehicle's HEARTBEAT says (``offboard.telemetry.offboard_verdict``) sit with the telemetry
+they read.
 Stopping rules in RotorPy's shape (``simulate.py``: ``safety_exit``, ``time_exit``).
 
 Positions are the paper's plane (Y horizontal, Z up) [m]; ``x`` is the state vector's leading
@@ -17,12 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mavlift import px4
+from mavlift.model.dynamics import payload_height_m
 from mavlift.model.params import PlantParams
-from mavlift.offboard.phases import payload_height_m
-from mavlift.offboard.settings import MissionSettings
-from mavlift.offboard.status import MissionStatus, Verdict
-from mavlift.offboard.telemetry import HeartbeatInfo
+from mavlift.rules.settings import MissionSettings
+from mavlift.rules.status import MissionStatus, Verdict
 
 #: Per UAV, ((y_low, y_high), (z_low, z_high)) [m] spanned by where it was at the switch to OFFBOARD and its target.
 Box = tuple[tuple[tuple[float, float], tuple[float, float]], ...]
@@ -69,7 +69,7 @@ def fence_verdict(x: Sequence[float], fence_y_m: tuple[float, float], fence_z_m:
 
 
 def payload_low_verdict(x: Sequence[float], p: PlantParams, m: MissionSettings) -> Verdict | None:
-    """PAYLOAD_LOW in flight: the payload's centre (from the state, ``phases.payload_height_m``) less than
+    """PAYLOAD_LOW in flight: the payload's centre (from the state, ``model.dynamics.payload_height_m``) less than
     ``payload_low_m`` above the ground (``ground_z_m``): sinking toward it, e.g. heavier than the model says."""
     h = payload_height_m(x, p) - m.ground_z_m
     if h < m.payload_low_m:
@@ -85,22 +85,6 @@ def flight_box(x: Sequence[float], target: Sequence[float]) -> Box:
          (min(x[2 * i + 1], target[2 * i + 1]), max(x[2 * i + 1], target[2 * i + 1])))
         for i in (0, 1)
     )  # fmt: skip
-
-
-def not_flying(heartbeats: Sequence[tuple[str, HeartbeatInfo | None]]) -> list[str]:
-    """Each named vehicle whose latest HEARTBEAT is not 'armed in OFFBOARD', with what it says instead."""
-    out = []
-    for name, hb in heartbeats:
-        if hb is None or not hb.armed or hb.mode is not px4.Px4Mode.OFFBOARD:
-            state = "no heartbeat" if hb is None else f"{hb.mode_label}, {'armed' if hb.armed else 'disarmed'}"
-            out.append(f"{name} is {state}")
-    return out
-
-
-def offboard_verdict(heartbeats: Sequence[tuple[str, HeartbeatInfo | None]]) -> Verdict | None:
-    """OFFBOARD_LOST in flight when a vehicle left OFFBOARD or disarmed on its own (failsafe, operator, kill)."""
-    gone = not_flying(heartbeats)
-    return Verdict(MissionStatus.OFFBOARD_LOST, "; ".join(gone)) if gone else None
 
 
 def flight_timeout_verdict(flight_s: float, timeout_s: float) -> Verdict | None:
