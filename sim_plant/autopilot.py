@@ -44,7 +44,6 @@ from mavlift.px4 import (
     Result,
     base_mode_for,
 )
-from sim_plant.config import FidelityConfig
 from sim_plant.flight_control import (
     AutoSettings,
     PlaneKinematics,
@@ -56,6 +55,7 @@ from sim_plant.flight_control import (
     takeoff_done,
     velocity_command,
 )
+from sim_plant.land_detector import LandDetector
 from sim_plant.params import Params
 from sim_plant.setpoints import (
     AttitudeCommand,
@@ -65,6 +65,7 @@ from sim_plant.setpoints import (
     Setpoint,
     VelocitySetpoint,
 )
+from sim_plant.settings import FidelityConfig
 
 # MAV_SEVERITY for STATUSTEXT.
 SEV_CRITICAL = _mav.MAV_SEVERITY_CRITICAL
@@ -118,11 +119,6 @@ OBL_ACTIONS: dict[int, Px4Mode] = {
     5: Px4Mode.AUTO_LOITER,
 }
 
-#: PX4's land detector (measured on PX4 SITL, docs/conformance.md): "Landing detected" this long after the
-#: touchdown in Land [s] (after its slow last metre), and after any other touchdown (a failsafe's descent,
-#: low thrust on the ground) [s].
-LAND_DETECT_IN_LAND_S = 3.3
-LAND_DETECT_S = 1.0
 #: Thrust below this share of MPC_THR_HOVER counts as low for the land detector (PX4: landed on the ground
 #: at OFFBOARD thrust 0.05, not landed at 0.2, hover 0.5; LNDMC_LOW_T_THR 0.3).
 LOW_THRUST_SHARE = 0.3
@@ -179,9 +175,7 @@ class Autopilot:
         self._armed_at = 0.0
         self._taken_off = False
         self._landed_since: float | None = None
-        self._landed = True  # the land detector's verdict (fidelity.land_detector)
-        self._contact_since: float | None = None  # on the support at low thrust since [s]
-        self._airborne = False  # "Takeoff detected" said, "Landing detected" not yet
+        self.land_detector = LandDetector(self.fidelity.land_detector)
         self._now = 0.0  # the last update's time [s]
         self._setpoint: Setpoint | None = None
         self._setpoint_t = -math.inf
@@ -253,7 +247,7 @@ class Autopilot:
 
     def is_landed(self, view: VehicleView) -> bool:
         """The land detector's verdict: on the support ("contact"), or PX4's (after its delay, at low thrust)."""
-        return view.on_support if self.fidelity.land_detector == "contact" else self._landed
+        return self.land_detector.is_landed(view.on_support)
 
     def landed_state(self, view: VehicleView) -> LandedState:
         if self.is_landed(view):
@@ -325,7 +319,7 @@ class Autopilot:
         self.armed = True
         self._armed_at = now
         self._taken_off = not view.on_support
-        self._airborne = not view.on_support
+        self.land_detector.airborne = not view.on_support
         self._landed_since = None
         self._takeoff_target = None
         self._hold_target = None
@@ -492,31 +486,16 @@ class Autopilot:
         return sp.thrust < LOW_THRUST_SHARE * self.params["MPC_THR_HOVER"]
 
     def _detect_landing(self, now: float, view: VehicleView) -> None:
-        """The land detector: "Takeoff detected" once it no longer calls the vehicle landed (off the support; with
-        PX4's detector also at OFFBOARD thrust on the support, as PX4 SITL said at 0.2), landed again (PX4's:
-        after a delay on the support at low thrust) with "Landing detected"."""
-        px4_like = self.fidelity.land_detector == "px4"
-        contact = view.on_support and (not px4_like or not self.armed or self._thrust_low())
-        if self.armed and not contact and not self._airborne:
-            self._airborne = True
+        """The land detector (``land_detector``): "Takeoff detected" once it no longer calls the vehicle landed,
+        "Landing detected" when it does again."""
+        said = self.land_detector.update(now, on_support=view.on_support, armed=self.armed,
+                                         thrust_low=not self.armed or self._thrust_low(),
+                                         in_land=self.nav_mode is Px4Mode.AUTO_LAND)  # fmt: skip
+        if said == "takeoff":
             self._taken_off = True  # PX4 then auto-disarms COM_DISARM_LAND after landing, also on the ground
             self._event(SEV_INFO, "Takeoff detected")
-        if not contact:
-            self._landed = False
-            self._contact_since = None
-            return
-        if self._landed:
-            return
-        if self._contact_since is None:
-            self._contact_since = now
-        delay = 0.0
-        if px4_like and self.armed:
-            delay = LAND_DETECT_IN_LAND_S if self.nav_mode is Px4Mode.AUTO_LAND else LAND_DETECT_S
-        if now - self._contact_since >= delay:
-            self._landed = True
-            if self.armed and self._airborne:
-                self._event(SEV_INFO, "Landing detected")
-            self._airborne = False
+        elif said == "landing":
+            self._event(SEV_INFO, "Landing detected")
 
     def _watch_landing(self, now: float, view: VehicleView) -> None:
         if not self.armed:

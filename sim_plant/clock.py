@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 
-from sim_plant.config import ClockConfig
+from sim_plant.settings import ClockConfig
 
 
 class ClockMode(Enum):

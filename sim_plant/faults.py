@@ -21,7 +21,7 @@ from collections.abc import Hashable
 from dataclasses import asdict, replace
 from typing import Any, Generic, TypeVar
 
-from sim_plant.config import LINK_FAULT_KEYS, FaultConfig, LinkFault
+from sim_plant.settings import LINK_FAULT_KEYS, FaultConfig, LinkFault
 
 T = TypeVar("T")
 

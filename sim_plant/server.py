@@ -43,7 +43,6 @@ from sim_plant import receive, sim_control, wire
 from sim_plant.autopilot import Autopilot, VehicleView
 from sim_plant.backend import PlantBackend
 from sim_plant.clock import ClockSettings, Pacer
-from sim_plant.config import EmulatorConfig
 from sim_plant.faults import DelayLine, FaultState
 from sim_plant.handlers import HANDLERS
 from sim_plant.links import BindError, Link, bind_udp
@@ -51,6 +50,7 @@ from sim_plant.lockstep import Lockstep
 from sim_plant.params import Params, param_table
 from sim_plant.plant import Plant, PlantError, default_mappings
 from sim_plant.setpoints import AttitudeCommand, PlaneCommand
+from sim_plant.settings import EmulatorConfig
 from sim_plant.signing import VehicleSigning
 from sim_plant.swing_sensor import SwingSensor
 from sim_plant.telemetry import BUILDERS, DEFAULT_RATES, GATE_STREAMS, STATE_STREAMS, Sample

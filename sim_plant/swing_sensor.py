@@ -14,8 +14,8 @@ from sim_plant import wire
 from sim_plant.faults import DelayLine
 
 if TYPE_CHECKING:
-    from sim_plant.config import SwingSensorConfig
     from sim_plant.server import Server
+    from sim_plant.settings import SwingSensorConfig
 
 mav = wire.DIALECT
 _EPS_T = 1e-9

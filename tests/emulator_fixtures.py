@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavlift.emulator_process import EmulatorError, EmulatorProcess, emulator_config_toml
 from mavlift.emulator_process import free_udp_port as free_udp_port  # re-exported: tests import it from here
 from mavlift.emulator_process import start_emulator as launch
-from sim_plant.config import FAST_FIDELITY_TOML
+from sim_plant.settings import FAST_FIDELITY_TOML
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "configs" / "paper_group1.toml"
@@ -261,7 +261,7 @@ def fast_emulator_3d(tmp_path: Path) -> Path:
     for the payload-phase missions. With every PX4-like default on, 2 of 5 phase runs on a heavily loaded machine
     rolled both vehicles over at the start of the tension-up (the 3-D plant's truth; each default alone: 4 of 4 fine;
     docs/results/liftoff.md): open, and no verdict of these tests should hang on it."""
-    from sim_plant.config import FAST_FIDELITY_TOML
+    from sim_plant.settings import FAST_FIDELITY_TOML
 
     text = (REPO / "configs" / "emulator_3d.toml").read_text()
     assert "[fidelity]\n" in text

@@ -11,11 +11,12 @@ from emulator_fixtures import SCENARIO as SCENARIO_PATH
 
 from mavlift.config import load_scenario
 from mavlift.px4 import Px4Mode, Result
-from sim_plant.autopilot import LAND_DETECT_IN_LAND_S, LAND_DETECT_S, Autopilot, LandedState, SystemStatus, VehicleView
-from sim_plant.config import FidelityConfig
+from sim_plant.autopilot import Autopilot, LandedState, SystemStatus, VehicleView
 from sim_plant.flight_control import PlaneKinematics
+from sim_plant.land_detector import LAND_DETECT_IN_LAND_S, LAND_DETECT_S
 from sim_plant.params import Params, param_table
 from sim_plant.setpoints import AttitudeSetpoint, PlaneCommand
+from sim_plant.settings import FidelityConfig
 
 SC = load_scenario(SCENARIO_PATH)
 P = SC.params

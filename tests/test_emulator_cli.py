@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 from emulator_fixtures import REPO, Client, emulator_config, start_emulator
 
-from sim_plant.config import EmulatorConfig, load_emulator_config
+from sim_plant.config import load_emulator_config
+from sim_plant.settings import EmulatorConfig
 
 pytestmark = pytest.mark.integration
 

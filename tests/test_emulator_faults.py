@@ -279,8 +279,8 @@ def test_bad_fault_config_is_one_line(tmp_path: Path) -> None:
 
 
 def test_fault_schedule_is_seeded_and_kept_in_order() -> None:
-    from sim_plant.config import FaultConfig, LinkFault
     from sim_plant.faults import FaultState
+    from sim_plant.settings import FaultConfig, LinkFault
 
     lf = LinkFault(loss_down=0.1, latency_down_s=0.02, jitter_down_s=0.01, duplicate_down=0.1, reorder_down=0.1)
     cfg = FaultConfig(links=(lf, LinkFault()), seed=3)

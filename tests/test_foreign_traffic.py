@@ -27,7 +27,7 @@ from mavlift.offboard.fleet import Fleet
 from mavlift.offboard.mission import Mission, MissionStatus
 from mavlift.offboard.vehicle import Vehicle
 from mavlift.runlog.run import RunFolder
-from sim_plant.config import FAST_FIDELITY_TOML
+from sim_plant.settings import FAST_FIDELITY_TOML
 
 pytestmark = pytest.mark.integration
 

@@ -33,7 +33,7 @@ from mavlift.offboard.mission import Mission, MissionResult, MissionStatus
 from mavlift.offboard.vehicle import Vehicle
 from mavlift.runlog.run import RunFolder
 from mavlift.sim.metrics import metrics_table
-from sim_plant.config import FAST_FIDELITY_TOML, FidelityConfig
+from sim_plant.settings import FAST_FIDELITY_TOML, FidelityConfig
 
 pytestmark = pytest.mark.integration
 

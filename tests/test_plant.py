@@ -33,16 +33,8 @@ from mavlift.sim import Disturbance, simulate
 from mavlift.sim.disturbance import pack_disturbances
 from mavlift.sim.scenario import Scenario
 from sim_plant import flight_control as fc
-from sim_plant.plant import (
-    STEP_NONFINITE,
-    GustConfig,
-    Plant,
-    PlantConfig,
-    VehicleModel,
-    default_mappings,
-    impact_kernel,
-    step_kernel,
-)
+from sim_plant.plant import GustConfig, Plant, PlantConfig, VehicleModel, default_mappings
+from sim_plant.plant_step import STEP_NONFINITE, impact_kernel, step_kernel
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 RATE_HZ = 500.0  # physics

@@ -80,8 +80,8 @@ def test_simulate_records_the_plant_and_the_controllers_model(tmp_path: Path) ->
 
 
 def test_the_paper_plant_emulator_flies_the_plants_payload(tmp_path: Path) -> None:
-    from sim_plant.config import EmulatorConfig
     from sim_plant.server import build_plant
+    from sim_plant.settings import EmulatorConfig
 
     plant = build_plant(load_scenario(_g1_plant(tmp_path, "m3 = 6.5")), EmulatorConfig())
     assert plant.params.m3 == 6.5  # type: ignore[attr-defined]

@@ -163,3 +163,32 @@ def test_no_import_cycle_at_run_time() -> None:
         if v not in index:
             strong(v)
     assert not cycles, f"import cycles: {cycles}"
+
+
+# --- sizes (issue 20) ------------------------------------------------------------------------------------------
+
+MAX_MODULE_LINES = 600
+MAX_CLASS_LINES = 300
+#: Classes still over the limit, split next (issue 20), each held to its size today so that none grows meanwhile.
+CLASSES_LEFT = {
+    "src/mavlift/offboard/loop.py:ControlLoop": 397,
+    "sim_plant/autopilot.py:Autopilot": 441,
+    "sim_plant/server.py:Server": 391,
+}
+
+
+def test_no_module_over_600_lines_and_no_class_over_300() -> None:
+    over = []
+    for base in (ROOT / "src", ROOT / "sim_plant"):
+        for p in sorted(base.rglob("*.py")):
+            rel = p.relative_to(ROOT).as_posix()
+            text = p.read_text()
+            if (n := len(text.splitlines())) > MAX_MODULE_LINES:
+                over.append(f"{rel}: {n} lines (at most {MAX_MODULE_LINES})")
+            for node in ast.walk(ast.parse(text)):
+                if isinstance(node, ast.ClassDef):
+                    n = (node.end_lineno or node.lineno) - node.lineno + 1
+                    limit = CLASSES_LEFT.get(f"{rel}:{node.name}", MAX_CLASS_LINES)
+                    if n > limit:
+                        over.append(f"{rel}: class {node.name} {n} lines (at most {limit})")
+    assert not over, "split by responsibility: " + "; ".join(over)

@@ -1,9 +1,9 @@
 """The mission runner: connect -> preflight -> stream -> arm -> OFFBOARD -> fly the law -> settle -> land.
 
 ``Mission.run`` keeps the sequence and the abort policy; the parts live beside it, one responsibility each:
-``status`` (phases, outcomes), ``supervisor`` (the safety rules, pure), ``loop`` (the tick: steps, safety,
-status line), ``streamer`` (the setpoint stream), ``flightlog`` (control.csv), ``procedures`` (connect,
-preflight, origins, arm and OFFBOARD, take-over, land, hold, disarm, kill).
+``rules.status`` (phases, outcomes) and ``rules.safety`` (the safety rules, pure), ``loop`` (the tick: steps,
+safety, status line), ``streamer`` (the setpoint stream), ``flightlog`` (control.csv), ``preflight`` (connect,
+preflight, origins, the dry run), ``procedures`` (arm and OFFBOARD, take-over, land, hold, disarm, kill).
 
 Safety rules every path keeps:
 
@@ -39,7 +39,8 @@ from mavlift.frames import PlaneMapping
 from mavlift.offboard.fleet import Fleet, WaitTimeoutError
 from mavlift.offboard.flightlog import EXTRA_COLUMNS, FlightLog, resolved_config
 from mavlift.offboard.loop import ControlLoop
-from mavlift.offboard.procedures import UNUSED_STREAMS, Procedures, shows
+from mavlift.offboard.preflight import UNUSED_STREAMS, Preflight
+from mavlift.offboard.procedures import Procedures, shows
 from mavlift.offboard.realtime import RealtimeScheduling
 from mavlift.offboard.settings import MissionConfig
 from mavlift.offboard.step import N_SNAPSHOT, run_step
@@ -94,6 +95,7 @@ class Mission:
         self.loop = ControlLoop(cfg, fleet, law, self.log, self.streamer, out=out, status_period_s=status_period_s)
         # The law's kernel id as the step planned it (LAW_NONE for a plain-Python law), for the logged terms.
         self.log.law_id = self.loop.plan.law_id
+        self.preflight = Preflight(cfg, fleet, self.loop, out=out, resume=resume)
         self.procedures = Procedures(cfg, fleet, self.loop, out=out, resume=resume)
         # Load (or, after an install or an edit, compile) the step's kernels now: a first call in flight
         # would stall the setpoint stream for up to seconds. (A stateful law's memory is held: no flight yet.)
@@ -172,10 +174,10 @@ class Mission:
         if self.rt.__enter__().refusal:
             self.out.write(f"mavlift: warning: {self.rt.refusal}\n")
         try:
-            p.connect()
-            p.preflight()
+            self.preflight.connect()
+            self.preflight.check()
             if self.dry_run:
-                p.print_dry_run()
+                self.preflight.print_dry_run()
                 status, reason = MissionStatus.DRY_RUN, "connected and computed setpoints; nothing armed or sent"
             else:
                 # Everything built so far lives for the whole run: frozen out of the garbage collector's
