@@ -49,8 +49,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from mavlift.backends import px4_sitl  # noqa: E402
+from mavlift.backends.emulator_process import open_link_pair, start_emulator  # noqa: E402
 from mavlift.config import load_mission  # noqa: E402
-from mavlift.emulator_process import open_link_pair, start_emulator  # noqa: E402
 from mavlift.frames import quaternion_to_euler  # noqa: E402
 from mavlift.link.clock import MonotonicClock  # noqa: E402
 from mavlift.link.transport import MavlinkLink  # noqa: E402

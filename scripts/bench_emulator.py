@@ -31,8 +31,8 @@ sys.path.insert(0, str(REPO))
 
 from mavlift import frames  # noqa: E402
 from mavlift.config import load_scenario  # noqa: E402
+from mavlift.link.px4 import ATT_MASK_ATTITUDE_THRUST, Cmd, Px4Mode  # noqa: E402
 from mavlift.machine import conditions  # noqa: E402
-from mavlift.px4 import ATT_MASK_ATTITUDE_THRUST, Cmd, Px4Mode  # noqa: E402
 from sim_plant import wire  # noqa: E402
 from sim_plant.clock import ClockSettings  # noqa: E402
 

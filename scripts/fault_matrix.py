@@ -32,8 +32,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
+from mavlift.backends.emulator_process import EmulatorProcess, open_link_pair, start_emulator  # noqa: E402
 from mavlift.config import load_mission  # noqa: E402
-from mavlift.emulator_process import EmulatorProcess, open_link_pair, start_emulator  # noqa: E402
 from mavlift.link.clock import MonotonicClock  # noqa: E402
 from mavlift.offboard.fleet import Fleet  # noqa: E402
 from mavlift.offboard.mission import Mission  # noqa: E402

@@ -49,9 +49,8 @@ import numpy as np  # noqa: E402
 from mavlink_mutations import KINDS, KNOWN_IDS, frame_of, mutate, valid_garbage  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from mavlift import px4  # noqa: E402
-from mavlift.emulator_process import EmulatorProcess, open_link_pair, start_emulator  # noqa: E402
-from mavlift.link import wire  # noqa: E402
+from mavlift.backends.emulator_process import EmulatorProcess, open_link_pair, start_emulator  # noqa: E402
+from mavlift.link import px4, wire  # noqa: E402
 from mavlift.link.clock import MonotonicClock  # noqa: E402
 from mavlift.offboard.fleet import Fleet  # noqa: E402
 from mavlift.offboard.vehicle import Vehicle  # noqa: E402

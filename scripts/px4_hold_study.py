@@ -34,7 +34,6 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from mavlift import px4  # noqa: E402
 from mavlift.backends.px4_run import with_endpoints  # noqa: E402
 from mavlift.backends.px4_sitl import Px4Sitl, free_instance_block, require_px4_build  # noqa: E402
 from mavlift.backends.px4_ulog import (  # noqa: E402
@@ -50,6 +49,7 @@ from mavlift.backends.px4_ulog import (  # noqa: E402
 )
 from mavlift.config import load_mission  # noqa: E402
 from mavlift.frames import paper_to_ned  # noqa: E402
+from mavlift.link import px4  # noqa: E402
 from mavlift.link.clock import MonotonicClock  # noqa: E402
 from mavlift.link.transport import MavlinkLink  # noqa: E402
 from mavlift.offboard.fleet import Fleet  # noqa: E402

@@ -20,10 +20,10 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from mavlift.config import load_scenario  # noqa: E402
 from mavlift.control.laws import LAW_NAMES  # noqa: E402
-from mavlift.plots import plot_runs, plots_available  # noqa: E402
 from mavlift.sim import Disturbance, simulate  # noqa: E402
 from mavlift.sim.metrics import Metrics, metrics_table, result_metrics  # noqa: E402
 from mavlift.sim.result import CSV_COLUMNS  # noqa: E402
+from mavlift.viz.plots import plot_runs, plots_available  # noqa: E402
 
 REACHED_M = 0.05  # "reaches the target": final error inside the 5 cm settling band after 100 s
 

@@ -36,8 +36,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
+from mavlift.backends.emulator_process import EmulatorProcess, open_link_pair, start_emulator  # noqa: E402
 from mavlift.config import load_mission  # noqa: E402
-from mavlift.emulator_process import EmulatorProcess, open_link_pair, start_emulator  # noqa: E402
 
 
 @dataclass(frozen=True)

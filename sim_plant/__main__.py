@@ -14,7 +14,7 @@ import warnings
 from collections.abc import Sequence
 from typing import NoReturn
 
-from mavlift.shipped_configs import resolve_config, shipped_config
+from mavlift.config.shipped import resolve_config, shipped_config
 
 DEFAULT_SCENARIO = shipped_config("paper_group1")  # found in a wheel too (the package data)
 

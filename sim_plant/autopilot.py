@@ -35,8 +35,7 @@ from enum import IntEnum
 from pymavlink.dialects.v20 import common as _mav
 
 from mavlift.control.remarks import ActuatorLimits
-from mavlift.model.params import PlantParams
-from mavlift.px4 import (
+from mavlift.link.px4 import (
     FORCE_ARM_DISARM_MAGIC,
     MODE_FLAG_CUSTOM_MODE_ENABLED,
     MODE_FLAG_SAFETY_ARMED,
@@ -44,6 +43,7 @@ from mavlift.px4 import (
     Result,
     base_mode_for,
 )
+from mavlift.model.params import PlantParams
 from sim_plant.flight_control import (
     AutoSettings,
     PlaneKinematics,

@@ -15,7 +15,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from mavlift.configfile import ConfigError, Table, build, defaults_of, key_file, plant_kind_of, read_toml
+from mavlift.config.files import ConfigError, Table, build, defaults_of, key_file, plant_kind_of, read_toml
 from sim_plant.plant import GustConfig, PlantConfig, VehicleModel
 from sim_plant.plant3d.config import Plant3dConfig
 from sim_plant.settings import (

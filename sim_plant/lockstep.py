@@ -15,7 +15,7 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
-from mavlift.px4 import Px4Mode
+from mavlift.link.px4 import Px4Mode
 from sim_plant.clock import ClockMode, ClockSettings
 from sim_plant.telemetry import GATE_STREAM
 

@@ -10,10 +10,10 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as _mav
 
-from mavlift.configfile import did_you_mean
+from mavlift.config.files import did_you_mean
 from mavlift.errors import FieldError
+from mavlift.link.px4 import ParamType
 from mavlift.model.params import PlantParams
-from mavlift.px4 import ParamType
 from sim_plant.flight_control import AutoSettings, PositionGains
 
 

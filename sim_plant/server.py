@@ -37,7 +37,7 @@ from mavlift import frames
 from mavlift.config import ConfigError
 from mavlift.errors import FieldError
 from mavlift.frames import PlaneAttitudeMap
-from mavlift.px4 import AUTOPILOT_COMPONENT_ID, COMPONENT_ID_ALL, ned_to_global
+from mavlift.link.px4 import AUTOPILOT_COMPONENT_ID, COMPONENT_ID_ALL, ned_to_global
 from mavlift.sim.scenario import Scenario
 from sim_plant import receive, sim_control, wire
 from sim_plant.autopilot import Autopilot, VehicleView

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, fields
 from typing import Literal
 
 from mavlift.errors import FieldError
-from mavlift.px4 import SWING_COMPONENT_ID
+from mavlift.link.px4 import SWING_COMPONENT_ID
 from sim_plant.plant import PlantConfig
 from sim_plant.plant3d.config import Plant3dConfig
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mavlift.px4 import SwingEstimate, encode_swing, swing_flags
+from mavlift.link.px4 import SwingEstimate, encode_swing, swing_flags
 from sim_plant import wire
 from sim_plant.faults import DelayLine
 

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 from mavlift import frames
 from mavlift.frames import Quat4, Vec3, ned_to_frd_scalar, quaternion_to_euler_scalar
-from mavlift.px4 import ATT_MASK_ATTITUDE_THRUST, ned_to_global
+from mavlift.link.px4 import ATT_MASK_ATTITUDE_THRUST, ned_to_global
 from sim_plant import wire
 
 if TYPE_CHECKING:

@@ -1,5 +1,5 @@
 """Helpers for the emulator's tests: start ``python -m sim_plant`` as a real subprocess on loopback ports
-chosen at run time (with mavlift's one launcher, ``mavlift.emulator_process``), and talk to it as a client
+chosen at run time (with mavlift's one launcher, ``mavlift.backends.emulator_process``), and talk to it as a client
 would (pymavlink over UDP) or through its JSON control socket (the launcher's one sim-control client).
 
 No port is assumed free: the clients bind first (port 0, the OS picks) and the emulator is told to send to
@@ -21,9 +21,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlift.emulator_process import EmulatorError, EmulatorProcess, emulator_config_toml
-from mavlift.emulator_process import free_udp_port as free_udp_port  # re-exported: tests import it from here
-from mavlift.emulator_process import start_emulator as launch
+from mavlift.backends.emulator_process import EmulatorError, EmulatorProcess, emulator_config_toml
+from mavlift.backends.emulator_process import free_udp_port as free_udp_port  # re-exported: tests import it from here
+from mavlift.backends.emulator_process import start_emulator as launch
 from sim_plant.settings import FAST_FIDELITY_TOML
 
 REPO = Path(__file__).resolve().parents[1]
@@ -156,7 +156,7 @@ def _stamp_ms(m: Any) -> int | None:
 
 @dataclass
 class Emulator:
-    """A running ``python -m sim_plant`` (the library's launcher, ``mavlift.emulator_process``) and the two API
+    """A running ``python -m sim_plant`` (the library's launcher, ``mavlift.backends.emulator_process``) and the two API
     clients it sends to."""
 
     process: EmulatorProcess

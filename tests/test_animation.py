@@ -19,7 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavlift.animdata import (
+from mavlift.frames import dcm_to_quaternion
+from mavlift.model.params import PlantParams
+from mavlift.model.tension import cable_ends, cable_tensions
+from mavlift.viz.animdata import (
     _TRUTH_NEEDS,
     ROTOR_HALF_M,
     NoAnimationDataError,
@@ -27,10 +30,7 @@ from mavlift.animdata import (
     frame_rows,
     model_scene,
 )
-from mavlift.frames import dcm_to_quaternion
-from mavlift.model.params import PlantParams
-from mavlift.model.tension import cable_ends, cable_tensions
-from mavlift.plotdata import read_csv
+from mavlift.viz.plotdata import read_csv
 
 pytest.importorskip("matplotlib")
 Image = pytest.importorskip("PIL.Image")
@@ -160,7 +160,7 @@ def test_mavlift_plot_writes_a_gif_with_the_asked_frames_and_the_tensions(sim_ru
 
 
 def test_the_models_cables_end_where_the_logged_angles_put_them(sim_run: Path) -> None:
-    from mavlift.animation import SceneFigure
+    from mavlift.viz.animation import SceneFigure
 
     (scene,) = folder_scenes(sim_run)
     cols, _ = read_csv(sim_run / "pd.csv")
@@ -237,7 +237,7 @@ def test_mp4_through_ffmpeg_has_the_asked_frames(sim_run: Path, tmp_path: Path) 
     assert r.returncode == 0, r.stderr
     data = (out / "animation.mp4").read_bytes()
     assert data[4:8] == b"ftyp"
-    from mavlift.animation import mp4_available
+    from mavlift.viz.animation import mp4_available
 
     assert mp4_available()
     import matplotlib
@@ -308,7 +308,7 @@ def synthetic_truth(folder: Path) -> list[dict[str, float]]:
 
 
 def test_a_truth_log_draws_taut_cables_straight_to_the_logged_ends_and_slack_ones_sagging(tmp_path: Path) -> None:
-    from mavlift.animation import CABLE_STYLE, SceneFigure
+    from mavlift.viz.animation import CABLE_STYLE, SceneFigure
 
     rows = synthetic_truth(tmp_path / "plant")
     (scene,) = folder_scenes(tmp_path / "plant")
@@ -365,8 +365,8 @@ def test_mavlift_plot_animates_a_truth_log_alone(tmp_path: Path, capsys: pytest.
 def test_every_text_of_the_animation_is_at_least_10_points() -> None:
     from matplotlib.text import Text
 
-    from mavlift.animation import SceneFigure
-    from mavlift.animdata import truth_scene
+    from mavlift.viz.animation import SceneFigure
+    from mavlift.viz.animdata import truth_scene
 
     n = 50
     cols = {c: np.zeros(n) for c in TRUTH_COLUMNS}
@@ -409,7 +409,7 @@ def test_the_models_cable_ends_are_l_below_a_hanging_uav() -> None:
 
 def test_a_model_cable_that_would_push_is_drawn_apart_from_a_taut_one() -> None:
     """Pulled down at 2 g, the payload would have to be pushed: T = -m3 g / 2, drawn as the link pushing."""
-    from mavlift.animation import CABLE_STYLE, SceneFigure, cable_state
+    from mavlift.viz.animation import CABLE_STYLE, SceneFigure, cable_state
 
     t = np.linspace(0.0, 1.0, 21)
     cols = {"t": t, **{f"{n}_dot": np.zeros_like(t) for n in ("y1", "y2", "theta1", "theta2", "theta3")}}
@@ -444,7 +444,7 @@ def test_a_mission_flown_without_a_swing_sensor_or_plant_truth_is_no_animation(t
 def test_a_cable_out_of_the_plane_is_judged_taut_by_its_3d_length_and_drawn_with_its_plane_length() -> None:
     """A payload swung East: cable 1 taut at 1 m in 3-D shows 0.8 m in the plane, still taut; cable 2, slack with
     0.6 m of its 1 m out of the plane, is drawn 0.8 m long (regression: the plane's chord once read as slack)."""
-    from mavlift.animdata import cable_polyline, truth_scene
+    from mavlift.viz.animdata import cable_polyline, truth_scene
 
     cols = {c: np.zeros(2) for c in TRUTH_COLUMNS}
     cols.update(t_s=np.array([0.0, 0.02]), hook1_u=np.full(2, 2.0), end1_u=np.full(2, 1.2),  # 0.8 m in the plane

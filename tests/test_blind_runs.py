@@ -20,8 +20,8 @@ import pytest
 
 from mavlift.cli import main
 from mavlift.config import load_scenario
-from mavlift.plotdata import MISSION_TIME_LABEL, NOT_MEASURED, mission_panels, read_csv
 from mavlift.sim.metrics import SWING_NOT_MEASURED, blind_swing, compute_metrics, metrics_table
+from mavlift.viz.plotdata import MISSION_TIME_LABEL, NOT_MEASURED, mission_panels, read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 PAYLOAD = ROOT / "configs" / "px4_payload.toml"
@@ -84,8 +84,8 @@ def test_a_blind_flight_reports_no_measured_swing_and_the_plants_truth(blind_run
 @pytest.mark.integration
 def test_a_blind_flights_angle_figure_draws_the_truth_on_the_missions_time_axis(blind_run: tuple[Path, str, str],
                                                                                 tmp_path: Path) -> None:  # fmt: skip
-    from mavlift.animdata import folder_scenes
-    from mavlift.plots import _blind_angles, plot_folder
+    from mavlift.viz.animdata import folder_scenes
+    from mavlift.viz.plots import _blind_angles, plot_folder
 
     run, _, _ = blind_run
     fly, nums, _ = _fly_window(run)
@@ -136,7 +136,7 @@ def test_a_blind_flights_angles_without_truth_say_not_measured() -> None:
 
 
 def test_the_unsent_output_stays_inside_the_flown_axis() -> None:
-    from mavlift.plotdata import fit_panel
+    from mavlift.viz.plotdata import fit_panel
 
     cols = {"t": np.arange(6.0), "f1": np.array([16.0, 17.0, 18.0, 17.5, 29.0, 5.0])}
     (lo, hi), drawn = fit_panel(mission_panels(cols, ["fly"] * 3 + ["land"] * 3)["thrust"]["f1"])

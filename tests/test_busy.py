@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlift.backends.emulator_process import open_link_pair
 from mavlift.config import ConfigError, load_mission
-from mavlift.emulator_process import open_link_pair
 from mavlift.link import busy
 from mavlift.link.clock import ManualClock, MonotonicClock
 from mavlift.offboard.fleet import Fleet

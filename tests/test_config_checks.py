@@ -16,7 +16,7 @@ import pytest
 from test_fuzz_config import toml_document
 
 from mavlift.config import ConfigError, load_mission, load_scenario
-from mavlift.configfile import did_you_mean
+from mavlift.config.files import did_you_mean
 from sim_plant.config import load_emulator_config
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -10,7 +10,7 @@ import pytest
 from emulator_fixtures import SCENARIO as SCENARIO_PATH
 
 from mavlift.config import load_scenario
-from mavlift.px4 import Px4Mode, Result
+from mavlift.link.px4 import Px4Mode, Result
 from sim_plant.autopilot import Autopilot, LandedState, SystemStatus, VehicleView
 from sim_plant.flight_control import PlaneKinematics
 from sim_plant.land_detector import LAND_DETECT_IN_LAND_S, LAND_DETECT_S

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlift.px4 import Cmd, Px4Mode, Result
+from mavlift.link.px4 import Cmd, Px4Mode, Result
 from sim_plant import wire
 
 pytestmark = pytest.mark.integration

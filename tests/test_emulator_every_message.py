@@ -19,7 +19,7 @@ from emulator_fixtures import Client, Emulator, rate_hz, start_emulator
 from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavlift.px4 import Cmd, Px4Mode, Result, encode_custom_mode, param_id_str
+from mavlift.link.px4 import Cmd, Px4Mode, Result, encode_custom_mode, param_id_str
 from sim_plant.server import HANDLERS
 
 pytestmark = pytest.mark.integration

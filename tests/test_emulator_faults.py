@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from emulator_fixtures import Emulator, start_emulator
 
-from mavlift import px4
-from mavlift.px4 import Cmd, Result
+from mavlift.link import px4
+from mavlift.link.px4 import Cmd, Result
 
 pytestmark = pytest.mark.integration
 

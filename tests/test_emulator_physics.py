@@ -16,12 +16,13 @@ import pytest
 from emulator_fixtures import SCENARIO, Emulator, start_emulator
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlift import frames, px4
+from mavlift import frames
 from mavlift.config import load_scenario
 from mavlift.control.laws import EnergyLaw
 from mavlift.control.remarks import remark1
+from mavlift.link import px4
+from mavlift.link.px4 import Cmd, Px4Mode, Result
 from mavlift.model.params import State
-from mavlift.px4 import Cmd, Px4Mode, Result
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

@@ -1,4 +1,4 @@
-"""mavlift.px4: the PX4 facts both ends of the wire share. Expected numbers are typed in from
+"""mavlift.link.px4: the PX4 facts both ends of the wire share. Expected numbers are typed in from
 the project's shared docs/px4-facts.md (its tables cite px4_custom_mode.h, Commander.cpp, HEARTBEAT.hpp), not
 recomputed with the code under test."""
 
@@ -10,8 +10,8 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlift import px4
-from mavlift.px4 import ParamType, Px4Mode
+from mavlift.link import px4
+from mavlift.link.px4 import ParamType, Px4Mode
 
 # px4-facts §1.2, "custom_mode (dec)" column.
 CUSTOM_MODES = {

@@ -14,8 +14,8 @@ import pytest
 from emulator_fixtures import GCS_COMPID, GCS_SYSID, Client, Emulator, rate_hz, start_emulator
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlift import px4
-from mavlift.px4 import Cmd, Px4Mode, Result
+from mavlift.link import px4
+from mavlift.link.px4 import Cmd, Px4Mode, Result
 
 pytestmark = pytest.mark.integration
 

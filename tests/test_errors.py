@@ -49,14 +49,14 @@ def test_every_exception_class_derives_from_mavlift_error() -> None:
 @pytest.mark.parametrize(
     ("where", "name", "std"),
     [
-        ("mavlift.configfile", "ConfigError", ValueError),
+        ("mavlift.config.files", "ConfigError", ValueError),
         ("mavlift.link.signing", "SigningKeyError", ValueError),
         ("mavlift.link.urls", "LinkUrlError", ValueError),
-        ("mavlift.px4", "UnsupportedModeError", ValueError),
+        ("mavlift.link.px4", "UnsupportedModeError", ValueError),
         ("mavlift.link.transport", "LinkError", ConnectionError),
         ("mavlift.offboard.fleet", "WaitTimeoutError", TimeoutError),
         ("mavlift.offboard.actions", "CommandError", RuntimeError),
-        ("mavlift.emulator_process", "EmulatorError", RuntimeError),
+        ("mavlift.backends.emulator_process", "EmulatorError", RuntimeError),
         ("sim_plant.plant", "PlantError", RuntimeError),
         ("sim_plant.server", "BindError", OSError),
     ],

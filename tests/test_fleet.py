@@ -9,8 +9,8 @@ from functools import partial
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavlift import px4
-from mavlift.emulator_process import open_link_pair
+from mavlift.backends.emulator_process import open_link_pair
+from mavlift.link import px4
 from mavlift.link.clock import MonotonicClock
 from mavlift.offboard.fleet import CommandError, Fleet
 from mavlift.offboard.mission import _shows

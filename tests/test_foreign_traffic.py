@@ -19,9 +19,9 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlift import px4
+from mavlift.backends.emulator_process import EmulatorProcess, open_link_pair, start_emulator
 from mavlift.config import load_mission
-from mavlift.emulator_process import EmulatorProcess, open_link_pair, start_emulator
+from mavlift.link import px4
 from mavlift.link.clock import MonotonicClock
 from mavlift.offboard.fleet import Fleet
 from mavlift.offboard.mission import Mission, MissionStatus

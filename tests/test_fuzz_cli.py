@@ -20,8 +20,8 @@ import pytest
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
+from mavlift.backends.emulator_process import free_udp_port
 from mavlift.cli import main
-from mavlift.emulator_process import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 G1 = ROOT / "configs" / "paper_group1.toml"

@@ -22,9 +22,8 @@ from hypothesis import strategies as st
 from mavlink_mutations import KINDS, KNOWN_IDS, frame_of, mutate, valid_garbage
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlift import px4
-from mavlift.emulator_process import free_udp_port
-from mavlift.link import wire
+from mavlift.backends.emulator_process import free_udp_port
+from mavlift.link import px4, wire
 from mavlift.link.transport import FAST_MESSAGES, MavlinkLink
 from mavlift.offboard.vehicle import Vehicle
 

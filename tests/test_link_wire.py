@@ -17,8 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlift import px4
-from mavlift.link import wire
+from mavlift.link import px4, wire
 from mavlift.link.transport import FAST_MESSAGES, MavlinkLink
 from mavlift.offboard.vehicle import Vehicle
 

@@ -1,6 +1,6 @@
 """The offboard bridge flying the bundled emulator: real processes, real UDP on loopback, lockstep.
 
-Each test starts ``python -m sim_plant`` on free ports (``mavlift.emulator_process``), flies a mission
+Each test starts ``python -m sim_plant`` on free ports (``mavlift.backends.emulator_process``), flies a mission
 with the bridge and checks the outcome from the outside: the run folder, the tlog, the emulator's own
 state through its sim-control socket.
 """
@@ -23,10 +23,10 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavlift import px4
+from mavlift.backends.emulator_process import EmulatorProcess, open_link_pair, start_emulator
 from mavlift.config import load_mission
 from mavlift.control.remarks import remark1
-from mavlift.emulator_process import EmulatorProcess, open_link_pair, start_emulator
+from mavlift.link import px4
 from mavlift.link.clock import MonotonicClock
 from mavlift.offboard.fleet import Fleet
 from mavlift.offboard.mission import Mission, MissionResult, MissionStatus

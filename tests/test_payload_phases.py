@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from emulator_fixtures import fast_emulator_3d
 
-from mavlift import px4
 from mavlift.config import ConfigError, load_mission
+from mavlift.link import px4
 from mavlift.model.dynamics import payload_height_m
 from mavlift.model.params import PlantParams
 from mavlift.offboard.phases import (

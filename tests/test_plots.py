@@ -1,4 +1,4 @@
-"""``mavlift plot`` and the figures: what they select (pure, ``mavlift.plotdata``) and that they get drawn.
+"""``mavlift plot`` and the figures: what they select (pure, ``mavlift.viz.plotdata``) and that they get drawn.
 
 A real emulator mission (the CLI, ``--emulator``) gives the run folder; its land phase is where the bridge
 logs the law's output without sending it, which no figure may show as flown.
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavlift.plotdata import (
+from mavlift.viz.plotdata import (
     PhaseSpan,
     PlotFolderError,
     folder_kind,

@@ -27,7 +27,6 @@ from pathlib import Path
 
 import pytest
 
-from mavlift import px4
 from mavlift.backends.px4_sitl import (
     Px4Endpoint,
     Px4Sitl,
@@ -38,6 +37,7 @@ from mavlift.backends.px4_sitl import (
     start_free,
     why_no_px4_build,
 )
+from mavlift.link import px4
 from mavlift.link.clock import MonotonicClock
 from mavlift.link.transport import MavlinkLink
 from mavlift.offboard.fleet import Fleet

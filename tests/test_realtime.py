@@ -14,9 +14,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlift.backends.emulator_process import open_link_pair
 from mavlift.config import load_mission
-from mavlift.configfile import ConfigError
-from mavlift.emulator_process import open_link_pair
+from mavlift.config.files import ConfigError
 from mavlift.link.clock import MonotonicClock
 from mavlift.offboard.fleet import Fleet
 from mavlift.offboard.mission import MissionStatus

@@ -22,7 +22,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
-from mavlift.emulator_process import EmulatorProcess, open_link_pair, start_emulator
+from mavlift.backends.emulator_process import EmulatorProcess, open_link_pair, start_emulator
 
 pytestmark = pytest.mark.integration
 

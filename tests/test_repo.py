@@ -61,8 +61,8 @@ def test_readme_layout_names_every_module_package_script_and_doc() -> None:
 #: the links, the backends or the command line, so the offline simulator and its tests never load those.
 PURE = ("mavlift.model", "mavlift.control", "mavlift.sim", "mavlift.estimation", "mavlift.rules")
 #: What pure code must not reach, even through another module or a type-only import.
-NOT_PURE = ("mavlift.offboard", "mavlift.link", "mavlift.backends", "mavlift.runlog", "mavlift.cli",
-            "mavlift.cli_fly", "mavlift.emulator_process", "mavlift.px4", "sim_plant")  # fmt: skip
+NOT_PURE = ("mavlift.offboard", "mavlift.link", "mavlift.backends", "mavlift.runlog", "mavlift.cli", "mavlift.viz",
+            "sim_plant")  # fmt: skip
 
 
 def _modules() -> dict[str, Path]:

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavlift.backends.emulator_process import open_link_pair
 from mavlift.config import ConfigError, load_mission
-from mavlift.emulator_process import open_link_pair
 from mavlift.link import wire
 from mavlift.link.signing import (
     BAD_SIGNATURE,

@@ -15,8 +15,8 @@ import pytest
 from emulator_fixtures import SCENARIO, Client, Emulator, free_udp_port, start_emulator
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavlift.link.px4 import Cmd, Result
 from mavlift.link.signing import new_key, wall_clock, write_key_file
-from mavlift.px4 import Cmd, Result
 
 pytestmark = pytest.mark.integration
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavlift import px4
 from mavlift.config import load_mission
+from mavlift.link import px4
 from mavlift.offboard.telemetry import HeartbeatInfo, not_flying, offboard_verdict
 from mavlift.rules.safety import (
     SaturationWindow,

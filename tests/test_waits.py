@@ -105,8 +105,8 @@ def test_a_verdict_of_the_loop_ends_a_command_without_raising_inside_the_fleet()
     """Issue 12.2: the tick is an object that records a broken rule (here: an interrupt) as its verdict; a
     command the fleet is waiting on stops waiting on it and returns, and the procedure raises the verdict,
     not the fleet. Two real loopback links with nobody behind them: no ACK ever comes."""
+    from mavlift.backends.emulator_process import open_link_pair
     from mavlift.config import load_mission
-    from mavlift.emulator_process import open_link_pair
     from mavlift.link.clock import MonotonicClock
     from mavlift.offboard.fleet import Fleet
     from mavlift.offboard.mission import Mission, MissionAbortError, MissionStatus

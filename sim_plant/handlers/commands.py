@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from mavlift.px4 import (
+from mavlift.link.px4 import (
     AUTOPILOT_COMPONENT_ID,
     BROADCAST_OK_COMMANDS,
     Cmd,

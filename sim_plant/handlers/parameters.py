@@ -7,7 +7,7 @@ from __future__ import annotations
 import struct
 from typing import TYPE_CHECKING, Any
 
-from mavlift.px4 import ParamType, param_id_str
+from mavlift.link.px4 import ParamType, param_id_str
 from sim_plant import wire
 from sim_plant.autopilot import SEV_WARNING
 

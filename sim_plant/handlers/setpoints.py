@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mavlift import frames
-from mavlift.px4 import (
+from mavlift.link.px4 import (
     ATT_IGNORE_ATTITUDE,
     ATT_IGNORE_PITCH_RATE,
     ATT_IGNORE_ROLL_RATE,

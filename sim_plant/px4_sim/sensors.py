@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mavlift import px4
 from mavlift.frames import quaternion_to_dcm
+from mavlift.link import px4
 from mavlift.model.params import FloatArray
 from sim_plant.plant3d.world import VehicleTruth
 

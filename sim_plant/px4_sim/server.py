@@ -36,8 +36,8 @@ from typing import Any, TextIO
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavlift import px4
 from mavlift.errors import MavliftError
+from mavlift.link import px4
 from mavlift.link.busy import wait_readable
 from sim_plant.plant3d.truth_log import TRUTH_COLUMNS, format_row, truth_row
 from sim_plant.plant3d.world import N_VEHICLES, World3d

@@ -22,7 +22,7 @@ class FieldError(MavliftError, ValueError):
     field, with an index for a list entry: ``k_p[1]``) and ``problem``. ``str()``: ``owner.key: problem``.
 
     Typed so a config reader can name the file's own table and key without parsing the message
-    (``mavlift.configfile.build``)."""
+    (``mavlift.config.files.build``)."""
 
     def __init__(self, owner: str, key: str, problem: str) -> None:
         self.owner = owner

@@ -32,8 +32,8 @@ import pytest
 from emulator_fixtures import Client, start_emulator
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlift import px4
 from mavlift.backends import px4_sitl
+from mavlift.link import px4
 
 TARGETS = ("emulator", "px4")
 

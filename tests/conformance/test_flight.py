@@ -14,7 +14,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from conformance.conftest import ANSWER_WINDOW_S, Answer, ConfClient, Target, answers_of, flush, split
-from mavlift import px4
+from mavlift.link import px4
 
 pytestmark = pytest.mark.slow
 

@@ -16,7 +16,7 @@ import pytest
 from pymavlink import mavutil
 
 from conformance.conftest import Target
-from mavlift import px4
+from mavlift.link import px4
 
 pytestmark = pytest.mark.slow
 

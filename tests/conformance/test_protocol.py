@@ -13,8 +13,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from conformance.conftest import ConfClient, Target, collect, flush, rates, vehicle_times
-from mavlift import px4
-from mavlift.link import wire
+from mavlift.link import px4, wire
 
 Record = Callable[..., None]
 

@@ -12,7 +12,7 @@ running somewhere (``VehiclesBackend``: ``--url``, real hardware, a PX4 started 
 4. ``stop()``, always (idempotent), after the mission has landed both; ``artefacts()`` lists what it left in
    the run folder (logs, ULogs, the plant's truth).
 
-Adding a backend (Gazebo, a rig) is one new module with one class; ``cli_fly.select_backend`` names it.
+Adding a backend (Gazebo, a rig) is one new module with one class; ``cli.fly.select_backend`` names it.
 """
 
 from __future__ import annotations

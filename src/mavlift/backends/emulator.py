@@ -1,5 +1,6 @@
 """The bundled emulator as a mission's backend: ``python -m sim_plant`` in lockstep with the bridge, the paper's
-plant or (``[plant] kind = "3d"`` in its settings file) the 3-D plant behind it (``mavlift.emulator_process``)."""
+plant or (``[plant] kind = "3d"`` in its settings file) the 3-D plant behind it (launched by
+``backends.emulator_process``)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mavlift.backends.base import Backend, BackendLostError, BackendStartError
-from mavlift.emulator_process import EmulatorError, EmulatorProcess, open_link_pair, start_emulator
+from mavlift.backends.emulator_process import EmulatorError, EmulatorProcess, open_link_pair, start_emulator
 from mavlift.link.transport import MavlinkLink
 
 if TYPE_CHECKING:

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
 
-from mavlift import px4
 from mavlift.errors import MavliftError
+from mavlift.link import px4
 
 if TYPE_CHECKING:
     from mavlift.offboard.fleet import Fleet

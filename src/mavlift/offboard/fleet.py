@@ -12,8 +12,8 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
-from mavlift import px4
 from mavlift.errors import MavliftError
+from mavlift.link import px4
 from mavlift.link.busy import wait_readable
 from mavlift.link.clock import Clock
 from mavlift.offboard.actions import Action, ActionResult, CommandError, result_name

@@ -260,8 +260,8 @@ class Mission:
     def _truth_swing_peak(self, fly_rows: np.ndarray) -> tuple[float, float, float] | None:
         """A blind flight's swing from the 3-D plant's truth log in the run folder, over the flight's rows (plant
         time = vehicle 1's time); None without one."""
-        from mavlift.animdata import TRUTH_FILE, truth_swing_peak_deg
-        from mavlift.plotdata import read_csv
+        from mavlift.viz.animdata import TRUTH_FILE, truth_swing_peak_deg
+        from mavlift.viz.plotdata import read_csv
 
         origin = self._time_origin_vehicle_s()
         if self.run_folder is None or origin is None or not len(fly_rows):

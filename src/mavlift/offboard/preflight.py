@@ -10,7 +10,7 @@ import dataclasses
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavlift import px4
+from mavlift.link import px4
 from mavlift.offboard.fleet import CommandError, WaitTimeoutError, wait_for_heartbeats
 from mavlift.offboard.steps import Steps
 from mavlift.offboard.swing_source import OBSERVER_RATE_HZ

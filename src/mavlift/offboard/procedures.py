@@ -13,7 +13,7 @@ from __future__ import annotations
 import contextlib
 from typing import TextIO
 
-from mavlift import px4
+from mavlift.link import px4
 from mavlift.offboard import actions
 from mavlift.offboard.actions import ActionResult, result_name
 from mavlift.offboard.fleet import CommandError, Fleet, WaitTimeoutError

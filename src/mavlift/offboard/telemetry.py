@@ -16,7 +16,7 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from mavlift import px4
+from mavlift.link import px4
 from mavlift.model.params import FloatArray
 from mavlift.rules.status import MissionStatus, Verdict
 

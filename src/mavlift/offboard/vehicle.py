@@ -13,8 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from mavlift import px4
-from mavlift.link import wire
+from mavlift.link import px4, wire
 from mavlift.link.transport import MavlinkLink
 from mavlift.model.params import FloatArray
 from mavlift.offboard.telemetry import TelemetryCache

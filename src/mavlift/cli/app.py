@@ -22,11 +22,11 @@ import numpy as np
 from mavlift import __version__
 from mavlift._jit import LAW_KERNELS, MONTECARLO_KERNELS, SIMULATE_KERNELS, announce_compile
 from mavlift.config import load_scenario
+from mavlift.config.shipped import resolve_config
 from mavlift.control.laws import LAW_NAMES
 from mavlift.control.registry import LAW_HELP, law_argument
 from mavlift.control.remarks import remark2
 from mavlift.errors import MavliftError, UsageError
-from mavlift.shipped_configs import resolve_config
 from mavlift.sim.result import Result
 from mavlift.sim.scenario import Scenario
 
@@ -88,9 +88,9 @@ def _default_out(name: str, kind: str) -> Path:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from mavlift.plots import plot_runs, plots_available
     from mavlift.sim import simulate
     from mavlift.sim.metrics import metrics_table, result_metrics
+    from mavlift.viz.plots import plot_runs, plots_available
 
     scenario = _load(args.config)
     laws = list(LAW_NAMES) if args.law == "all" else [args.law]
@@ -145,9 +145,9 @@ def _columns(r: Result) -> dict[str, np.ndarray]:
 def cmd_montecarlo(args: argparse.Namespace) -> int:
     import csv
 
-    from mavlift.plotdata import montecarlo_samples
-    from mavlift.plots import plot_montecarlo, plots_available
     from mavlift.sim.montecarlo import SUCCESS_NOTE, parse_spread, run_montecarlo, summarise
+    from mavlift.viz.plotdata import montecarlo_samples
+    from mavlift.viz.plots import plot_montecarlo, plots_available
 
     if args.n < 1:
         raise UsageError(f"--n must be at least 1, got {args.n}")
@@ -229,15 +229,15 @@ def cmd_gains(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from mavlift.plotdata import folder_kind
-    from mavlift.plots import plot_folder, plots_available
+    from mavlift.viz.plotdata import folder_kind
+    from mavlift.viz.plots import plot_folder, plots_available
 
     run = Path(args.run_dir)
     folder_kind(run)  # PlotFolderError (a ValueError): one line naming what the folder lacks, exit 2
     if not plots_available():
         raise UsageError("matplotlib is not installed (pip install 'mavlift[plots]')")
-    from mavlift.animation import animate_folder, check_format
-    from mavlift.animdata import NoAnimationDataError
+    from mavlift.viz.animation import animate_folder, check_format
+    from mavlift.viz.animdata import NoAnimationDataError
 
     if not args.no_animation:
         check_format(args.animation_format)  # before anything is drawn: mp4 without ffmpeg is one line, exit 2
@@ -279,7 +279,7 @@ def cmd_keygen(args: argparse.Namespace) -> int:
 
 
 def cmd_configs(args: argparse.Namespace) -> int:
-    from mavlift.shipped_configs import configs_dir, copy_config, shipped_configs
+    from mavlift.config.shipped import configs_dir, copy_config, shipped_configs
 
     if args.configs_command == "copy":
         dest = copy_config(args.name, args.dest, force=args.force)
@@ -387,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     cc.add_argument("--force", action="store_true", help="replace the file if it exists")
     c.set_defaults(fn=cmd_configs)
 
-    from mavlift.cli_fly import add_fly_commands
+    from mavlift.cli.fly import add_fly_commands
 
     add_fly_commands(sub, _Parser)
     return p

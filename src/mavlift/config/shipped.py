@@ -18,8 +18,9 @@ from pathlib import Path
 
 from mavlift.errors import MavliftError
 
-_PACKAGE_DIR = Path(__file__).resolve().parent / "configs"  # in a wheel: the package data
-_SOURCE_DIR = Path(__file__).resolve().parents[2] / "configs"  # in a source checkout: the repository's folder
+_MAVLIFT_DIR = Path(__file__).resolve().parents[1]  # the mavlift package (this is mavlift/config/shipped.py)
+_PACKAGE_DIR = _MAVLIFT_DIR / "configs"  # in a wheel: the package data
+_SOURCE_DIR = _MAVLIFT_DIR.parents[1] / "configs"  # in a source checkout: the repository's folder (src/mavlift/..)
 
 
 class ShippedConfigError(MavliftError, ValueError):

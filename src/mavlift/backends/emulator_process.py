@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from mavlift.backends.process import die_with_parent, stop_process_group
-from mavlift.configfile import plant_kind_of
+from mavlift.config.files import plant_kind_of
 from mavlift.errors import MavliftError
 from mavlift.link.transport import LinkError, MavlinkLink
 from mavlift.runlog.tlog import TlogWriter

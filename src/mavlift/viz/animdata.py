@@ -23,7 +23,7 @@ from mavlift.frames import quaternion_to_dcm
 from mavlift.model.dynamics import payload_point
 from mavlift.model.params import Q_NAMES, FloatArray, PlantParams
 from mavlift.model.tension import cable_ends, cable_tensions
-from mavlift.plotdata import MISSION_TIME_LABEL, PlotFolderError, folder_kind, read_csv, sent_mask, simulation_runs
+from mavlift.viz.plotdata import MISSION_TIME_LABEL, PlotFolderError, folder_kind, read_csv, sent_mask, simulation_runs
 
 TRUTH_FILE = "plant_truth.csv"
 #: The time axis of a scene with no run to align it to: its own first sample.

@@ -1,5 +1,5 @@
 """The animation of a run (two vehicles, two cables, the payload in the paper's plane), one still frame of it, and
-the cable tensions over time (draws only: what is drawn comes from ``mavlift.animdata``).
+the cable tensions over time (draws only: what is drawn comes from ``mavlift.viz.animdata``).
 
 GIF through matplotlib's Pillow writer (Pillow comes with matplotlib); MP4 through its ffmpeg writer, only where
 an ``ffmpeg`` is on PATH or the imageio-ffmpeg wheel is installed.
@@ -14,7 +14,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from mavlift.animdata import (
+from mavlift.errors import UsageError
+from mavlift.viz.animdata import (
     Scene,
     active_span,
     cable_polyline,
@@ -28,7 +29,6 @@ from mavlift.animdata import (
     run_params,
     showcase_row,
 )
-from mavlift.errors import UsageError
 
 AnimationFormat = Literal["gif", "mp4"]
 FORMATS: tuple[str, ...] = ("gif", "mp4")
@@ -284,8 +284,8 @@ def plot_tensions(scenes: Sequence[Scene], path: Path, hanging_n: float | None =
         if len(with_t) == 1 and with_t[0].kind == "model" and with_t[0].phase is not None:  # a mission's phases
             from matplotlib.patches import Patch
 
-            from mavlift.plotdata import phase_spans
-            from mavlift.plots import PHASE_COLOURS
+            from mavlift.viz.plotdata import phase_spans
+            from mavlift.viz.plots import PHASE_COLOURS
 
             spans = phase_spans(with_t[0].t_s, with_t[0].phase)
             for span in spans:

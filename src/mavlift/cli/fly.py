@@ -19,7 +19,8 @@ from mavlift.backends.base import Backend, VehiclesBackend
 from mavlift.backends.px4_plant import Px4PlantBackend
 from mavlift.backends.px4_sitl import PX4_BUILD_ENV
 from mavlift.config import load_mission
-from mavlift.configfile import plant_kind_of
+from mavlift.config.files import plant_kind_of
+from mavlift.config.shipped import resolve_config
 from mavlift.control.registry import LAW_HELP, law_argument
 from mavlift.errors import UsageError
 from mavlift.link.clock import MonotonicClock
@@ -29,7 +30,6 @@ from mavlift.offboard import actions
 from mavlift.offboard.fleet import Fleet, WaitTimeoutError, wait_for_heartbeats
 from mavlift.offboard.settings import default_url
 from mavlift.offboard.vehicle import Vehicle
-from mavlift.shipped_configs import resolve_config
 
 EPILOG_MISSION = """examples:
   mavlift mission run configs/paper_group1.toml --emulator
@@ -247,7 +247,7 @@ def _emulator_config(args: argparse.Namespace) -> Path | None:
     config whose ``[plant]`` is the 3-D plant (kind = "3d"), else none (the emulator's defaults)."""
     import tomllib
 
-    from mavlift.emulator_process import EmulatorError, user_emulator_config
+    from mavlift.backends.emulator_process import EmulatorError, user_emulator_config
 
     if isinstance(args.emulator, str):
         try:
@@ -261,7 +261,7 @@ def _emulator_config(args: argparse.Namespace) -> Path | None:
                 sys.stderr.write(f"mavlift: warning: {note}\n")
         return Path(args.emulator)
 
-    from mavlift.shipped_configs import shipped_config
+    from mavlift.config.shipped import shipped_config
 
     try:
         doc = tomllib.loads(Path(args.config).read_text(encoding="utf-8"))

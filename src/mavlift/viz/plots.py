@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mavlift.animdata import truth_angles_deg
 from mavlift.model.params import FloatArray
-from mavlift.plotdata import (
+from mavlift.viz.animdata import truth_angles_deg
+from mavlift.viz.plotdata import (
     MISSION_TIME_LABEL,
     PlotFolderError,
     fit_panel,
@@ -174,7 +174,7 @@ def plot_montecarlo(samples: Mapping[str, Mapping[str, FloatArray]], out_dir: Pa
 def _blind_angles(folder: Path, t: FloatArray) -> tuple[bool, dict[str, FloatArray] | None]:
     """(whether the mission measured its swing, the 3-D plant's truth angles on control.csv's ``t`` for a blind
     one whose folder has the truth log and its time origin, else None)."""
-    from mavlift.animdata import TRUTH_FILE, mission_swing, run_params, run_time_origin_s
+    from mavlift.viz.animdata import TRUTH_FILE, mission_swing, run_params, run_time_origin_s
 
     if mission_swing(folder) != "disabled":
         return True, None

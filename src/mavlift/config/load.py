@@ -1,7 +1,7 @@
 """Scenario files (TOML): the paper's plant, start, targets, gains and limits, plus the flown mission's
 ``[[vehicle]]`` and ``[mission]`` tables; loading and validation with one-line errors naming the file and the field.
 
-Files are read through the shared reader (``mavlift.configfile``): every table's keys and defaults are
+Files are read through the shared reader (``mavlift.config.files``): every table's keys and defaults are
 declared below (units in the key names), so a typo or a renamed key is an error that names the key it was
 meant to be. Validation of values lives in the dataclasses (``PlantParams``, ``EnergyGains``,
 ``MissionSettings``...); this module says where in which file a bad value came from. Every command reads a
@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from mavlift.configfile import REQUIRED, ConfigError, Table, build, defaults_of, key_file, read_toml
+from mavlift.config.files import REQUIRED, ConfigError, Table, build, defaults_of, key_file, read_toml
 from mavlift.control.gains import EnergyGains, LQRGains, LQRWeights, PDGains
 from mavlift.control.laws import Target, law_min_rate_hz
 from mavlift.control.payload import PayloadGains, payload_bounds
