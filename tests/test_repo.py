@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 import re
 import subprocess
 import sys
@@ -65,6 +66,12 @@ NOT_PURE = ("mavlift.offboard", "mavlift.link", "mavlift.backends", "mavlift.run
             "sim_plant")  # fmt: skip
 
 
+@functools.cache
+def _parsed(path: Path) -> ast.Module:
+    """A source file's syntax tree, parsed once for the checks below."""
+    return ast.parse(path.read_text())
+
+
 def _modules() -> dict[str, Path]:
     """Every module of mavlift and sim_plant by dotted name (a package by its own name)."""
     out = {}
@@ -100,7 +107,7 @@ def _imports(name: str, path: Path, mods: dict[str, Path], *, typing_too: bool) 
                 if isinstance(child, ast.stmt):
                     visit([child])
 
-    visit(ast.parse(path.read_text()).body)
+    visit(_parsed(path).body)
     resolved = set()
     for m in found:
         while m and m not in mods:  # ``import a.b.c`` of a name inside a module: the module
@@ -182,10 +189,9 @@ def test_no_module_over_600_lines_and_no_class_over_300() -> None:
     for base in (ROOT / "src", ROOT / "sim_plant"):
         for p in sorted(base.rglob("*.py")):
             rel = p.relative_to(ROOT).as_posix()
-            text = p.read_text()
-            if (n := len(text.splitlines())) > MAX_MODULE_LINES:
+            if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES:
                 over.append(f"{rel}: {n} lines (at most {MAX_MODULE_LINES})")
-            for node in ast.walk(ast.parse(text)):
+            for node in ast.walk(_parsed(p)):
                 if isinstance(node, ast.ClassDef):
                     n = (node.end_lineno or node.lineno) - node.lineno + 1
                     limit = CLASSES_LEFT.get(f"{rel}:{node.name}", MAX_CLASS_LINES)
