@@ -49,17 +49,17 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from mavlift.backends import px4_sitl  # noqa: E402
+from mavlift.backends.emulator_process import open_link_pair, start_emulator  # noqa: E402
 from mavlift.config import load_mission  # noqa: E402
-from mavlift.emulator_process import open_link_pair, start_emulator  # noqa: E402
 from mavlift.frames import quaternion_to_euler  # noqa: E402
 from mavlift.link.clock import MonotonicClock  # noqa: E402
 from mavlift.link.transport import MavlinkLink  # noqa: E402
 from mavlift.machine import conditions as machine_conditions  # noqa: E402
 from mavlift.offboard.fleet import Fleet  # noqa: E402
 from mavlift.offboard.mission import Mission  # noqa: E402
-from mavlift.offboard.settings import MissionSettings  # noqa: E402
 from mavlift.offboard.step import ZERO_SWING, VehicleSnapshot, control_step  # noqa: E402
 from mavlift.offboard.vehicle import Vehicle  # noqa: E402
+from mavlift.rules.settings import MissionSettings  # noqa: E402
 from mavlift.runlog.run import RunFolder  # noqa: E402
 
 

@@ -1,5 +1,5 @@
 """Helpers for the emulator's tests: start ``python -m sim_plant`` as a real subprocess on loopback ports
-chosen at run time (with mavlift's one launcher, ``mavlift.emulator_process``), and talk to it as a client
+chosen at run time (with mavlift's one launcher, ``mavlift.backends.emulator_process``), and talk to it as a client
 would (pymavlink over UDP) or through its JSON control socket (the launcher's one sim-control client).
 
 No port is assumed free: the clients bind first (port 0, the OS picks) and the emulator is told to send to
@@ -21,10 +21,10 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavlift.emulator_process import EmulatorError, EmulatorProcess, emulator_config_toml
-from mavlift.emulator_process import free_udp_port as free_udp_port  # re-exported: tests import it from here
-from mavlift.emulator_process import start_emulator as launch
-from sim_plant.config import FAST_FIDELITY_TOML
+from mavlift.backends.emulator_process import EmulatorError, EmulatorProcess, emulator_config_toml
+from mavlift.backends.emulator_process import free_udp_port as free_udp_port  # re-exported: tests import it from here
+from mavlift.backends.emulator_process import start_emulator as launch
+from sim_plant.settings import FAST_FIDELITY_TOML
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "configs" / "paper_group1.toml"
@@ -156,7 +156,7 @@ def _stamp_ms(m: Any) -> int | None:
 
 @dataclass
 class Emulator:
-    """A running ``python -m sim_plant`` (the library's launcher, ``mavlift.emulator_process``) and the two API
+    """A running ``python -m sim_plant`` (the library's launcher, ``mavlift.backends.emulator_process``) and the two API
     clients it sends to."""
 
     process: EmulatorProcess
@@ -261,7 +261,7 @@ def fast_emulator_3d(tmp_path: Path) -> Path:
     for the payload-phase missions. With every PX4-like default on, 2 of 5 phase runs on a heavily loaded machine
     rolled both vehicles over at the start of the tension-up (the 3-D plant's truth; each default alone: 4 of 4 fine;
     docs/results/liftoff.md): open, and no verdict of these tests should hang on it."""
-    from sim_plant.config import FAST_FIDELITY_TOML
+    from sim_plant.settings import FAST_FIDELITY_TOML
 
     text = (REPO / "configs" / "emulator_3d.toml").read_text()
     assert "[fidelity]\n" in text

@@ -1,9 +1,9 @@
 """The mission runner: connect -> preflight -> stream -> arm -> OFFBOARD -> fly the law -> settle -> land.
 
 ``Mission.run`` keeps the sequence and the abort policy; the parts live beside it, one responsibility each:
-``status`` (phases, outcomes), ``supervisor`` (the safety rules, pure), ``loop`` (the tick: steps, safety,
-status line), ``streamer`` (the setpoint stream), ``flightlog`` (control.csv), ``procedures`` (connect,
-preflight, origins, arm and OFFBOARD, take-over, land, hold, disarm, kill).
+``rules.status`` (phases, outcomes) and ``rules.safety`` (the safety rules, pure), ``loop`` (the tick: steps,
+safety, status line), ``streamer`` (the setpoint stream), ``flightlog`` (control.csv), ``preflight`` (connect,
+preflight, origins, the dry run), ``procedures`` (arm and OFFBOARD, take-over, land, hold, disarm, kill).
 
 Safety rules every path keeps:
 
@@ -39,13 +39,14 @@ from mavlift.frames import PlaneMapping
 from mavlift.offboard.fleet import Fleet, WaitTimeoutError
 from mavlift.offboard.flightlog import EXTRA_COLUMNS, FlightLog, resolved_config
 from mavlift.offboard.loop import ControlLoop
-from mavlift.offboard.procedures import UNUSED_STREAMS, Procedures, shows
+from mavlift.offboard.preflight import UNUSED_STREAMS, Preflight
+from mavlift.offboard.procedures import Procedures, shows
 from mavlift.offboard.realtime import RealtimeScheduling
 from mavlift.offboard.settings import MissionConfig
-from mavlift.offboard.status import MissionAbortError, MissionStatus, Phase
 from mavlift.offboard.step import N_SNAPSHOT, run_step
 from mavlift.offboard.streamer import SetpointStreamer
 from mavlift.offboard.vehicle import Vehicle
+from mavlift.rules.status import MissionAbortError, MissionStatus, Phase
 from mavlift.runlog.run import RunFolder
 from mavlift.sim.metrics import Metrics, blind_swing, mission_metrics
 from mavlift.sim.pylaw import LawError
@@ -85,15 +86,16 @@ class Mission:
         self.run_folder = run
         self.out = out
         self.dry_run = dry_run
-        law = cfg.scenario.law(cfg.mission.law)
+        law = cfg.scenario.law(cfg.mission.law)  # the one build of the law for this mission
         # Built once (the gains are frozen) rather than at every logged step: each law term's masked gains.
         gains = np.array(list(term_gains(law).values()))
         target_q = cfg.scenario.target_state()
         self.streamer = SetpointStreamer(fleet.vehicles, fleet.clock)
         self.log = FlightLog(cfg, run, gains, target_q)
-        self.loop = ControlLoop(cfg, fleet, self.log, self.streamer, out=out, status_period_s=status_period_s)
+        self.loop = ControlLoop(cfg, fleet, law, self.log, self.streamer, out=out, status_period_s=status_period_s)
         # The law's kernel id as the step planned it (LAW_NONE for a plain-Python law), for the logged terms.
         self.log.law_id = self.loop.plan.law_id
+        self.preflight = Preflight(cfg, fleet, self.loop, out=out, resume=resume)
         self.procedures = Procedures(cfg, fleet, self.loop, out=out, resume=resume)
         # Load (or, after an install or an edit, compile) the step's kernels now: a first call in flight
         # would stall the setpoint stream for up to seconds. (A stateful law's memory is held: no flight yet.)
@@ -172,10 +174,10 @@ class Mission:
         if self.rt.__enter__().refusal:
             self.out.write(f"mavlift: warning: {self.rt.refusal}\n")
         try:
-            p.connect()
-            p.preflight()
+            self.preflight.connect()
+            self.preflight.check()
             if self.dry_run:
-                p.print_dry_run()
+                self.preflight.print_dry_run()
                 status, reason = MissionStatus.DRY_RUN, "connected and computed setpoints; nothing armed or sent"
             else:
                 # Everything built so far lives for the whole run: frozen out of the garbage collector's
@@ -258,8 +260,8 @@ class Mission:
     def _truth_swing_peak(self, fly_rows: np.ndarray) -> tuple[float, float, float] | None:
         """A blind flight's swing from the 3-D plant's truth log in the run folder, over the flight's rows (plant
         time = vehicle 1's time); None without one."""
-        from mavlift.animdata import TRUTH_FILE, truth_swing_peak_deg
-        from mavlift.plotdata import read_csv
+        from mavlift.viz.animdata import TRUTH_FILE, truth_swing_peak_deg
+        from mavlift.viz.plotdata import read_csv
 
         origin = self._time_origin_vehicle_s()
         if self.run_folder is None or origin is None or not len(fly_rows):
@@ -295,7 +297,9 @@ class Mission:
                       for v in self.vehicles},
         }  # fmt: skip
         arr = log.phase_rows(Phase.FLY)
-        m = mission_metrics(arr, self.cfg, status.name, self._flight_disturbances(arr)) if len(arr) else None
+        m = None
+        if len(arr):
+            m = mission_metrics(arr, self.cfg.scenario, self.cfg.mission, status.name, self._flight_disturbances(arr))
         if m is not None and self.cfg.mission.swing == "disabled":
             m = blind_swing(m, self._truth_swing_peak(arr))  # the angles logged are th = 0, not a measurement
         origin = self._time_origin_vehicle_s()

@@ -23,7 +23,7 @@ from mavlift.frames import quaternion_to_dcm
 from mavlift.model.dynamics import payload_point
 from mavlift.model.params import Q_NAMES, FloatArray, PlantParams
 from mavlift.model.tension import cable_ends, cable_tensions
-from mavlift.plotdata import MISSION_TIME_LABEL, PlotFolderError, folder_kind, read_csv, sent_mask, simulation_runs
+from mavlift.viz.plotdata import MISSION_TIME_LABEL, PlotFolderError, folder_kind, read_csv, sent_mask, simulation_runs
 
 TRUTH_FILE = "plant_truth.csv"
 #: The time axis of a scene with no run to align it to: its own first sample.
@@ -216,6 +216,17 @@ def truth_scene(cols: Mapping[str, FloatArray], cable_length_m: Sequence[float] 
         rotor_half_m=ROTOR_HALF_M,
         time_label=LOG_TIME_LABEL if t_origin_s is None else MISSION_TIME_LABEL,
     )
+
+
+def truth_angles_deg(t: FloatArray, truth_cols: Mapping[str, FloatArray], t_origin_s: float,
+                     cable_length_m: Sequence[float] | None = None) -> dict[str, FloatArray]:  # fmt: skip
+    """The 3-D plant's swing angles [deg] at control.csv's times ``t`` ({theta1..3}; NaN where a cable is slack or
+    outside the log); ``t_origin_s``: the plant time of t = 0 (summary.json's ``time_origin_vehicle_s``)."""
+    sc = truth_scene(truth_cols, cable_length_m, t_origin_s=t_origin_s)
+    if sc.theta_rad is None:
+        return {}
+    return {f"theta{k + 1}": np.interp(t, sc.t_s, np.degrees(sc.theta_rad[:, k]), left=np.nan, right=np.nan)
+            for k in range(3)}  # fmt: skip
 
 
 def truth_swing_peak_deg(cols: Mapping[str, FloatArray], t0_s: float, t1_s: float,
