@@ -63,10 +63,32 @@ def _starts_processes(item: pytest.Item) -> bool:
     return _module_starts[name]
 
 
+# --- parallel workers ----------------------------------------------------------------------------------------
+# The suite runs on pytest-xdist workers (`-n`, `--dist loadgroup` in pyproject.toml). Most of its time is waiting
+# on processes that fly in vehicle time, not CPU, so two workers on two cores halve it. The groups keep what must
+# not be split or doubled: every PX4 check runs on one worker, one PX4 pair at a time (PX4's real-time threads
+# starve the rest of a 2-core machine; two pairs at once would double that), and each other module stays on one
+# worker, so its module-scoped rig (an emulator, a flown mission) starts once.
+PX4_GROUP = "px4"
+
+
+def _is_px4(item: pytest.Item) -> bool:
+    cs = getattr(item, "callspec", None)
+    return item.get_closest_marker("px4") is not None or (cs is not None and cs.params.get("target") == "px4")
+
+
+def xdist_group_of(item: pytest.Item) -> str:
+    """The worker group of a test: PX4's one group, or its own module's."""
+    return PX4_GROUP if _is_px4(item) else item.nodeid.split("::", 1)[0]
+
+
+@pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         if item.get_closest_marker("integration") is None and _starts_processes(item):
             item.add_marker(pytest.mark.integration)
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(xdist_group_of(item)))
 
 
 def _is_project_process(args: object) -> str | None:
