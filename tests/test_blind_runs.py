@@ -78,7 +78,9 @@ def test_a_blind_flight_reports_no_measured_swing_and_the_plants_truth(blind_run
     status = [ln for ln in err.splitlines() if ln.startswith("[")]
     fly = [ln for ln in status if ln.startswith("[    fly]")]
     assert fly and all("th=n/a (not measured)" in ln for ln in fly), fly[:3]
-    assert not any("th=(" in ln for ln in status), status[:3]
+    # A swing shown is the observer's, named as such (issue 19: a blind run reports the observer's swing), never
+    # a bare measured-looking "th=(".
+    assert not any("th=(" in ln.replace("observer th=(", "") for ln in status), status[:3]
 
 
 @pytest.mark.integration
