@@ -390,6 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
     from mavlift.cli_fly import add_fly_commands
 
     add_fly_commands(sub, _Parser)
+    from mavlift.sweep.cli import add_sweep_command
+
+    add_sweep_command(sub, _Parser)
     return p
 
 
