@@ -144,7 +144,8 @@ def _client(spec: SweepSpec, workers: int, cluster: str | None) -> tuple[Any, An
     dask.config.set({"distributed.scheduler.allowed-failures": spec.retries})
     lc = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                       resources={"px4": 1} if spec.is_px4 else None,
-                      dashboard_address=":0" if dashboard else None, silence_logs=logging.ERROR)  # fmt: skip
+                      dashboard_address=":0", scheduler_kwargs={"dashboard": dashboard},
+                      silence_logs=logging.ERROR)  # fmt: skip
     client = Client(lc)
     return client, lc, client.dashboard_link if dashboard else None
 

@@ -158,7 +158,7 @@ def execute_run(task: RunTask) -> RunRow:
                           reason=str(summary.get("reason", "")), metrics=m, wall_s=time.monotonic() - t0,
                           host=host_name(), run_dir=str(run_dir), attempts=attempts)  # fmt: skip
         if code is None:
-            reason = f"timeout: no verdict within {task.timeout_s:g} s (stopped); last line: {last}"
+            reason = f"timeout: no verdict within {task.timeout_s:g} s of wall time (its process group stopped)"
         elif code == 2 and task.target not in ("px4-sih", "px4-3d"):
             # bad input the command named in one line: trying again gives the same answer
             return RunRow(task.run_id, task.values, "failed", reason=f"exit 2: {last}", wall_s=time.monotonic() - t0,
@@ -221,7 +221,7 @@ def _read_columns(path: Path, names: Sequence[str]) -> dict[str, np.ndarray] | N
 
 def run_metrics(run_dir: Path, summary: Mapping[str, Any]) -> dict[str, Any]:
     """A mission run's metrics: from its summary.json (verdict, final error, settling) and its swing from the
-    3-D plant's truth log (plant_truth.csv: while a vehicle is armed and both cables are taut), else from the
+    3-D plant's truth log (plant_truth.csv: while a vehicle is armed and both cables carry load), else from the
     bridge's control.csv (the flight phase)."""
     m = summary.get("metrics") or {}
     fe = summary.get("final_error_m") or m.get("final_error_m")
@@ -235,10 +235,12 @@ def run_metrics(run_dir: Path, summary: Mapping[str, Any]) -> dict[str, Any]:
         "mission_wall_time_s": summary.get("wall_time_s"),
         "would_stop": m.get("would_stop"),
     }
-    truth = _read_columns(run_dir / "plant_truth.csv", ("th1", "th2", "th3", "slack1", "slack2", "uav0_armed",
-                                                         "uav1_armed"))  # fmt: skip
+    truth = _read_columns(run_dir / "plant_truth.csv", ("th1", "th2", "th3", "cable1_tension_n", "cable2_tension_n",
+                                                         "uav0_armed", "uav1_armed"))  # fmt: skip
     if truth is not None and truth["th1"].size:
-        keep = (truth["slack1"] == 0) & (truth["slack2"] == 0) & ((truth["uav0_armed"] > 0) | (truth["uav1_armed"] > 0))
+        # the payload hangs: both cables carry load (on the ground the slack cables' angles mean nothing)
+        taut = (truth["cable1_tension_n"] > 0) & (truth["cable2_tension_n"] > 0)
+        keep = taut & ((truth["uav0_armed"] > 0) | (truth["uav1_armed"] > 0))
         th = np.column_stack([truth["th1"], truth["th2"], truth["th3"]])[keep]
         src = "truth"
     else:

@@ -427,6 +427,13 @@ def _problem(exc: Exception) -> str:
 
 def _read_back(spec: SweepSpec, doc: Mapping[str, Any]) -> None:
     from mavlift.config import mission_from_dict, scenario_from_dict
+    from mavlift.control.registry import UnknownLawError, check_law_name
+
+    law = (doc.get("mission") or {}).get("law", "energy")
+    try:
+        check_law_name(str(law))
+    except UnknownLawError as exc:
+        raise ValueError(f"mission.law: {str(exc).splitlines()[0]}") from None
 
     data = json.loads(json.dumps(doc))  # the reader may keep references: a copy of its own
     src = spec.base.name
