@@ -63,7 +63,8 @@ def test_list_mode_zips_and_random_mode_draws_within_ranges(tmp_path: Path) -> N
 def test_values_go_where_their_axis_names(tmp_path: Path) -> None:
     p = write_spec(tmp_path, EMULATOR + "\nfast_emulator = true",
                    'law = ["pd"]\n"faults.latency_s" = [0.03]\n"faults.jitter_dist" = ["gauss"]\n'
-                   'wind = [[1.0, 0.0, 1.0, 0.0]]\nseed = [7]\n"gains.pd.k_p" = [[1.0, 2.0, 3.0, 4.0]]\n"emulator.plant.tau_s" = [0.08]')  # fmt: skip
+                   'wind = [[1.0, 0.0, 1.0, 0.0]]\nseed = [7]\n"gains.pd.k_p" = [[1.0, 2.0, 3.0, 4.0]]\n'
+                   '"emulator.plant.tau_s" = [0.08]')  # fmt: skip
     spec = load_sweep_spec(p)
     rc = materialise(spec, spec.runs()[0].values)
     assert rc.law == "pd" and rc.scenario["mission"]["law"] == "pd"
