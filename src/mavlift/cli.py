@@ -233,6 +233,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from mavlift.plots import plot_folder, plots_available
 
     run = Path(args.run_dir)
+    from mavlift.sweep.plots import is_sweep_folder
+
+    if is_sweep_folder(run):  # a `mavlift sweep` folder: its distributions per axis and worst runs
+        return _plot_sweep(run, args)
     folder_kind(run)  # PlotFolderError (a ValueError): one line naming what the folder lacks, exit 2
     if not plots_available():
         raise UsageError("matplotlib is not installed (pip install 'mavlift[plots]')")
@@ -251,6 +255,17 @@ def cmd_plot(args: argparse.Namespace) -> int:
         sys.stderr.write(f"mavlift: note: no animation or tension plot: {e}\n")
         return 0
     for path in paths:
+        print(path)
+    return 0
+
+
+def _plot_sweep(run: Path, args: argparse.Namespace) -> int:
+    from mavlift.plots import plots_available
+    from mavlift.sweep.plots import plot_sweep
+
+    if not plots_available():
+        raise UsageError("matplotlib is not installed (pip install 'mavlift[plots]')")
+    for path in plot_sweep(run, Path(args.out) if args.out else None):
         print(path)
     return 0
 
