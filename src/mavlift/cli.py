@@ -147,7 +147,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
 
     from mavlift.plotdata import montecarlo_samples
     from mavlift.plots import plot_montecarlo, plots_available
-    from mavlift.sim.montecarlo import SUCCESS_NOTE, parse_spread, run_montecarlo, summarise
+    from mavlift.sim.montecarlo import SUCCESS_NOTE, parse_spread, summarise
+    from mavlift.sweep.engine import montecarlo_on_engine
 
     if args.n < 1:
         raise UsageError(f"--n must be at least 1, got {args.n}")
@@ -164,8 +165,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     by_law = {}
     for law in laws:
         sys.stderr.write(f"{law}: {args.n} runs, spread {spread}, controller {args.controller}\n")
-        by_law[law] = run_montecarlo(scenario, law, args.n, spread, seed=args.seed, progress=True,
-                                     known_params=args.controller == "known")  # fmt: skip
+        by_law[law] = montecarlo_on_engine(scenario, law, args.n, spread, seed=args.seed, workers=args.workers,
+                                           cluster=args.cluster, known_params=args.controller == "known")  # fmt: skip
     wall = time.perf_counter() - t0
     with (out / "samples.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -358,6 +359,10 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--seed", type=int, default=0, help="the same seed draws the same plants for every law")
     mc.add_argument("--out", help="results folder (default: runs/<time>-<name>-montecarlo)")
     mc.add_argument("--no-plots", action="store_true", help="skip the distribution figure (distributions.png)")
+    mc.add_argument("--workers", type=_positive_int("--workers", 1, 256), default=None, metavar="N",
+                    help="the batch in chunks on a LocalCluster of N processes (default: one batch in this "
+                         "process, already parallel; docs/sweep.md)")  # fmt: skip
+    mc.add_argument("--cluster", metavar="ADDRESS", help="the chunks on a Dask scheduler's workers (tcp://host:8786)")
     mc.set_defaults(fn=cmd_montecarlo)
 
     g = sub.add_parser("gains", help="designed LQR gains vs the paper's, and the Remark-2 margins",

@@ -3,12 +3,14 @@ with unchanged gains", §4 group 2) made quantitative.
 
 Each run draws the *plant's* parameters around the scenario's (uniform within +-spread). The gains never
 change; whether the controller's model-based terms know the draw is a choice (``known_params``). All runs go
-through ``simulate_batch`` (parallel, compiled).
+through ``simulate_batch`` (parallel, compiled), in chunks (``samples_of``) that ``mavlift montecarlo`` hands to
+the sweep engine (``mavlift.sweep.engine.montecarlo_on_engine``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -84,16 +86,29 @@ def run_montecarlo(s: Scenario, law: str, n: int, spread: dict[str, float], *, s
                    known_params: bool = True, output_dt_s: float = 0.1,
                    progress: ProgressFn | bool | None = None) -> list[Sample]:  # fmt: skip
     """n runs of ``law`` on plants drawn around ``s``; the same seed draws the same plants for every law."""
+    return samples_of(draw_runs(s, n, spread, seed, known_params=known_params, output_dt_s=output_dt_s), law,
+                      tuple(spread), progress=progress)  # fmt: skip
+
+
+def draw_runs(s: Scenario, n: int, spread: dict[str, float], seed: int, *, known_params: bool = True,
+              output_dt_s: float = 0.1) -> list[Scenario]:  # fmt: skip
+    """``draw_scenarios``' runs as they are simulated (output every ``output_dt_s``, or every step if coarser)."""
     drawn = draw_scenarios(s, n, spread, seed, known_params=known_params)
-    scen = [sc.with_(output_dt_s=max(output_dt_s, sc.dt_s)) for sc in drawn]
-    results = simulate_batch(scen, law, progress=progress)
+    return [sc.with_(output_dt_s=max(output_dt_s, sc.dt_s)) for sc in drawn]
+
+
+def samples_of(scen: Sequence[Scenario], law: str, spread_keys: Sequence[str], *,
+               progress: ProgressFn | bool | None = None) -> list[Sample]:  # fmt: skip
+    """Simulate ``scen`` under ``law`` (one compiled batch) and judge each run: a chunk of a Monte Carlo study,
+    as the sweep engine runs it (``mavlift montecarlo``) or ``run_montecarlo`` does in this process."""
+    results = simulate_batch(list(scen), law, progress=progress)
     samples = []
     for sc, r in zip(scen, results, strict=True):
         m = result_metrics(r, sc)
         final = max(m.final_error_m)
         ok = m.exit_status == "COMPLETE" and final < SUCCESS_FINAL_M and m.settling_time_5cm_s is not None
         samples.append(Sample(
-            law=law, params={k: getattr(sc.params, k) for k in spread}, status=m.exit_status, success=ok,
+            law=law, params={k: getattr(sc.params, k) for k in spread_keys}, status=m.exit_status, success=ok,
             settling_5cm_s=m.settling_time_5cm_s, final_error_m=final, peak_theta3_deg=m.peak_theta_deg[2],
         ))  # fmt: skip
     return samples

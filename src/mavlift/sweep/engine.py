@@ -244,3 +244,72 @@ def serial_sweep(spec: SweepSpec, out_dir: Path, runs: Sequence[Run] | None = No
     if spec.is_offline:
         return execute_offline_chunk(tasks, "serial")
     return [execute_run(replace(t)) for t in tasks]
+
+
+# --- chunks of one computation (mavlift montecarlo) --------------------------------------------------------
+
+
+def map_chunks(fn: Callable[[Any], Any], chunks: Sequence[Any], *, workers: int | None = None,
+               cluster: str | None = None, on_done: Callable[[int, int], None] | None = None) -> list[Any]:  # fmt: skip
+    """``fn(chunk)`` for each of ``chunks`` on the engine; the results in the chunks' order. ``workers`` None: one
+    worker thread in this process (a Dask cluster of its own, no process started: a compiled batch is parallel
+    already); N: a LocalCluster of N processes; ``cluster``: a scheduler's workers. ``on_done(done, total)``
+    after each chunk. Ctrl-C cancels what is left."""
+    require_dask()
+    from distributed import Client, LocalCluster, as_completed
+
+    if cluster:
+        try:
+            client, lc = Client(cluster, timeout="10s"), None
+        except (OSError, TimeoutError) as exc:
+            raise SweepEngineError(f"--cluster {cluster}: cannot reach the scheduler ({exc})") from None
+    else:
+        lc = LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=workers is not None,
+                          dashboard_address=None, scheduler_kwargs={"dashboard": False},
+                          silence_logs=logging.ERROR)  # fmt: skip
+        client = Client(lc)
+    try:
+        futures = [client.submit(fn, c, pure=False) for c in chunks]
+        index = {f.key: i for i, f in enumerate(futures)}
+        out: list[Any] = [None] * len(futures)
+        try:
+            for n, f in enumerate(as_completed(futures), start=1):
+                out[index[f.key]] = f.result()
+                if on_done is not None:
+                    on_done(n, len(futures))
+        except KeyboardInterrupt:
+            client.cancel(futures, force=True)
+            raise
+        return out
+    finally:
+        client.close()
+        if lc is not None:
+            lc.close()
+
+
+def montecarlo_on_engine(s: Any, law: str, n: int, spread: dict[str, float], *, seed: int = 0,
+                         known_params: bool = True, workers: int | None = None, cluster: str | None = None,
+                         out: IO[str] | None = sys.stderr) -> list[Any]:  # fmt: skip
+    """``sim.montecarlo.run_montecarlo`` through the engine: the same draws, the same samples in the same order,
+    the batch cut into chunks (one, in this process, by default: as fast as before; about 4 per worker on a
+    cluster). Without Dask installed and no cluster asked for: ``run_montecarlo`` itself."""
+    from functools import partial
+
+    from mavlift.sim.montecarlo import draw_runs, run_montecarlo, samples_of
+
+    if workers is None and cluster is None and importlib.util.find_spec("distributed") is None:
+        return run_montecarlo(s, law, n, spread, seed=seed, known_params=known_params, progress=out is not None)
+    runs = draw_runs(s, n, spread, seed, known_params=known_params)
+    if workers is None and cluster is None:
+        fn = partial(samples_of, law=law, spread_keys=tuple(spread), progress=out is not None)
+        return map_chunks(fn, [runs])[0]
+    per = max(1, math.ceil(n / (TASKS_PER_WORKER * (workers or 2))))
+    chunks = [runs[i : i + per] for i in range(0, n, per)]
+
+    def done(k: int, total: int) -> None:
+        if out is not None:
+            out.write(f"  {k}/{total} chunks of {per} runs\n")
+            out.flush()
+
+    fn = partial(samples_of, law=law, spread_keys=tuple(spread))
+    return [x for part in map_chunks(fn, chunks, workers=workers, cluster=cluster, on_done=done) for x in part]
