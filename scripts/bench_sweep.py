@@ -7,8 +7,8 @@ of configs/sweep_example.toml) flown
    cluster of many machines takes: ``mavlift sweep --cluster tcp://...``);
 
 and the engine's own overhead per task (empty tasks through the same LocalCluster). Prints a markdown table
-(wall time, runs per minute, speed-up over serial) and whether the three ways gave identical result rows (run
-ids, verdicts, final errors to 1 mm, peak swing to 0.1 deg).
+(wall time, runs per minute, speed-up over serial), whether the three ways gave the same run ids and verdicts,
+and each run's final error (to 1 mm) and peak swing (to 0.1 deg) in the three ways.
 
 Usage: python scripts/bench_sweep.py [--runs 4] [--spec configs/sweep_example.toml]
 """
@@ -119,18 +119,20 @@ def main(argv: list[str] | None = None) -> int:
         local_s = time.perf_counter() - t0
         tcp_s = tcp_cluster(spec, tmp / "tcp")
         overhead_s = engine_overhead()
-        same_local = _serial_keys(serial_rows) == _store_keys(tmp / "local")
-        same_tcp = _store_keys(tmp / "local") == _store_keys(tmp / "tcp")
-        rows = _serial_keys(serial_rows)
+        ways = {"serial": _serial_keys(serial_rows), "local": _store_keys(tmp / "local"),
+                "tcp": _store_keys(tmp / "tcp")}  # fmt: skip
     print(f"| how ({n} runs of {args.spec.name}, target {spec.target}) | wall [s] | runs/min | vs serial |")
     print("|---|---|---|---|")
     for name, s in (("serial, one process", serial_s), ("LocalCluster, 2 workers (incl. its start and stop)", local_s),
                     ("dask scheduler + 2 dask workers, loopback TCP", tcp_s)):  # fmt: skip
         print(f"| {name} | {s:.1f} | {60 * n / s:.2f} | {serial_s / s:.2f}x |")
     print(f"\nengine overhead per task (200 empty tasks, LocalCluster of 2): {overhead_s * 1e3:.2f} ms")
-    print(f"result rows identical, serial vs LocalCluster: {same_local}; LocalCluster vs TCP workers: {same_tcp}")
-    for r in rows:
-        print(f"  {r}")
+    verdicts = {k: [r[:2] for r in v] for k, v in ways.items()}
+    print(f"run ids and verdicts identical in the three ways: {len({str(v) for v in verdicts.values()}) == 1}; "
+          f"rows identical to 1 mm / 0.1 deg: {len({str(v) for v in ways.values()}) == 1}")  # fmt: skip
+    print("\n| run | verdict (serial / local / tcp) | final error [m] | peak swing [deg] |\n|---|---|---|---|")
+    for a, b, c in zip(ways["serial"], ways["local"], ways["tcp"], strict=True):
+        print(f"| {a[0]} | {a[1]} / {b[1]} / {c[1]} | {a[2]} / {b[2]} / {c[2]} | {a[3]} / {b[3]} / {c[3]} |")
     return 0
 
 
