@@ -162,3 +162,26 @@ def test_store_rows_are_whole_and_resume_sees_only_done_runs(tmp_path: Path) -> 
     rows = {r[0]: r[1:] for r in db.execute("SELECT run_id, ax_law, exit_status, final_error_m, attempts FROM runs")}
     assert rows == {"a": ("pd", "COMPLETE", 0.02, 1), "b": ("energy", "SWING_LIMIT", None, 2)}
     assert json.loads(db.execute("SELECT values_json FROM runs WHERE run_id = 'a'").fetchone()[0]) == {"law": "pd"}
+
+
+def test_plot_of_a_sweep_folder_draws_each_axis_and_lists_the_worst_runs_first(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("matplotlib")
+    from mavlift.cli import main
+
+    with ResultStore(tmp_path / "sweep.sqlite", ["ax_law"]) as store:
+        store.set_meta("spec", {"axes": ["law"]})
+        for k, (law, ok, sw) in enumerate((("pd", True, 3.0), ("energy", True, 9.0), ("energy", False, 1.0))):
+            m = {"peak_swing_deg": sw, "rms_swing_deg": sw / 3, "final_error_m": 0.01}
+            row = RunRow(f"r{k}", {"law": law}, "done", exit_status="COMPLETE" if ok else "SWING_LIMIT", success=ok,
+                         metrics=m, run_dir=f"runs/r{k}")  # fmt: skip
+            store.write(row, {"ax_law": law})
+        store.write(RunRow("r3", {"law": "pd"}, "failed", reason="timeout"), {"ax_law": "pd"})
+    assert main(["plot", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out.split()
+    assert str(tmp_path / "sweep_law.png") in printed and (tmp_path / "sweep_law.png").stat().st_size > 10_000
+    worst = (tmp_path / "worst_runs.txt").read_text().splitlines()[1:]
+    # failed first, then the unsuccessful, then by peak swing, largest first
+    assert [line.split()[0] for line in worst] == ["r3", "r2", "r1", "r0"]
+    assert "runs/r2" in worst[1] and "timeout" in worst[0]
