@@ -60,13 +60,15 @@ def _rows(out: Path) -> list[dict]:
         return s.rows()
 
 
-def test_a_small_sweep_end_to_end_through_the_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    # `mavlift sweep` as a user runs it, with the LocalCluster it starts and stops itself (offline: no mission).
+def test_a_small_sweep_end_to_end_through_the_command(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                       cluster: str) -> None:  # fmt: skip
+    # `mavlift sweep` as a user runs it (offline: no mission), on the module's LocalCluster through --cluster (a
+    # cluster of its own would cost its start and its workers' imports again)
     from mavlift.cli import main
 
     p = _spec(tmp_path, 'target = "offline"', 'law = ["energy", "pd"]\n"plant.m3" = [4.5, 5.5]')
     out = tmp_path / "out"
-    code = main(["sweep", str(p), "--workers", "2", "--out", str(out)])
+    code = main(["sweep", str(p), "--cluster", cluster, "--out", str(out)])
     text = capsys.readouterr().out
     rows = _rows(out)
     assert code == 0 and len(rows) == 4 and all(r["status"] == "done" for r in rows), text
