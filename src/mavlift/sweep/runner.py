@@ -144,6 +144,7 @@ def execute_run(task: RunTask) -> RunRow:
     for _ in range(task.retries + 1):
         attempts = _note_attempt(out, task.run_id)
         if attempts > task.retries + 1:
+            reason = reason or "its earlier attempts' workers died"
             break  # earlier attempts (workers that died) used up the limit
         _set_aside(run_dir)
         try:
