@@ -145,7 +145,8 @@ def _columns(r: Result) -> dict[str, np.ndarray]:
 def cmd_montecarlo(args: argparse.Namespace) -> int:
     import csv
 
-    from mavlift.sim.montecarlo import SUCCESS_NOTE, parse_spread, run_montecarlo, summarise
+    from mavlift.sim.montecarlo import SUCCESS_NOTE, parse_spread, summarise
+    from mavlift.sweep.engine import montecarlo_on_engine
     from mavlift.viz.plotdata import montecarlo_samples
     from mavlift.viz.plots import plot_montecarlo, plots_available
 
@@ -164,8 +165,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     by_law = {}
     for law in laws:
         sys.stderr.write(f"{law}: {args.n} runs, spread {spread}, controller {args.controller}\n")
-        by_law[law] = run_montecarlo(scenario, law, args.n, spread, seed=args.seed, progress=True,
-                                     known_params=args.controller == "known")  # fmt: skip
+        by_law[law] = montecarlo_on_engine(scenario, law, args.n, spread, seed=args.seed, workers=args.workers,
+                                           cluster=args.cluster, known_params=args.controller == "known")  # fmt: skip
     wall = time.perf_counter() - t0
     with (out / "samples.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -233,6 +234,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from mavlift.viz.plots import plot_folder, plots_available
 
     run = Path(args.run_dir)
+    from mavlift.sweep.plots import is_sweep_folder
+
+    if is_sweep_folder(run):  # a `mavlift sweep` folder: its distributions per axis and worst runs
+        return _plot_sweep(run, args)
     folder_kind(run)  # PlotFolderError (a ValueError): one line naming what the folder lacks, exit 2
     if not plots_available():
         raise UsageError("matplotlib is not installed (pip install 'mavlift[plots]')")
@@ -251,6 +256,17 @@ def cmd_plot(args: argparse.Namespace) -> int:
         sys.stderr.write(f"mavlift: note: no animation or tension plot: {e}\n")
         return 0
     for path in paths:
+        print(path)
+    return 0
+
+
+def _plot_sweep(run: Path, args: argparse.Namespace) -> int:
+    from mavlift.sweep.plots import plot_sweep
+    from mavlift.viz.plots import plots_available
+
+    if not plots_available():
+        raise UsageError("matplotlib is not installed (pip install 'mavlift[plots]')")
+    for path in plot_sweep(run, Path(args.out) if args.out else None):
         print(path)
     return 0
 
@@ -343,6 +359,10 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--seed", type=int, default=0, help="the same seed draws the same plants for every law")
     mc.add_argument("--out", help="results folder (default: runs/<time>-<name>-montecarlo)")
     mc.add_argument("--no-plots", action="store_true", help="skip the distribution figure (distributions.png)")
+    mc.add_argument("--workers", type=_positive_int("--workers", 1, 256), default=None, metavar="N",
+                    help="the batch in chunks on a LocalCluster of N processes (default: one batch in this "
+                         "process, already parallel; docs/sweep.md)")  # fmt: skip
+    mc.add_argument("--cluster", metavar="ADDRESS", help="the chunks on a Dask scheduler's workers (tcp://host:8786)")
     mc.set_defaults(fn=cmd_montecarlo)
 
     g = sub.add_parser("gains", help="designed LQR gains vs the paper's, and the Remark-2 margins",
@@ -390,6 +410,9 @@ def build_parser() -> argparse.ArgumentParser:
     from mavlift.cli.fly import add_fly_commands
 
     add_fly_commands(sub, _Parser)
+    from mavlift.sweep.cli import add_sweep_command
+
+    add_sweep_command(sub, _Parser)
     return p
 
 
