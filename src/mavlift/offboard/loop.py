@@ -197,11 +197,9 @@ class ControlLoop:
         m = self.m
         wall = self.fleet.clock.now()
         a1, a2, a_sw = ages = self.ages()
-        # A disabled swing source has no age to judge (it is never received: its age reads inf), nor a sensor the
-        # observer already stands in for. A sensor still flown on is confirmed stale like a position: judged on
-        # links read out of order, it looked 0.5 s old to a starved bridge before anything had failed.
-        sensor_judged = m.swing == "required" and self.swing_source == "sensor"
-        if max(a1, a2, a_sw if sensor_judged else 0.0) > m.stale_s:
+        # A disabled swing source (age inf) and a sensor the observer stands in for have no age to judge; a sensor
+        # flown on is confirmed stale like a position (on links read out of order a starved bridge saw it 0.5 s old).
+        if max(a1, a2, a_sw if m.swing == "required" and self.swing_source == "sensor" else 0.0) > m.stale_s:
             # Links are read one after the other, and a bridge descheduled between two reads sees only the later
             # link's newer data: against a free-running sped-up emulator (lockstep outside OFFBOARD, 4x) 75 ms
             # of wall time is 0.3 s of vehicle time. So a stale verdict is confirmed on links read just now.

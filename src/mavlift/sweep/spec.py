@@ -44,6 +44,7 @@ import numpy as np
 
 from mavlift.config.files import REQUIRED, ConfigError, Table, read_toml
 from mavlift.errors import FieldError
+from mavlift.sweep.targets import BOTH_WAY_FAULTS, EMULATOR_TARGETS, PLANT3D_TARGETS, PX4_TARGETS, TARGETS
 
 __all__ = [
     "MODES",
@@ -58,18 +59,12 @@ __all__ = [
 
 #: Where the runs fly: the offline 7-DOF simulation, the bundled emulator on the paper's plant or the 3-D plant
 #: (lockstep), PX4 SITL with SIH, PX4 SITL on the 3-D plant.
-TARGETS: tuple[str, ...] = ("offline", "emulator", "emulator-3d", "px4-sih", "px4-3d")
-EMULATOR_TARGETS: frozenset[str] = frozenset({"emulator", "emulator-3d"})
-PX4_TARGETS: frozenset[str] = frozenset({"px4-sih", "px4-3d"})
-PLANT3D_TARGETS: frozenset[str] = frozenset({"emulator-3d", "px4-3d"})
 #: How the axes combine: every combination, the axes zipped (all of one length), or ``samples`` random draws.
 MODES: tuple[str, ...] = ("cross", "list", "random")
 #: The base config's tables an axis may set (the scenario reader's, ``mavlift.config.ROOT_KEYS``).
 SCENARIO_TABLES: frozenset[str] = frozenset(
     {"params", "nominal", "plant", "gains", "mission", "target", "start", "sim", "limits"}
 )
-#: Link faults given once for both directions (the emulator's ``X_down`` and ``X_up``).
-BOTH_WAY_FAULTS: frozenset[str] = frozenset({"loss", "latency_s", "jitter_s", "duplicate", "reorder"})
 #: The emulator's other ``[faults]`` keys (configs/emulator.toml).
 OTHER_FAULTS: frozenset[str] = frozenset(
     {f"{b}_{d}" for b in ("loss", "duplicate", "reorder") for d in ("down", "up")}
@@ -426,7 +421,7 @@ def _problem(exc: Exception) -> str:
 
 
 def _read_back(spec: SweepSpec, doc: Mapping[str, Any]) -> None:
-    from mavlift.config import mission_from_dict, scenario_from_dict
+    from mavlift.config.load import mission_from_dict, scenario_from_dict
     from mavlift.control.registry import UnknownLawError, check_law_name
 
     law = (doc.get("mission") or {}).get("law", "energy")

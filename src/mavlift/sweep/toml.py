@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from mavlift.config.files import read_toml
+from mavlift.sweep.targets import BOTH_WAY_FAULTS, EMULATOR_TARGETS, PLANT3D_TARGETS
 
 if TYPE_CHECKING:
     from mavlift.sweep.spec import SweepSpec
@@ -59,7 +60,6 @@ def _set(doc: dict[str, Any], path: str, value: Any) -> None:
 
 def materialise(spec: SweepSpec, values: Mapping[str, Any]) -> RunConfigs:
     """The base config (and emulator file) with ``values`` set (axis name -> value; ``repeat`` is only a count)."""
-    from mavlift.sweep.spec import EMULATOR_TARGETS, PLANT3D_TARGETS
 
     scen = copy.deepcopy(dict(spec.base_doc))
     emu: dict[str, Any] | None = None
@@ -88,8 +88,6 @@ def materialise(spec: SweepSpec, values: Mapping[str, Any]) -> RunConfigs:
                 raise ValueError(f"wind: no wind on target {spec.target!r} (the 3-D plant or the emulator)")
         elif head == "faults":
             assert emu is not None
-            from mavlift.sweep.spec import BOTH_WAY_FAULTS
-
             if rest in BOTH_WAY_FAULTS:
                 base, _, unit = rest.partition("_")
                 for d in ("down", "up"):
