@@ -10,10 +10,12 @@ with a_meas_i from HIGHRES_IMU (body FRD), R_i from ATTITUDE_QUATERNION and f_i 
 commanded, lagged by the motors' time constant. An extended Kalman filter fuses those pulls with the pair's
 geometry and the payload's rotational dynamics. Its state::
 
-    x = [th1, th2, th3, v1_y, v1_z, th1_dot, th2_dot, th3_dot, b_y, b_z]
+    x = [th1, th2, th3, v1_y, v1_z, th1_dot, th2_dot, th3_dot, b_y, b_z, d1, d2]
 
 (angles [rad], vehicle 1's velocity [m/s], rates [rad/s], the bias [m] of the relative hook position h2 - h1 the
-two position estimates give). Process: the planar pair's constrained dynamics with both cables taut
+two position estimates give, and each vehicle's thrust-axis tilt error d_i [rad] in the plane: on PX4 the attitude
+estimate and the accelerometer bias EKF2 subtracts from HIGHRES_IMU are off together by 1-2 deg, so the IMU's world
+specific force is right but the rotors' direction from the estimate is not, a pull error of f_i d_i ~ 0.4 N). Process: the planar pair's constrained dynamics with both cables taut
 (``pair_accelerations``: the two vehicles under their rotors' forces, the payload on its two cables, its rotation
 driven by their torques about its centre), with white accelerations for what the model lacks; the bias a slow
 random walk (two EKF2 height estimates drift apart over tens of seconds). Measurements: the two pulls F1, F2 (4),
@@ -40,9 +42,12 @@ from mavlift.estimation import geometry as geo
 from mavlift.frames import PlaneMapping, quaternion_to_dcm
 from mavlift.model.params import FloatArray, PlantParams
 
-#: State indices: the angles [rad], vehicle 1's velocity [m/s], the angles' rates [rad/s], the position bias [m].
-TH1, TH2, TH3, V1Y, V1Z, W1, W2, W3, BY, BZ = range(10)
-N_STATE = 10
+#: State indices: the angles [rad], vehicle 1's velocity [m/s], the angles' rates [rad/s], the position bias [m],
+#: each vehicle's thrust-axis tilt error in the plane [rad] (its attitude estimate's, docs/observer.md).
+TH1, TH2, TH3, V1Y, V1Z, W1, W2, W3, BY, BZ, D1, D2 = range(12)
+N_STATE = 12
+#: The states the model propagates (by its Jacobian); the biases BY, BZ are a random walk of their own.
+_MODEL_COLS = (TH1, TH2, TH3, V1Y, V1Z, W1, W2, W3, D1, D2)
 #: Body FRD thrust axis: the rotors push along -z.
 _E_THRUST_FRD = np.array([0.0, 0.0, -1.0])
 
@@ -75,6 +80,8 @@ class ObserverParams:
     accel_std_m_s2 : white noise of one HIGHRES_IMU specific-force sample, per axis [m/s^2].
     rel_pos_std_m, rel_vel_std_m_s : white noise of the relative hook position / velocity from the two position
         estimates [m, m/s] (their slowly varying disagreement is the bias state, not this).
+    baro_rel_std_m : white noise of the relative height from the two barometers [m] (PX4 SITL's, 1 Pa per
+        sensor: 0.05 m measured, each value held over several IMU samples).
     angle_accel_std_rad_s2 : th1, th2's unmodelled angular acceleration (process noise density) [rad/s^2/sqrt(Hz)].
     tilt_accel_std_rad_s2 : th3's unmodelled angular acceleration (torque model error / I3) [rad/s^2/sqrt(Hz)].
     vehicle_accel_std_m_s2 : vehicle 1's unmodelled acceleration (thrust error, wind) [m/s^2/sqrt(Hz)].
@@ -82,6 +89,8 @@ class ObserverParams:
     slack_filter_s : time constant of the low-pass on the measured pulls that judges slack [s].
     bias_rate_std_m : random walk of the position estimates' disagreement [m/sqrt(s)].
     bias_std0_m : prior standard deviation of that disagreement [m].
+    tilt_bias_rate_std_rad, tilt_bias_std0_rad : random walk [rad/sqrt(s)] and prior standard deviation [rad] of
+        each vehicle's thrust-axis tilt error in the plane (the attitude estimate's error).
     slack_tension_n : a cable whose measured pull (low-passed, its downward part) is less is slack [N]; taut
         again above 1.5 x.
     lifted_fraction, lift_settle_s : the cables must carry this fraction of the payload's weight (their measured
@@ -107,6 +116,7 @@ class ObserverParams:
     motor_tau_s: float = 0.02
     accel_std_m_s2: tuple[float, float, float] = (0.5, 1.7, 1.4)
     rel_pos_std_m: float = 0.03
+    baro_rel_std_m: float = 0.1
     rel_vel_std_m_s: float = 0.1
     angle_accel_std_rad_s2: float = 1.0
     tilt_accel_std_rad_s2: float = 1.0
@@ -115,6 +125,8 @@ class ObserverParams:
     slack_filter_s: float = 0.25
     bias_rate_std_m: float = 0.01
     bias_std0_m: float = 1.0
+    tilt_bias_rate_std_rad: float = 0.005
+    tilt_bias_std0_rad: float = 0.035
     slack_tension_n: float = 0.6
     lifted_fraction: float = 0.7
     lift_settle_s: float = 1.0
@@ -125,9 +137,9 @@ class ObserverParams:
     inertia_kg_m2: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:
-        for n in ("m1", "m2", "m3", "l0", "l1", "l2", "l3", "g", "motor_tau_s", "rel_pos_std_m", "rel_vel_std_m_s",
+        for n in ("m1", "m2", "m3", "l0", "l1", "l2", "l3", "g", "motor_tau_s", "rel_pos_std_m", "baro_rel_std_m", "rel_vel_std_m_s",
                   "angle_accel_std_rad_s2", "tilt_accel_std_rad_s2", "vehicle_accel_std_m_s2", "bias_rate_std_m",
-                  "bias_std0_m", "slack_tension_n", "max_std_deg", "residual_gate", "slack_filter_s",
+                  "bias_std0_m", "tilt_bias_rate_std_rad", "tilt_bias_std0_rad", "slack_tension_n", "max_std_deg", "residual_gate", "slack_filter_s",
                   "lift_settle_s", "converge_s"):  # fmt: skip
             _positive(n, getattr(self, n))
         for n in ("payload_inertia_kg_m2", "hook_below_m", "drag_n_s_m"):
@@ -163,6 +175,9 @@ class VehicleSample:
     specific_force_frd_m_s2 : the IMU's specific force, body FRD [m/s^2] (HIGHRES_IMU xacc, yacc, zacc).
     pos_ned_m, vel_ned_m_s : the vehicle's local position and velocity estimate (LOCAL_POSITION_NED) [m, m/s].
     thrust_cmd_n : the thrust the bridge last commanded this vehicle [N] (``frames.ThrustMap.to_newtons``).
+    baro_alt_m : the barometric altitude (HIGHRES_IMU pressure_alt) [m], or None where the vehicle gives none.
+        With both vehicles' the observer takes the relative height from the two barometers, not from the two
+        position estimates (docs/observer.md: on PX4 those drift apart by up to 0.6 m in flight).
     """
 
     q_ned_frd: tuple[float, float, float, float]
@@ -170,6 +185,7 @@ class VehicleSample:
     pos_ned_m: tuple[float, float, float]
     vel_ned_m_s: tuple[float, float, float]
     thrust_cmd_n: float
+    baro_alt_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -203,6 +219,7 @@ class PlaneMeasurement:
     vel1_m_s: tuple[float, float]
     rel_pos_m: tuple[float, float]
     rel_vel_m_s: tuple[float, float]
+    height_from_baro: bool = False
 
 
 def _to_plane(v_ned: FloatArray, m: PlaneMapping) -> tuple[float, float]:
@@ -220,7 +237,9 @@ def cable_pull_ned(s: VehicleSample, mass_kg: float, thrust_n: float) -> FloatAr
 def plane_measurement(s1: VehicleSample, s2: VehicleSample, thrust_n: tuple[float, float], p: ObserverParams,
                       maps: tuple[PlaneMapping, PlaneMapping]) -> PlaneMeasurement:  # fmt: skip
     """The pulls and the relative hook position and velocity in the paper's plane, from both vehicles' samples and
-    the thrust [N] each produces now (after the motor lag)."""
+    the thrust [N] each produces now (after the motor lag). The relative height is the barometers' difference
+    where both samples carry one (``VehicleSample.baro_alt_m``), else the position estimates'."""
+    baro = s1.baro_alt_m is not None and s2.baro_alt_m is not None
     pulls = []
     rotors = []
     hooks = []
@@ -231,7 +250,10 @@ def plane_measurement(s1: VehicleSample, s2: VehicleSample, thrust_n: tuple[floa
         rotors.append(_to_plane(R @ (f * _E_THRUST_FRD), m))
         hook = np.asarray(s.pos_ned_m, dtype=np.float64) + R @ np.array([0.0, 0.0, p.hook_below_m])
         yn, ye, _, _, oy, oz, _ = m.kernel_row
-        hooks.append((float(hook[0] * yn + hook[1] * ye + oy), float(-hook[2] + oz)))
+        up = float(-hook[2] + oz)
+        if baro:  # the hook's height from the barometer: its altitude plus the hook's offset below the centre
+            up = float(s.baro_alt_m) - float((R @ np.array([0.0, 0.0, p.hook_below_m]))[2])  # type: ignore[arg-type]
+        hooks.append((float(hook[0] * yn + hook[1] * ye + oy), up))
         vels.append(_to_plane(np.asarray(s.vel_ned_m_s, dtype=np.float64), m))
     return PlaneMeasurement(
         pull1_n=pulls[0],
@@ -241,6 +263,7 @@ def plane_measurement(s1: VehicleSample, s2: VehicleSample, thrust_n: tuple[floa
         vel1_m_s=vels[0],
         rel_pos_m=(hooks[1][0] - hooks[0][0], hooks[1][1] - hooks[0][1]),
         rel_vel_m_s=(vels[1][0] - vels[0][0], vels[1][1] - vels[0][1]),
+        height_from_baro=baro,
     )
 
 
@@ -306,8 +329,16 @@ def pair_accelerations(x: FloatArray, u1: tuple[float, float], u2: tuple[float, 
     return z[0:5], float(z[5]), float(z[6])
 
 
+def _rotors(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]]) -> tuple[geo.Vec2, geo.Vec2]:
+    """Each vehicle's rotor force (Y, Z) [N] in the plane turned by its thrust-axis tilt error d_i (small angle)."""
+    (u1y, u1z), (u2y, u2z) = u
+    d1, d2 = x[D1], x[D2]
+    return (u1y - d1 * u1z, u1z + d1 * u1y), (u2y - d2 * u2z, u2z + d2 * u2y)
+
+
 def _derivative(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]], p: ObserverParams) -> FloatArray:
-    acc, _, _ = pair_accelerations(x, u[0], u[1], p)
+    r1, r2 = _rotors(x, u)
+    acc, _, _ = pair_accelerations(x, r1, r2, p)
     dx = np.zeros(N_STATE)
     dx[TH1], dx[TH2], dx[TH3] = x[W1], x[W2], x[W3]
     dx[V1Y], dx[V1Z] = acc[0], acc[1]
@@ -317,16 +348,18 @@ def _derivative(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]
 
 def _step(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]], dt: float,
           p: ObserverParams) -> FloatArray:  # fmt: skip
-    """One midpoint (RK2) step of the pair's dynamics; the bias is constant."""
+    """One midpoint (RK2) step of the pair's dynamics; the biases are constant."""
     k1 = _derivative(x, u, p)
     return x + dt * _derivative(x + 0.5 * dt * k1, u, p)
 
 
 def _measure(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]], p: ObserverParams) -> FloatArray:
     """h(x): the pulls the IMUs feel besides the rotors (cable + drag) F1 (2), F2 (2), vehicle 1's velocity (2),
-    the loop closure h2 - h1 (2) and its rate (2)."""
+    the loop closure h2 - h1 (2) and its rate (2). The pulls are measured against the rotors' force from the attitude
+    estimate (``u``), so they carry the rotors' force the tilt errors turn away from it."""
     th1, th2, th3 = x[TH1], x[TH2], x[TH3]
-    _, ten1, ten2 = pair_accelerations(x, u[0], u[1], p)
+    r1, r2 = _rotors(x, u)
+    _, ten1, ten2 = pair_accelerations(x, r1, r2, p)
     ly, lz = geo.loop_closure(th1, th2, th3, p.l0, p.l1, p.l2)
     j1, j2, j3 = geo.loop_closure_jacobian(th1, th2, th3, p.l0, p.l1, p.l2)
     w = (x[W1], x[W2], x[W3])
@@ -336,11 +369,14 @@ def _measure(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]], 
     f1 = geo.cable_pull(th1, ten1, 1)
     f2 = geo.cable_pull(th2, ten2, 2)
     v1y, v1z = x[V1Y], x[V1Z]
-    return np.array([f1[0] - c * v1y, f1[1] - c * v1z, f2[0] - c * (v1y + vy), f2[1] - c * (v1z + vz), v1y, v1z,
-                     ly + x[BY], lz + x[BZ], vy, vz])  # fmt: skip
+    e1 = (r1[0] - u[0][0], r1[1] - u[0][1])
+    e2 = (r2[0] - u[1][0], r2[1] - u[1][1])
+    return np.array([f1[0] - c * v1y + e1[0], f1[1] - c * v1z + e1[1], f2[0] - c * (v1y + vy) + e2[0],
+                     f2[1] - c * (v1z + vz) + e2[1], v1y, v1z, ly + x[BY], lz + x[BZ], vy, vz])  # fmt: skip
 
 
-def _numeric_jacobian(fun: Callable[[FloatArray], FloatArray], x: FloatArray, cols: range) -> FloatArray:
+def _numeric_jacobian(fun: Callable[[FloatArray], FloatArray], x: FloatArray,
+                      cols: tuple[int, ...]) -> FloatArray:  # fmt: skip
     """d fun / d x by forward differences, over the state columns ``cols`` (the rest 0)."""
     f0 = fun(x)
     J = np.zeros((f0.size, N_STATE))
@@ -362,7 +398,7 @@ class SwingObserver:
         self.maps = maps
         self.x = np.zeros(N_STATE)
         self.P = np.eye(N_STATE)
-        self.P[BY:, BY:] = np.eye(2) * params.bias_std0_m**2
+        self.P[BY:, BY:] = np.diag([params.bias_std0_m**2] * 2 + [params.tilt_bias_std0_rad**2] * 2)
         self._thrust_n: list[float] | None = None
         self._t_s: float | None = None
         self._taut = [False, False]
@@ -393,7 +429,7 @@ class SwingObserver:
         x[W1] = x[W2] = x[W3] = 0.0
         x[V1Y], x[V1Z] = z.vel1_m_s
         bias_P = self.P[BY:, BY:].copy()
-        self.P = np.diag([0.5**2, 0.5**2, 0.7**2, 0.3**2, 0.3**2, 1.0, 1.0, 1.0, 0.0, 0.0])
+        self.P = np.diag([0.5**2, 0.5**2, 0.7**2, 0.3**2, 0.3**2, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
         self.P[BY:, BY:] = bias_P
         self._nis.clear()
         self._tracking = True
@@ -403,7 +439,7 @@ class SwingObserver:
         p = self.p
         x0 = self.x.copy()
         self.x = _step(x0, u, dt, p)
-        F = _numeric_jacobian(lambda x: _step(x, u, dt, p), x0, range(BY))
+        F = _numeric_jacobian(lambda x: _step(x, u, dt, p), x0, _MODEL_COLS)
         F[BY, BY] = F[BZ, BZ] = 1.0
         Q = np.zeros((N_STATE, N_STATE))
         for pos, vel, q in ((TH1, W1, p.angle_accel_std_rad_s2), (TH2, W2, p.angle_accel_std_rad_s2),
@@ -412,6 +448,7 @@ class SwingObserver:
             Q[pos, pos], Q[pos, vel], Q[vel, pos], Q[vel, vel] = qq * dt**3 / 3, qq * dt**2 / 2, qq * dt**2 / 2, qq * dt
         Q[V1Y, V1Y] = Q[V1Z, V1Z] = p.vehicle_accel_std_m_s2**2 * dt
         Q[BY, BY] = Q[BZ, BZ] = p.bias_rate_std_m**2 * dt
+        Q[D1, D1] = Q[D2, D2] = p.tilt_bias_rate_std_rad**2 * dt
         self.P = F @ self.P @ F.T + Q
 
     def _correct(self, z: PlaneMeasurement, u: tuple[tuple[float, float], tuple[float, float]],
@@ -422,11 +459,12 @@ class SwingObserver:
         p = self.p
         zv = np.array([*z.pull1_n, *z.pull2_n, *z.vel1_m_s, *z.rel_pos_m, *z.rel_vel_m_s])
         h = _measure(self.x, u, p)
-        H = _numeric_jacobian(lambda x: _measure(x, u, p), self.x, range(BY))
+        H = _numeric_jacobian(lambda x: _measure(x, u, p), self.x, _MODEL_COLS)
         H[6, BY] = H[7, BZ] = 1.0
         pv = p.rel_pos_std_m**2
         vv = p.rel_vel_std_m_s**2
-        R = np.diag([*(p.m1**2 * self._pull_var), *(p.m2**2 * self._pull_var), vv / 2, vv / 2, pv, pv, vv, vv])
+        pz = p.baro_rel_std_m**2 if z.height_from_baro else pv
+        R = np.diag([*(p.m1**2 * self._pull_var), *(p.m2**2 * self._pull_var), vv / 2, vv / 2, pv, pz, vv, vv])
         y = zv - h
         S = H @ self.P @ H.T + R
         K = np.linalg.solve(S, H @ self.P).T
@@ -452,8 +490,8 @@ class SwingObserver:
         if self._tracking:
             return
         z = plane_measurement(s1, s2, (s1.thrust_cmd_n, s2.thrust_cmd_n), self.p, self.maps)
-        r = self.p.rel_pos_std_m**2
         for k, idx in enumerate((BY, BZ)):
+            r = self.p.baro_rel_std_m**2 if (k == 1 and z.height_from_baro) else self.p.rel_pos_std_m**2
             innov = z.rel_pos_m[k] - rel_hooks_m[k] - self.x[idx]
             pk = self.P[idx, idx]
             gain = pk / (pk + r)
@@ -507,7 +545,8 @@ class SwingObserver:
         else:
             self._predict(dt, u)
         nis = self._correct(z, u, self._carried())
-        _, t1, t2 = pair_accelerations(self.x, u[0], u[1], p)
+        r1, r2 = _rotors(self.x, u)
+        _, t1, t2 = pair_accelerations(self.x, r1, r2, p)
         self._tension = (t1, t2)
         self._nis.append(nis)
         if len(self._nis) > p.residual_window:
