@@ -1,7 +1,7 @@
 """The swing observer replayed on a flown run's flight.tlog, against its plant_truth.csv (docs/results/observer.md).
 
 What the bridge's observer saw, message by message: each vehicle's HIGHRES_IMU, ATTITUDE_QUATERNION,
-LOCAL_POSITION_NED and EXTENDED_SYS_STATE, and the thrust the bridge sent (SET_ATTITUDE_TARGET, through the
+LOCAL_POSITION_NED (and HIGHRES_IMU's barometric altitude) and EXTENDED_SYS_STATE, and the thrust the bridge sent (SET_ATTITUDE_TARGET, through the
 config's thrust map) while both vehicles were in OFFBOARD. One observer update per HIGHRES_IMU of vehicle 1, as in
 the bridge; the ground reference while both report on the ground. ``--set KEY=VALUE`` changes an
 ``ObserverParams`` field (e.g. ``bias_rate_std_m=0.05``), to see what a tuning would have given on the same data.
@@ -26,6 +26,7 @@ from mavlift.config import load_mission, load_scenario
 from mavlift.errors import MavliftError
 from mavlift.estimation import ObserverParams, SwingObserver, VehicleSample
 from mavlift.frames import PlaneMapping
+from mavlift.offboard.telemetry import HIGHRES_IMU_PRESSURE_ALT
 
 OFFBOARD_MAIN_MODE = 6  # PX4's custom_mode main mode (bits 16-23)
 
@@ -81,9 +82,12 @@ def main() -> int:
             c["lp"] = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
         elif t == "HIGHRES_IMU":
             c["imu"] = (m.xacc, m.yacc, m.zacc)
+            if m.fields_updated & HIGHRES_IMU_PRESSURE_ALT:
+                c["baro"] = m.pressure_alt
             if sys_id != 1 or not all(k in cache[i] for i in (1, 2) for k in ("q", "lp", "imu")):
                 continue
-            s = [VehicleSample(cache[i]["q"], cache[i]["imu"], cache[i]["lp"][:3], cache[i]["lp"][3:], thrust[i])  # type: ignore[index]
+            s = [VehicleSample(cache[i]["q"], cache[i]["imu"], cache[i]["lp"][:3], cache[i]["lp"][3:], thrust[i],
+                                 cache[i].get("baro"))  # type: ignore[index, arg-type]
                  for i in (1, 2)]  # fmt: skip
             if all(cache[i].get("landed") for i in (1, 2)):
                 obs.reference_on_ground(s[0], s[1], (float(q0[2] - q0[0]), float(q0[3] - q0[1])))

@@ -22,7 +22,22 @@ import pytest
 from mavlift.errors import FieldError
 from mavlift.estimation import ObserverParams, SwingObserver, VehicleSample
 from mavlift.estimation import geometry as geo
-from mavlift.estimation.observer import N_STATE, TH1, TH2, TH3, V1Y, V1Z, W1, W2, W3, pair_accelerations
+from mavlift.estimation.observer import (
+    BY,
+    BZ,
+    D1,
+    D2,
+    N_STATE,
+    TH1,
+    TH2,
+    TH3,
+    V1Y,
+    V1Z,
+    W1,
+    W2,
+    W3,
+    pair_accelerations,
+)
 from mavlift.frames import PlaneMapping
 
 G = 9.80665
@@ -226,7 +241,7 @@ def test_while_the_payload_still_rests_on_the_ground_the_estimate_is_invalid(ide
 
 
 def test_state_indices_cover_the_state() -> None:
-    assert sorted((TH1, TH2, TH3, V1Y, V1Z, W1, W2, W3)) == list(range(8))
+    assert sorted((TH1, TH2, TH3, V1Y, V1Z, W1, W2, W3, BY, BZ, D1, D2)) == list(range(N_STATE))
 
 
 # --- flown on the observer: the 3-D plant behind the emulator --------------------------------------------------

@@ -117,7 +117,7 @@ class ObserverParams:
     accel_std_m_s2: tuple[float, float, float] = (0.5, 1.7, 1.4)
     rel_pos_std_m: float = 0.03
     baro_rel_std_m: float = 0.1
-    rel_vel_std_m_s: float = 0.1
+    rel_vel_std_m_s: float = 1.0
     angle_accel_std_rad_s2: float = 1.0
     tilt_accel_std_rad_s2: float = 1.0
     vehicle_accel_std_m_s2: float = 0.5
@@ -210,7 +210,8 @@ class SwingEstimate:
 class PlaneMeasurement:
     """Both vehicles' samples turned into the paper's plane: the cable pulls (Y, Z) [N] (what the IMU feels besides
     the rotors), the rotors' forces [N], vehicle 1's velocity [m/s], the relative hook position h2 - h1 [m] and
-    velocity [m/s]."""
+    velocity [m/s]; whether the relative height is the barometers'; the variances [N^2] of the pulls' Y, Z (vehicle
+    1, then 2) from the IMU's per-axis noise turned into the plane by each vehicle's attitude."""
 
     pull1_n: tuple[float, float]
     pull2_n: tuple[float, float]
@@ -220,6 +221,7 @@ class PlaneMeasurement:
     rel_pos_m: tuple[float, float]
     rel_vel_m_s: tuple[float, float]
     height_from_baro: bool = False
+    pull_var_n2: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
 
 
 def _to_plane(v_ned: FloatArray, m: PlaneMapping) -> tuple[float, float]:
@@ -244,9 +246,15 @@ def plane_measurement(s1: VehicleSample, s2: VehicleSample, thrust_n: tuple[floa
     rotors = []
     hooks = []
     vels = []
+    pull_var: list[float] = []
+    acc_var = np.asarray(p.accel_std_m_s2, dtype=np.float64) ** 2
     for s, m, mass, f in ((s1, maps[0], p.m1, thrust_n[0]), (s2, maps[1], p.m2, thrust_n[1])):
         pulls.append(_to_plane(cable_pull_ned(s, mass, f), m))
         R = quaternion_to_dcm(np.asarray(s.q_ned_frd, dtype=np.float64))
+        # the plane's Y (horizontal, in NED) and Z (up) axes in the body frame: the noise each axis sees
+        for axis in (np.array([m.kernel_row[0], m.kernel_row[1], 0.0]), np.array([0.0, 0.0, -1.0])):
+            b = R.T @ axis
+            pull_var.append(float(mass * mass * (b * b) @ acc_var))
         rotors.append(_to_plane(R @ (f * _E_THRUST_FRD), m))
         hook = np.asarray(s.pos_ned_m, dtype=np.float64) + R @ np.array([0.0, 0.0, p.hook_below_m])
         yn, ye, _, _, oy, oz, _ = m.kernel_row
@@ -264,6 +272,7 @@ def plane_measurement(s1: VehicleSample, s2: VehicleSample, thrust_n: tuple[floa
         rel_pos_m=(hooks[1][0] - hooks[0][0], hooks[1][1] - hooks[0][1]),
         rel_vel_m_s=(vels[1][0] - vels[0][0], vels[1][1] - vels[0][1]),
         height_from_baro=baro,
+        pull_var_n2=(pull_var[0], pull_var[1], pull_var[2], pull_var[3]),
     )
 
 
@@ -408,10 +417,6 @@ class SwingObserver:
         self._tension = (0.0, 0.0)
         self._carried_since: float | None = None
         self._tracking_since: float | None = None  # when the filter last (re)started on taut cables
-        a = np.asarray(params.accel_std_m_s2)
-        # The IMU's body-axis noise in the plane: the larger of body x and y for the horizontal (either heading),
-        # body z for the vertical (the vehicles fly near level).
-        self._pull_var = np.array([max(a[0], a[1]), a[2]]) ** 2
         self.last: SwingEstimate | None = None
 
     # -- the filter ------------------------------------------------------------------------------------------
@@ -464,7 +469,7 @@ class SwingObserver:
         pv = p.rel_pos_std_m**2
         vv = p.rel_vel_std_m_s**2
         pz = p.baro_rel_std_m**2 if z.height_from_baro else pv
-        R = np.diag([*(p.m1**2 * self._pull_var), *(p.m2**2 * self._pull_var), vv / 2, vv / 2, pv, pz, vv, vv])
+        R = np.diag([*z.pull_var_n2, vv / 2, vv / 2, pv, pz, vv, vv])
         y = zv - h
         S = H @ self.P @ H.T + R
         K = np.linalg.solve(S, H @ self.P).T

@@ -86,7 +86,7 @@ class ObserverFeed:
             lp = x.local_position.value.ned  # type: ignore[union-attr]
             q = x.attitude_q.value  # type: ignore[union-attr]
             samples.append(VehicleSample((float(q[0]), float(q[1]), float(q[2]), float(q[3])),
-                                         x.imu.value, lp[:3], lp[3:], float(f)))  # type: ignore[union-attr]  # fmt: skip
+                                         x.imu.value, lp[:3], lp[3:], float(f), x.baro_alt_m))  # type: ignore[union-attr]  # fmt: skip
         if all(x.landed_state is not None and x.landed_state.value == LANDED_ON_GROUND for x in c):
             self.observer.reference_on_ground(samples[0], samples[1], self.rel_start_m)
         if not thrust_known:

@@ -73,6 +73,11 @@ class LocalPosition:
         return np.array(self.ned[3:])
 
 
+#: HIGHRES_IMU.fields_updated's bit for pressure_alt (HIGHRES_IMU_UPDATED_PRESSURE_ALT); PX4 sets the baro group's
+#: bits only in a message that carries a new barometer sample (the value is held in between).
+HIGHRES_IMU_PRESSURE_ALT = 1 << 11
+
+
 @dataclass
 class TelemetryCache:
     """Latest telemetry of one vehicle; ``update`` takes every message from it."""
@@ -83,6 +88,7 @@ class TelemetryCache:
     landed_state: Stamped[int] | None = None
     swing: Stamped[px4.SwingEstimate] | None = None
     imu: Stamped[tuple[float, float, float]] | None = None  # HIGHRES_IMU specific force, body FRD [m/s^2]
+    baro_alt_m: float | None = None  # HIGHRES_IMU pressure_alt [m] of the newest IMU sample that had one
     battery_remaining_pct: Stamped[int] | None = None
     home_ned_m: Stamped[FloatArray] | None = None
     global_origin: Stamped[tuple[float, float, float]] | None = None  # local NED origin: lat, lon [deg], alt [m]
@@ -143,6 +149,8 @@ class TelemetryCache:
             if self._older(self.imu, tu):
                 return
             self.imu = Stamped(acc, now_s, self._vt(tu))
+            if msg.fields_updated & HIGHRES_IMU_PRESSURE_ALT and math.isfinite(msg.pressure_alt):
+                self.baro_alt_m = float(msg.pressure_alt)
         elif t == "EXTENDED_SYS_STATE":
             self.landed_state = Stamped(int(msg.landed_state), now_s, None)
         elif t == px4.SWING_MESSAGE:
