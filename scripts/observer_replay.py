@@ -1,11 +1,12 @@
 """The swing observer replayed on a flown run's flight.tlog, against its plant_truth.csv (docs/results/observer.md).
 
 What the bridge's observer saw, message by message: each vehicle's HIGHRES_IMU, ATTITUDE_QUATERNION,
-LOCAL_POSITION_NED (and HIGHRES_IMU's barometric altitude) and EXTENDED_SYS_STATE, and the thrust the bridge sent (SET_ATTITUDE_TARGET, through the
-config's thrust map) while both vehicles were in OFFBOARD. One observer update per HIGHRES_IMU of vehicle 1, as in
-the bridge; the ground reference while both report on the ground. ``--set KEY=VALUE`` changes an
-``ObserverParams`` field (e.g. ``bias_rate_std_m=0.05``), to see what a tuning would have given on the same data.
-Prints the RMS and max error over the samples airborne with both cables taut where the observer was valid.
+LOCAL_POSITION_NED (and HIGHRES_IMU's barometric altitude) and EXTENDED_SYS_STATE, and the thrust the bridge sent
+(SET_ATTITUDE_TARGET, through the config's thrust map) while both vehicles were in OFFBOARD. One observer update per
+HIGHRES_IMU of vehicle 1, as in the bridge; the ground reference while both report on the ground. ``--set
+KEY=VALUE`` changes an ``ObserverParams`` field (e.g. ``bias_rate_std_m=0.05``), to see what a tuning would have
+given on the same data. Prints the RMS and max error over the samples airborne with both cables taut where the
+observer was valid.
 
 Usage: python scripts/observer_replay.py RUN_DIR [--set KEY=VALUE ...]
 """

@@ -102,11 +102,11 @@ else:
 
 #: The kernels each command compiles first (``module.function`` as numba names its cache index files): the
 #: offline closed loop, the batched one of a Monte Carlo study, the law and Remark 1 (with a scipy integrator), a
-#: mission's control step.
+#: mission's control step (and the swing observer's pair dynamics).
 SIMULATE_KERNELS: tuple[str, ...] = ("integrate.run_kernel",)
 MONTECARLO_KERNELS: tuple[str, ...] = ("integrate.run_batch_kernel",)
 LAW_KERNELS: tuple[str, ...] = ("kernels.law_kernel", "kernels.remark1_kernel")
-MISSION_KERNELS: tuple[str, ...] = ("step.step_kernel", "kernels.law_kernel_rows")
+MISSION_KERNELS: tuple[str, ...] = ("step.step_kernel", "kernels.law_kernel_rows", "observer.pair_solve")
 
 COMPILING_NOTE = "mavlift: compiling the numerical kernels (first run only) ..."
 

@@ -12,17 +12,17 @@ geometry and the payload's rotational dynamics. Its state::
 
     x = [th1, th2, th3, v1_y, v1_z, th1_dot, th2_dot, th3_dot, b_y, b_z, d1, d2]
 
-(angles [rad], vehicle 1's velocity [m/s], rates [rad/s], the bias [m] of the relative hook position h2 - h1 the
-two position estimates give, and each vehicle's thrust-axis tilt error d_i [rad] in the plane: on PX4 the attitude
+(angles [rad], vehicle 1's velocity [m/s], rates [rad/s], the bias [m] of the relative hook position h2 - h1 the two
+position estimates give, and each vehicle's thrust-axis tilt error d_i [rad] in the plane: on PX4 the attitude
 estimate and the accelerometer bias EKF2 subtracts from HIGHRES_IMU are off together by 1-2 deg, so the IMU's world
-specific force is right but the rotors' direction from the estimate is not, a pull error of f_i d_i ~ 0.4 N). Process: the planar pair's constrained dynamics with both cables taut
-(``pair_accelerations``: the two vehicles under their rotors' forces, the payload on its two cables, its rotation
-driven by their torques about its centre), with white accelerations for what the model lacks; the bias a slow
-random walk (two EKF2 height estimates drift apart over tens of seconds). Measurements: the two pulls F1, F2 (4),
-vehicle 1's velocity (2), the loop closure h2 - h1 = l1 d1 + l0 e(th3) - l2 d2 + b (2) and its rate (2). The loop
-closure pins two of the three angles at high rate; the forces and the payload's torque balance fix the third and,
-averaged over seconds, the bias: a height disagreement of 0.5 m between the two estimates would tilt th3 from the
-relative position alone by asin(0.5 / l0).
+specific force is right but the rotors' direction from the estimate is not, a pull error of f_i d_i ~ 0.4 N).
+Process: the planar pair's constrained dynamics with both cables taut (``pair_accelerations``: the two vehicles
+under their rotors' forces, the payload on its two cables, its rotation driven by their torques about its centre),
+with white accelerations for what the model lacks; the bias a slow random walk (two EKF2 height estimates drift
+apart over tens of seconds). Measurements: the two pulls F1, F2 (4), vehicle 1's velocity (2), the loop closure h2 -
+h1 = l1 d1 + l0 e(th3) - l2 d2 + b (2) and its rate (2). The loop closure pins two of the three angles at high rate;
+the forces and the payload's torque balance fix the third and, averaged over seconds, the bias: a height
+disagreement of 0.5 m between the two estimates would tilt th3 from the relative position alone by asin(0.5 / l0).
 
 The observer says when it cannot know (``SwingEstimate.valid`` False with ``reason``): a slack cable or a payload
 not yet carried (on the ground, lifting off), the filter not converged (an angle's standard deviation beyond
@@ -32,11 +32,11 @@ not yet carried (on the ground, lifting off), the filter not converged (an angle
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from mavlift._jit import njit
 from mavlift.errors import FieldError
 from mavlift.estimation import geometry as geo
 from mavlift.frames import PlaneMapping, quaternion_to_dcm
@@ -46,8 +46,6 @@ from mavlift.model.params import FloatArray, PlantParams
 #: each vehicle's thrust-axis tilt error in the plane [rad] (its attitude estimate's, docs/observer.md).
 TH1, TH2, TH3, V1Y, V1Z, W1, W2, W3, BY, BZ, D1, D2 = range(12)
 N_STATE = 12
-#: The states the model propagates (by its Jacobian); the biases BY, BZ are a random walk of their own.
-_MODEL_COLS = (TH1, TH2, TH3, V1Y, V1Z, W1, W2, W3, D1, D2)
 #: Body FRD thrust axis: the rotors push along -z.
 _E_THRUST_FRD = np.array([0.0, 0.0, -1.0])
 
@@ -131,16 +129,16 @@ class ObserverParams:
     lifted_fraction: float = 0.7
     lift_settle_s: float = 1.0
     converge_s: float = 3.0
-    max_std_deg: float = 10.0
+    max_std_deg: float = 15.0
     residual_gate: float = 6.0
     residual_window: int = 25
     inertia_kg_m2: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:
-        for n in ("m1", "m2", "m3", "l0", "l1", "l2", "l3", "g", "motor_tau_s", "rel_pos_std_m", "baro_rel_std_m", "rel_vel_std_m_s",
-                  "angle_accel_std_rad_s2", "tilt_accel_std_rad_s2", "vehicle_accel_std_m_s2", "bias_rate_std_m",
-                  "bias_std0_m", "tilt_bias_rate_std_rad", "tilt_bias_std0_rad", "slack_tension_n", "max_std_deg", "residual_gate", "slack_filter_s",
-                  "lift_settle_s", "converge_s"):  # fmt: skip
+        for n in ("m1", "m2", "m3", "l0", "l1", "l2", "l3", "g", "motor_tau_s", "rel_pos_std_m", "baro_rel_std_m",
+                  "rel_vel_std_m_s", "angle_accel_std_rad_s2", "tilt_accel_std_rad_s2", "vehicle_accel_std_m_s2",
+                  "bias_rate_std_m", "bias_std0_m", "tilt_bias_rate_std_rad", "tilt_bias_std0_rad", "slack_tension_n",
+                  "max_std_deg", "residual_gate", "slack_filter_s", "lift_settle_s", "converge_s"):  # fmt: skip
             _positive(n, getattr(self, n))
         for n in ("payload_inertia_kg_m2", "hook_below_m", "drag_n_s_m"):
             _positive(n, getattr(self, n), zero_ok=True)
@@ -276,6 +274,63 @@ def plane_measurement(s1: VehicleSample, s2: VehicleSample, thrust_n: tuple[floa
     )
 
 
+@njit
+def pair_solve(th1: float, th2: float, th3: float, w1: float, w2: float, w3: float, v1y: float, v1z: float,
+               u1y: float, u1z: float, u2y: float, u2z: float, m1: float, m2: float, m3: float, l0: float, l1: float,
+               l2: float, l3: float, g: float, c: float, i3: float) -> FloatArray:  # fmt: skip
+    """The kernel of ``pair_accelerations`` on scalars (compiled): [a1y, a1z, th1dd, th2dd, th3dd, T1, T2]."""
+    s1, c1, s2, c2, s3, c3 = math.sin(th1), math.cos(th1), math.sin(th2), math.cos(th2), math.sin(th3), math.cos(th3)
+    d1y, d1z, t1y, t1z = s1, -c1, c1, s1  # cable 1 toward the payload, and d d1 / d th1
+    d2y, d2z, t2y, t2z = -s2, -c2, -c2, s2  # cable 2 toward the payload, and d d2 / d th2
+    e3y, e3z, e3py, e3pz = c3, s3, -s3, c3  # the payload's axis (end 1 -> end 2), and d / d th3
+    n3y, n3z, n3py, n3pz = s3, -c3, c3, s3  # the attachments' midpoint -> centre, and d / d th3
+    # velocities (for drag): vehicle 2's hook and the payload's centre
+    e1dy, e1dz = v1y + l1 * t1y * w1, v1z + l1 * t1z * w1
+    v2y, v2z = e1dy + l0 * e3py * w3 - l2 * t2y * w2, e1dz + l0 * e3pz * w3 - l2 * t2z * w2
+    vcy = e1dy + (0.5 * l0 * e3py + l3 * n3py) * w3
+    vcz = e1dz + (0.5 * l0 * e3pz + l3 * n3pz) * w3
+    # Accelerations as (rows) @ [a1y, a1z, th1dd, th2dd, th3dd] + velocity terms (d d_j / d th_j = t_j, d t_j / d th_j
+    # = -d_j, likewise for e3, n3): e1dd = a1 + l1 (t1 th1dd - d1 w1^2), e2dd = e1dd + l0 (e3p th3dd - e3 w3^2),
+    # h2dd = e2dd - l2 (t2 th2dd - d2 w2^2), cdd = e1dd + (l0/2 e3p + l3 n3p) th3dd - (l0/2 e3 + l3 n3) w3^2.
+    k_h2y = -l1 * d1y * w1 * w1 - l0 * e3y * w3 * w3 + l2 * d2y * w2 * w2
+    k_h2z = -l1 * d1z * w1 * w1 - l0 * e3z * w3 * w3 + l2 * d2z * w2 * w2
+    k_cy = -l1 * d1y * w1 * w1 - (0.5 * l0 * e3y + l3 * n3y) * w3 * w3
+    k_cz = -l1 * d1z * w1 * w1 - (0.5 * l0 * e3z + l3 * n3z) * w3 * w3
+    A = np.zeros((7, 7))
+    b = np.zeros(7)
+    # vehicle 1: m1 a1 - T1 d1 = u1 + m1 g - c v1
+    A[0, 0] = m1
+    A[1, 1] = m1
+    A[0, 5] = -d1y
+    A[1, 5] = -d1z
+    b[0] = u1y - c * v1y
+    b[1] = u1z - m1 * g - c * v1z
+    # vehicle 2: m2 (J_h2 z + k_h2) - T2 d2 = u2 + m2 g - c v2, J_h2 = [I, l1 t1, -l2 t2, l0 e3p]
+    A[2, 0] = m2
+    A[3, 1] = m2
+    A[2, 2], A[3, 2] = m2 * l1 * t1y, m2 * l1 * t1z
+    A[2, 3], A[3, 3] = -m2 * l2 * t2y, -m2 * l2 * t2z
+    A[2, 4], A[3, 4] = m2 * l0 * e3py, m2 * l0 * e3pz
+    A[2, 6], A[3, 6] = -d2y, -d2z
+    b[2] = u2y - c * v2y - m2 * k_h2y
+    b[3] = u2z - m2 * g - c * v2z - m2 * k_h2z
+    # payload: m3 (J_c z + k_c) + T1 d1 + T2 d2 = m3 g - c vc, J_c = [I, l1 t1, 0, l0/2 e3p + l3 n3p]
+    A[4, 0] = m3
+    A[5, 1] = m3
+    A[4, 2], A[5, 2] = m3 * l1 * t1y, m3 * l1 * t1z
+    A[4, 4], A[5, 4] = m3 * (0.5 * l0 * e3py + l3 * n3py), m3 * (0.5 * l0 * e3pz + l3 * n3pz)
+    A[4, 5], A[5, 5] = d1y, d1z
+    A[4, 6], A[5, 6] = d2y, d2z
+    b[4] = -c * vcy - m3 * k_cy
+    b[5] = -m3 * g - c * vcz - m3 * k_cz
+    # rotation: I3 th3dd - torque(T1, T2) = 0, the torque linear in the tensions (geometry.payload_torque: the
+    # payload feels -d_j T_j at r_j = l3 (-s3, c3) -/+ (l0 / 2)(c3, s3) from its centre)
+    A[6, 4] = i3
+    A[6, 5] = -((l3 * d1y + 0.5 * l0 * d1z) * c3 + (l3 * d1z - 0.5 * l0 * d1y) * s3)
+    A[6, 6] = -((l3 * d2y - 0.5 * l0 * d2z) * c3 + (l3 * d2z + 0.5 * l0 * d2y) * s3)
+    return np.linalg.solve(A, b)
+
+
 def pair_accelerations(x: FloatArray, u1: tuple[float, float], u2: tuple[float, float],
                        p: ObserverParams) -> tuple[FloatArray, float, float]:  # fmt: skip
     """The planar pair's constrained dynamics with both cables taut (docs/observer.md): from the state ``x`` and
@@ -285,116 +340,104 @@ def pair_accelerations(x: FloatArray, u1: tuple[float, float], u2: tuple[float, 
     Seven linear equations: Newton for each vehicle (the rotors, its cable, gravity, drag) and for the payload,
     Euler for the payload's rotation about its centre; vehicle 2's hook and the payload's centre follow vehicle 1's
     hook through the loop (cable 1, the payload's attachments l0 apart, cable 2), so their accelerations are those
-    of vehicle 1 and the angles."""
-    th1, th2, th3, w1, w2, w3 = x[TH1], x[TH2], x[TH3], x[W1], x[W2], x[W3]
-    s1, c1, s2, c2, s3, c3 = math.sin(th1), math.cos(th1), math.sin(th2), math.cos(th2), math.sin(th3), math.cos(th3)
-    l0, l1, l2, l3 = p.l0, p.l1, p.l2, p.l3
-    d1, t1 = np.array([s1, -c1]), np.array([c1, s1])  # cable 1 toward the payload, and d d1 / d th1
-    d2, t2 = np.array([-s2, -c2]), np.array([-c2, s2])  # cable 2 toward the payload, and d d2 / d th2
-    e3, e3p = np.array([c3, s3]), np.array([-s3, c3])  # the payload's axis (end 1 -> end 2), and d / d th3
-    n3, n3p = np.array([s3, -c3]), np.array([c3, s3])  # the attachments' midpoint -> centre, and d / d th3
-    v1 = np.array([x[V1Y], x[V1Z]])
-    # velocities (for drag): vehicle 2's hook and the payload's centre
-    e1d = v1 + l1 * t1 * w1
-    v2 = e1d + l0 * e3p * w3 - l2 * t2 * w2
-    vc = e1d + (0.5 * l0 * e3p + l3 * n3p) * w3
-    # Accelerations as (rows) @ [a1y, a1z, th1dd, th2dd, th3dd] + velocity terms (d d_j / d th_j = t_j, d t_j / d th_j
-    # = -d_j, likewise for e3, n3): e1dd = a1 + l1 (t1 th1dd - d1 w1^2), e2dd = e1dd + l0 (e3p th3dd - e3 w3^2),
-    # h2dd = e2dd - l2 (t2 th2dd - d2 w2^2), cdd = e1dd + (l0/2 e3p + l3 n3p) th3dd - (l0/2 e3 + l3 n3) w3^2.
-    eye = np.eye(2)
-    J_h2 = np.zeros((2, 5))
-    J_h2[:, 0:2] = eye
-    J_h2[:, 2] = l1 * t1
-    J_h2[:, 3] = -l2 * t2
-    J_h2[:, 4] = l0 * e3p
-    k_h2 = -l1 * d1 * w1 * w1 - l0 * e3 * w3 * w3 + l2 * d2 * w2 * w2
-    J_c = np.zeros((2, 5))
-    J_c[:, 0:2] = eye
-    J_c[:, 2] = l1 * t1
-    J_c[:, 4] = 0.5 * l0 * e3p + l3 * n3p
-    k_c = -l1 * d1 * w1 * w1 - (0.5 * l0 * e3 + l3 * n3) * w3 * w3
-    g = np.array([0.0, -p.g])
-    c = p.drag_n_s_m
-    A = np.zeros((7, 7))
-    b = np.zeros(7)
-    # vehicle 1: m1 a1 - T1 d1 = u1 + m1 g - c v1
-    A[0:2, 0:2] = p.m1 * eye
-    A[0:2, 5] = -d1
-    b[0:2] = np.asarray(u1) + p.m1 * g - c * v1
-    # vehicle 2: m2 (J_h2 z + k_h2) - T2 d2 = u2 + m2 g - c v2
-    A[2:4, 0:5] = p.m2 * J_h2
-    A[2:4, 6] = -d2
-    b[2:4] = np.asarray(u2) + p.m2 * g - c * v2 - p.m2 * k_h2
-    # payload: m3 (J_c z + k_c) + T1 d1 + T2 d2 = m3 g - c vc
-    A[4:6, 0:5] = p.m3 * J_c
-    A[4:6, 5] = d1
-    A[4:6, 6] = d2
-    b[4:6] = p.m3 * g - c * vc - p.m3 * k_c
-    # rotation: I3 th3dd - torque(T1, T2) = 0, torque linear in the tensions
-    A[6, 4] = p.inertia_kg_m2
-    A[6, 5] = -geo.payload_torque(th3, (d1[0], d1[1]), (0.0, 0.0), l0, l3)
-    A[6, 6] = -geo.payload_torque(th3, (0.0, 0.0), (d2[0], d2[1]), l0, l3)
-    z = np.linalg.solve(A, b)
+    of vehicle 1 and the angles. Solved by the compiled ``pair_solve``."""
+    z = pair_solve(float(x[TH1]), float(x[TH2]), float(x[TH3]), float(x[W1]), float(x[W2]), float(x[W3]),
+                   float(x[V1Y]), float(x[V1Z]), float(u1[0]), float(u1[1]), float(u2[0]), float(u2[1]), p.m1, p.m2,
+                   p.m3, p.l0, p.l1, p.l2, p.l3, p.g, p.drag_n_s_m, p.inertia_kg_m2)  # fmt: skip
     return z[0:5], float(z[5]), float(z[6])
 
 
-def _rotors(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]]) -> tuple[geo.Vec2, geo.Vec2]:
-    """Each vehicle's rotor force (Y, Z) [N] in the plane turned by its thrust-axis tilt error d_i (small angle)."""
-    (u1y, u1z), (u2y, u2z) = u
+def _kernel_params(p: ObserverParams) -> FloatArray:
+    """The pair's parameters as the compiled kernels take them: m1, m2, m3, l0, l1, l2, l3, g, drag, I3."""
+    return np.array([p.m1, p.m2, p.m3, p.l0, p.l1, p.l2, p.l3, p.g, p.drag_n_s_m, p.inertia_kg_m2])
+
+
+@njit
+def _k_solve(x: FloatArray, u: FloatArray, pp: FloatArray) -> FloatArray:
+    """``pair_solve`` at state ``x`` with the rotor forces ``u`` = (u1y, u1z, u2y, u2z) [N] turned by each vehicle's
+    thrust-axis tilt error d_i (small angle): the rotors push along the true thrust axis, the estimate's turned."""
     d1, d2 = x[D1], x[D2]
-    return (u1y - d1 * u1z, u1z + d1 * u1y), (u2y - d2 * u2z, u2z + d2 * u2y)
+    return pair_solve(x[TH1], x[TH2], x[TH3], x[W1], x[W2], x[W3], x[V1Y], x[V1Z], u[0] - d1 * u[1], u[1] + d1 * u[0],
+                      u[2] - d2 * u[3], u[3] + d2 * u[2], pp[0], pp[1], pp[2], pp[3], pp[4], pp[5], pp[6], pp[7],
+                      pp[8], pp[9])  # fmt: skip
 
 
-def _derivative(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]], p: ObserverParams) -> FloatArray:
-    r1, r2 = _rotors(x, u)
-    acc, _, _ = pair_accelerations(x, r1, r2, p)
+@njit
+def _k_derivative(x: FloatArray, u: FloatArray, pp: FloatArray) -> FloatArray:
+    z = _k_solve(x, u, pp)
     dx = np.zeros(N_STATE)
     dx[TH1], dx[TH2], dx[TH3] = x[W1], x[W2], x[W3]
-    dx[V1Y], dx[V1Z] = acc[0], acc[1]
-    dx[W1], dx[W2], dx[W3] = acc[2], acc[3], acc[4]
+    dx[V1Y], dx[V1Z] = z[0], z[1]
+    dx[W1], dx[W2], dx[W3] = z[2], z[3], z[4]
     return dx
 
 
-def _step(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]], dt: float,
-          p: ObserverParams) -> FloatArray:  # fmt: skip
+@njit
+def _k_step(x: FloatArray, u: FloatArray, dt: float, pp: FloatArray) -> FloatArray:
     """One midpoint (RK2) step of the pair's dynamics; the biases are constant."""
-    k1 = _derivative(x, u, p)
-    return x + dt * _derivative(x + 0.5 * dt * k1, u, p)
+    k1 = _k_derivative(x, u, pp)
+    return x + dt * _k_derivative(x + 0.5 * dt * k1, u, pp)
 
 
-def _measure(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]], p: ObserverParams) -> FloatArray:
+@njit
+def _k_measure(x: FloatArray, u: FloatArray, pp: FloatArray) -> FloatArray:
     """h(x): the pulls the IMUs feel besides the rotors (cable + drag) F1 (2), F2 (2), vehicle 1's velocity (2),
-    the loop closure h2 - h1 (2) and its rate (2). The pulls are measured against the rotors' force from the attitude
-    estimate (``u``), so they carry the rotors' force the tilt errors turn away from it."""
+    the loop closure h2 - h1 (2) and its rate (2) (``geometry.loop_closure`` and its Jacobian, ``cable_pull``). The
+    pulls are measured against the rotors' force from the attitude estimate (``u``), so they carry the part of the
+    rotors' force the tilt errors turn away from it."""
     th1, th2, th3 = x[TH1], x[TH2], x[TH3]
-    r1, r2 = _rotors(x, u)
-    _, ten1, ten2 = pair_accelerations(x, r1, r2, p)
-    ly, lz = geo.loop_closure(th1, th2, th3, p.l0, p.l1, p.l2)
-    j1, j2, j3 = geo.loop_closure_jacobian(th1, th2, th3, p.l0, p.l1, p.l2)
-    w = (x[W1], x[W2], x[W3])
-    vy = j1[0] * w[0] + j2[0] * w[1] + j3[0] * w[2]
-    vz = j1[1] * w[0] + j2[1] * w[1] + j3[1] * w[2]
-    c = p.drag_n_s_m
-    f1 = geo.cable_pull(th1, ten1, 1)
-    f2 = geo.cable_pull(th2, ten2, 2)
+    l0, l1, l2, c = pp[3], pp[4], pp[5], pp[8]
+    z = _k_solve(x, u, pp)
+    ten1, ten2 = z[5], z[6]
+    s1, c1, s2, c2, s3, c3 = math.sin(th1), math.cos(th1), math.sin(th2), math.cos(th2), math.sin(th3), math.cos(th3)
+    ly = l1 * s1 + l0 * c3 + l2 * s2
+    lz = -l1 * c1 + l0 * s3 + l2 * c2
+    vy = l1 * c1 * x[W1] + l2 * c2 * x[W2] - l0 * s3 * x[W3]
+    vz = l1 * s1 * x[W1] - l2 * s2 * x[W2] + l0 * c3 * x[W3]
     v1y, v1z = x[V1Y], x[V1Z]
-    e1 = (r1[0] - u[0][0], r1[1] - u[0][1])
-    e2 = (r2[0] - u[1][0], r2[1] - u[1][1])
-    return np.array([f1[0] - c * v1y + e1[0], f1[1] - c * v1z + e1[1], f2[0] - c * (v1y + vy) + e2[0],
-                     f2[1] - c * (v1z + vz) + e2[1], v1y, v1z, ly + x[BY], lz + x[BZ], vy, vz])  # fmt: skip
+    d1, d2 = x[D1], x[D2]
+    h = np.empty(10)
+    h[0] = ten1 * s1 - c * v1y - d1 * u[1]
+    h[1] = -ten1 * c1 - c * v1z + d1 * u[0]
+    h[2] = -ten2 * s2 - c * (v1y + vy) - d2 * u[3]
+    h[3] = -ten2 * c2 - c * (v1z + vz) + d2 * u[2]
+    h[4], h[5] = v1y, v1z
+    h[6], h[7] = ly + x[BY], lz + x[BZ]
+    h[8], h[9] = vy, vz
+    return h
 
 
-def _numeric_jacobian(fun: Callable[[FloatArray], FloatArray], x: FloatArray,
-                      cols: tuple[int, ...]) -> FloatArray:  # fmt: skip
-    """d fun / d x by forward differences, over the state columns ``cols`` (the rest 0)."""
-    f0 = fun(x)
-    J = np.zeros((f0.size, N_STATE))
-    for k in cols:
-        h = 1e-6
+@njit
+def _k_predict(x: FloatArray, u: FloatArray, dt: float, pp: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The state one step on and d(step)/dx by forward differences over the model's states (the biases BY, BZ
+    carried as they are)."""
+    x1 = _k_step(x, u, dt, pp)
+    F = np.eye(N_STATE)
+    hd = 1e-6
+    for k in range(N_STATE):
+        if k in (BY, BZ):
+            continue
         xp = x.copy()
-        xp[k] += h
-        J[:, k] = (fun(xp) - f0) / h
-    return J
+        xp[k] += hd
+        F[:, k] = (_k_step(xp, u, dt, pp) - x1) / hd
+    return x1, F
+
+
+@njit
+def _k_observe(x: FloatArray, u: FloatArray, pp: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """h(x) and dh/dx by forward differences over the model's states, exact (1) for the biases."""
+    h0 = _k_measure(x, u, pp)
+    H = np.zeros((10, N_STATE))
+    hd = 1e-6
+    for k in range(N_STATE):
+        if k in (BY, BZ):
+            continue
+        xp = x.copy()
+        xp[k] += hd
+        H[:, k] = (_k_measure(xp, u, pp) - h0) / hd
+    H[6, BY] = 1.0
+    H[7, BZ] = 1.0
+    return h0, H
 
 
 class SwingObserver:
@@ -405,6 +448,7 @@ class SwingObserver:
     def __init__(self, params: ObserverParams, maps: tuple[PlaneMapping, PlaneMapping]) -> None:
         self.p = params
         self.maps = maps
+        self._pp = _kernel_params(params)
         self.x = np.zeros(N_STATE)
         self.P = np.eye(N_STATE)
         self.P[BY:, BY:] = np.diag([params.bias_std0_m**2] * 2 + [params.tilt_bias_std0_rad**2] * 2)
@@ -440,12 +484,9 @@ class SwingObserver:
         self._tracking = True
         self._tracking_since = self._t_s
 
-    def _predict(self, dt: float, u: tuple[tuple[float, float], tuple[float, float]]) -> None:
+    def _predict(self, dt: float, u: FloatArray) -> None:
         p = self.p
-        x0 = self.x.copy()
-        self.x = _step(x0, u, dt, p)
-        F = _numeric_jacobian(lambda x: _step(x, u, dt, p), x0, _MODEL_COLS)
-        F[BY, BY] = F[BZ, BZ] = 1.0
+        self.x, F = _k_predict(self.x, u, dt, self._pp)
         Q = np.zeros((N_STATE, N_STATE))
         for pos, vel, q in ((TH1, W1, p.angle_accel_std_rad_s2), (TH2, W2, p.angle_accel_std_rad_s2),
                             (TH3, W3, p.tilt_accel_std_rad_s2)):  # fmt: skip
@@ -456,16 +497,13 @@ class SwingObserver:
         Q[D1, D1] = Q[D2, D2] = p.tilt_bias_rate_std_rad**2 * dt
         self.P = F @ self.P @ F.T + Q
 
-    def _correct(self, z: PlaneMeasurement, u: tuple[tuple[float, float], tuple[float, float]],
-                 learn_bias: bool) -> float:  # fmt: skip
+    def _correct(self, z: PlaneMeasurement, u: FloatArray, learn_bias: bool) -> float:
         """One EKF update on all ten measurements; returns the loop closure's normalised innovation squared. The
         bias learns only while the cables carry the payload (``learn_bias``): at lift-off the ground still holds
         part of it, which the model does not know."""
         p = self.p
         zv = np.array([*z.pull1_n, *z.pull2_n, *z.vel1_m_s, *z.rel_pos_m, *z.rel_vel_m_s])
-        h = _measure(self.x, u, p)
-        H = _numeric_jacobian(lambda x: _measure(x, u, p), self.x, _MODEL_COLS)
-        H[6, BY] = H[7, BZ] = 1.0
+        h, H = _k_observe(self.x, u, self._pp)
         pv = p.rel_pos_std_m**2
         vv = p.rel_vel_std_m_s**2
         pz = p.baro_rel_std_m**2 if z.height_from_baro else pv
@@ -522,7 +560,7 @@ class SwingObserver:
             for i in range(2):
                 self._thrust_n[i] += a * (cmd[i] - self._thrust_n[i])
         z = plane_measurement(s1, s2, self.thrust_now_n(), p, self.maps)
-        u = z.rotor1_n, z.rotor2_n
+        u = np.array([*z.rotor1_n, *z.rotor2_n])
         # Slack: judged on the measured pull, low-passed (one IMU sample is too noisy to say).
         a = 1.0 - math.exp(-dt / p.slack_filter_s) if dt > 0 else 1.0
         for j, f in enumerate((z.pull1_n, z.pull2_n)):
@@ -550,9 +588,8 @@ class SwingObserver:
         else:
             self._predict(dt, u)
         nis = self._correct(z, u, self._carried())
-        r1, r2 = _rotors(self.x, u)
-        _, t1, t2 = pair_accelerations(self.x, r1, r2, p)
-        self._tension = (t1, t2)
+        zz = _k_solve(self.x, u, self._pp)
+        self._tension = (float(zz[5]), float(zz[6]))
         self._nis.append(nis)
         if len(self._nis) > p.residual_window:
             del self._nis[0]
