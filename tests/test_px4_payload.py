@@ -196,3 +196,44 @@ def test_the_plant_lost_in_flight_ends_named_and_safe(build: Path, tmp_path: Pat
     assert "LINK_LOST" in text and "the 3-D plant exited" in text
     assert took < 60  # no wait for a landing that a frozen world cannot fly
     assert instance_busy(k) is None and instance_busy(k + 1) is None
+
+
+#: The observer's bound on PX4 SITL + the 3-D plant (docs/observer.md, "Bounds"): RMS error of each angle [deg]
+#: over the flight airborne with both cables taut where it gave an estimate (scripts/observer_vs_truth.py).
+PX4_OBSERVER_RMS_DEG = 10.0
+
+
+def test_the_payload_mission_completes_on_the_observer_within_its_bound(build: Path, tmp_path: Path) -> None:
+    """``swing = "observer"`` (no cable sensor) on configs/px4_payload.toml through PX4: COMPLETE, and the swing
+    the law flew on within ``PX4_OBSERVER_RMS_DEG`` of the plant's truth (plant_truth.csv)."""
+    import json
+    import re
+
+    cfg = tmp_path / "px4_payload_observer.toml"
+    text = CONFIG.read_text()
+    assert 'swing = "required"' in text
+    cfg.write_text(text.replace('swing = "required"', 'swing = "observer"', 1))
+    k = free_instance_block(2)
+    out = tmp_path / "run"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "mavlift", "mission", "run", str(cfg), "--px4-sitl", str(build),
+         "--px4-instance", str(k), "--out", str(out)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        log, _ = p.communicate(timeout=400)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+            p.wait(60)
+    assert p.returncode == 0, log[-3000:]
+    assert json.loads((out / "summary.json").read_text())["exit_status"] == "COMPLETE", log[-3000:]
+    assert "swing=observer" in log
+    cmp = subprocess.run([sys.executable, "scripts/observer_vs_truth.py", str(out)], capture_output=True, text=True,
+                         cwd=ROOT, timeout=120)  # fmt: skip
+    assert cmp.returncode == 0, cmp.stderr
+    n = int(re.search(r"; (\d+) of \d+ samples flying", cmp.stdout).group(1))  # type: ignore[union-attr]
+    assert n > 100, cmp.stdout  # the observer was valid for a good part of the flight
+    rms = [float(m.group(1)) for m in re.finditer(r"^\| th\d \| ([0-9.]+) \|", cmp.stdout, re.M)]
+    assert len(rms) == 3 and max(rms) < PX4_OBSERVER_RMS_DEG, cmp.stdout
+    assert instance_busy(k) is None and instance_busy(k + 1) is None

@@ -93,7 +93,7 @@ class ObserverParams:
         again above 1.5 x.
     lifted_fraction, lift_settle_s : the cables must carry this fraction of the payload's weight (their measured
         pulls' vertical parts), for this long [s], for an estimate (before: on the ground, lifting off); the bias
-        learns only then.
+        learns only then. Carried stays carried until the fraction falls below half of it.
     converge_s : an estimate counts only once the filter has tracked this long since its last (re)start [s]: its
         covariance says little about the start's transient (the pendulum swing seen through the pulls only).
     max_std_deg : an angle whose standard deviation exceeds this is not known [deg].
@@ -573,9 +573,13 @@ class SwingObserver:
                 self._taut[j] = False
             elif not self._taut[j] and t > 1.5 * p.slack_tension_n:
                 self._taut[j] = True
-        if self._carried_fraction() < p.lifted_fraction:
+        # Carried above lifted_fraction, no longer below half of it: SIH's IMU noise (2 N per sample on a vehicle's
+        # vertical) moves the low-passed fraction by +-0.3 in flight, and a single threshold dropped a carried payload
+        # to "not carried" for a second at a time (half of one PX4 run's estimates).
+        frac = self._carried_fraction()
+        if self._carried_since is not None and frac < 0.5 * p.lifted_fraction:
             self._carried_since = None
-        elif self._carried_since is None:
+        elif self._carried_since is None and frac >= p.lifted_fraction:
             self._carried_since = t_s
         if not all(self._taut):
             self._tracking = False
