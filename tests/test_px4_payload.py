@@ -4,6 +4,8 @@
   its estimate agrees with the plant's truth;
 * the payload mission (configs/px4_payload.toml) completes through the one command;
 * a PX4 instance dying in flight ends the mission named and safe (the other lands and disarms, everything stops).
+* the payload mission flown on the swing observer (no cable sensor) completes with the observer within its bound
+  of the plant's truth.
 
 Skipped with the reason when no PX4 build is found (MAVLIFT_PX4_BUILD or ../shared/px4-sitl) or mujoco is missing.
 Instances are picked free at run time. Each test runs two PX4 instances: about 20 s to 2 min on two cores.
