@@ -106,7 +106,12 @@ else:
 SIMULATE_KERNELS: tuple[str, ...] = ("integrate.run_kernel",)
 MONTECARLO_KERNELS: tuple[str, ...] = ("integrate.run_batch_kernel",)
 LAW_KERNELS: tuple[str, ...] = ("kernels.law_kernel", "kernels.remark1_kernel")
-MISSION_KERNELS: tuple[str, ...] = ("step.step_kernel", "kernels.law_kernel_rows", "observer.pair_solve")
+MISSION_KERNELS: tuple[str, ...] = (
+    "step.step_kernel",
+    "kernels.law_kernel_rows",
+    "observer._k_predict",
+    "observer._k_observe",
+)
 
 COMPILING_NOTE = "mavlift: compiling the numerical kernels (first run only) ..."
 

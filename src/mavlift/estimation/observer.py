@@ -440,6 +440,17 @@ def _k_observe(x: FloatArray, u: FloatArray, pp: FloatArray) -> tuple[FloatArray
     return h0, H
 
 
+def load_kernels(p: ObserverParams) -> None:
+    """Load (or, after an install or an edit, compile) the filter's compiled kernels now: a first call in flight
+    would stall the caller for seconds."""
+    x = np.zeros(N_STATE)
+    u = np.array([0.0, p.m1 * p.g, 0.0, p.m2 * p.g])
+    pp = _kernel_params(p)
+    _k_predict(x, u, 0.02, pp)
+    _k_observe(x, u, pp)
+    _k_solve(x, u, pp)
+
+
 class SwingObserver:
     """The filter's state between samples: one ``update`` per pair of vehicle samples (the rate of HIGHRES_IMU).
 

@@ -19,10 +19,8 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import numpy as np
-
 from mavlift.estimation import ObserverParams, SwingEstimate, SwingObserver, VehicleSample
-from mavlift.estimation.observer import N_STATE, pair_accelerations
+from mavlift.estimation.observer import load_kernels
 from mavlift.frames import PlaneMapping
 from mavlift.offboard.telemetry import LANDED_ON_GROUND
 from mavlift.offboard.vehicle import Vehicle
@@ -53,8 +51,9 @@ class ObserverFeed:
 
     def __init__(self, scenario: Scenario) -> None:
         self.params = ObserverParams.from_plant(scenario.params)
-        # load (or compile) the observer's kernel now, not at its first update in flight
-        pair_accelerations(np.zeros(N_STATE), (0.0, 0.0), (0.0, 0.0), self.params)
+        # load (or compile) the observer's kernels now (before the vehicles connect), not at its first update in
+        # flight
+        load_kernels(self.params)
         q = scenario.start.q
         self.rel_start_m = (float(q[2] - q[0]), float(q[3] - q[1]))  # h2 - h1 on the ground at the start
         self.observer: SwingObserver | None = None
