@@ -10,17 +10,19 @@ with a_meas_i from HIGHRES_IMU (body FRD), R_i from ATTITUDE_QUATERNION and f_i 
 commanded, lagged by the motors' time constant. An extended Kalman filter fuses those pulls with the pair's
 geometry and the payload's rotational dynamics. Its state::
 
-    x = [th1, th2, th3, v1_y, v1_z, th1_dot, th2_dot, th3_dot, b_y, b_z]
+    x = [th1, th2, th3, v1_y, v1_z, th1_dot, th2_dot, th3_dot, b_y, b_z, d1, d2]
 
-(angles [rad], vehicle 1's velocity [m/s], rates [rad/s], the bias [m] of the relative hook position h2 - h1 the
-two position estimates give). Process: the planar pair's constrained dynamics with both cables taut
-(``pair_accelerations``: the two vehicles under their rotors' forces, the payload on its two cables, its rotation
-driven by their torques about its centre), with white accelerations for what the model lacks; the bias a slow
-random walk (two EKF2 height estimates drift apart over tens of seconds). Measurements: the two pulls F1, F2 (4),
-vehicle 1's velocity (2), the loop closure h2 - h1 = l1 d1 + l0 e(th3) - l2 d2 + b (2) and its rate (2). The loop
-closure pins two of the three angles at high rate; the forces and the payload's torque balance fix the third and,
-averaged over seconds, the bias: a height disagreement of 0.5 m between the two estimates would tilt th3 from the
-relative position alone by asin(0.5 / l0).
+(angles [rad], vehicle 1's velocity [m/s], rates [rad/s], the bias [m] of the relative hook position h2 - h1 the two
+position estimates give, and each vehicle's thrust-axis tilt error d_i [rad] in the plane: on PX4 the attitude
+estimate and the accelerometer bias EKF2 subtracts from HIGHRES_IMU are off together by 1-2 deg, so the IMU's world
+specific force is right but the rotors' direction from the estimate is not, a pull error of f_i d_i ~ 0.4 N).
+Process: the planar pair's constrained dynamics with both cables taut (``pair_accelerations``: the two vehicles
+under their rotors' forces, the payload on its two cables, its rotation driven by their torques about its centre),
+with white accelerations for what the model lacks; the bias a slow random walk (two EKF2 height estimates drift
+apart over tens of seconds). Measurements: the two pulls F1, F2 (4), vehicle 1's velocity (2), the loop closure h2 -
+h1 = l1 d1 + l0 e(th3) - l2 d2 + b (2) and its rate (2). The loop closure pins two of the three angles at high rate;
+the forces and the payload's torque balance fix the third and, averaged over seconds, the bias: a height
+disagreement of 0.5 m between the two estimates would tilt th3 from the relative position alone by asin(0.5 / l0).
 
 The observer says when it cannot know (``SwingEstimate.valid`` False with ``reason``): a slack cable or a payload
 not yet carried (on the ground, lifting off), the filter not converged (an angle's standard deviation beyond
@@ -30,19 +32,20 @@ not yet carried (on the ground, lifting off), the filter not converged (an angle
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 import mavlift.estimation.geometry as geo
+from mavlift._jit import njit
 from mavlift.errors import FieldError
 from mavlift.frames import PlaneMapping, quaternion_to_dcm
 from mavlift.model.params import FloatArray, PlantParams
 
-#: State indices: the angles [rad], vehicle 1's velocity [m/s], the angles' rates [rad/s], the position bias [m].
-TH1, TH2, TH3, V1Y, V1Z, W1, W2, W3, BY, BZ = range(10)
-N_STATE = 10
+#: State indices: the angles [rad], vehicle 1's velocity [m/s], the angles' rates [rad/s], the position bias [m],
+#: each vehicle's thrust-axis tilt error in the plane [rad] (its attitude estimate's, docs/observer.md).
+TH1, TH2, TH3, V1Y, V1Z, W1, W2, W3, BY, BZ, D1, D2 = range(12)
+N_STATE = 12
 #: Body FRD thrust axis: the rotors push along -z.
 _E_THRUST_FRD = np.array([0.0, 0.0, -1.0])
 
@@ -75,6 +78,8 @@ class ObserverParams:
     accel_std_m_s2 : white noise of one HIGHRES_IMU specific-force sample, per axis [m/s^2].
     rel_pos_std_m, rel_vel_std_m_s : white noise of the relative hook position / velocity from the two position
         estimates [m, m/s] (their slowly varying disagreement is the bias state, not this).
+    baro_rel_std_m : white noise of the relative height from the two barometers [m] (PX4 SITL's, 1 Pa per
+        sensor: 0.05 m measured, each value held over several IMU samples).
     angle_accel_std_rad_s2 : th1, th2's unmodelled angular acceleration (process noise density) [rad/s^2/sqrt(Hz)].
     tilt_accel_std_rad_s2 : th3's unmodelled angular acceleration (torque model error / I3) [rad/s^2/sqrt(Hz)].
     vehicle_accel_std_m_s2 : vehicle 1's unmodelled acceleration (thrust error, wind) [m/s^2/sqrt(Hz)].
@@ -82,11 +87,13 @@ class ObserverParams:
     slack_filter_s : time constant of the low-pass on the measured pulls that judges slack [s].
     bias_rate_std_m : random walk of the position estimates' disagreement [m/sqrt(s)].
     bias_std0_m : prior standard deviation of that disagreement [m].
+    tilt_bias_rate_std_rad, tilt_bias_std0_rad : random walk [rad/sqrt(s)] and prior standard deviation [rad] of
+        each vehicle's thrust-axis tilt error in the plane (the attitude estimate's error).
     slack_tension_n : a cable whose measured pull (low-passed, its downward part) is less is slack [N]; taut
         again above 1.5 x.
     lifted_fraction, lift_settle_s : the cables must carry this fraction of the payload's weight (their measured
         pulls' vertical parts), for this long [s], for an estimate (before: on the ground, lifting off); the bias
-        learns only then.
+        learns only then. Carried stays carried until the fraction falls below half of it.
     converge_s : an estimate counts only once the filter has tracked this long since its last (re)start [s]: its
         covariance says little about the start's transient (the pendulum swing seen through the pulls only).
     max_std_deg : an angle whose standard deviation exceeds this is not known [deg].
@@ -107,7 +114,8 @@ class ObserverParams:
     motor_tau_s: float = 0.02
     accel_std_m_s2: tuple[float, float, float] = (0.5, 1.7, 1.4)
     rel_pos_std_m: float = 0.03
-    rel_vel_std_m_s: float = 0.1
+    baro_rel_std_m: float = 0.1
+    rel_vel_std_m_s: float = 1.0
     angle_accel_std_rad_s2: float = 1.0
     tilt_accel_std_rad_s2: float = 1.0
     vehicle_accel_std_m_s2: float = 0.5
@@ -115,20 +123,22 @@ class ObserverParams:
     slack_filter_s: float = 0.25
     bias_rate_std_m: float = 0.01
     bias_std0_m: float = 1.0
+    tilt_bias_rate_std_rad: float = 0.005
+    tilt_bias_std0_rad: float = 0.035
     slack_tension_n: float = 0.6
     lifted_fraction: float = 0.7
     lift_settle_s: float = 1.0
     converge_s: float = 3.0
-    max_std_deg: float = 10.0
+    max_std_deg: float = 15.0
     residual_gate: float = 6.0
     residual_window: int = 25
     inertia_kg_m2: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:
-        for n in ("m1", "m2", "m3", "l0", "l1", "l2", "l3", "g", "motor_tau_s", "rel_pos_std_m", "rel_vel_std_m_s",
-                  "angle_accel_std_rad_s2", "tilt_accel_std_rad_s2", "vehicle_accel_std_m_s2", "bias_rate_std_m",
-                  "bias_std0_m", "slack_tension_n", "max_std_deg", "residual_gate", "slack_filter_s",
-                  "lift_settle_s", "converge_s"):  # fmt: skip
+        for n in ("m1", "m2", "m3", "l0", "l1", "l2", "l3", "g", "motor_tau_s", "rel_pos_std_m", "baro_rel_std_m",
+                  "rel_vel_std_m_s", "angle_accel_std_rad_s2", "tilt_accel_std_rad_s2", "vehicle_accel_std_m_s2",
+                  "bias_rate_std_m", "bias_std0_m", "tilt_bias_rate_std_rad", "tilt_bias_std0_rad", "slack_tension_n",
+                  "max_std_deg", "residual_gate", "slack_filter_s", "lift_settle_s", "converge_s"):  # fmt: skip
             _positive(n, getattr(self, n))
         for n in ("payload_inertia_kg_m2", "hook_below_m", "drag_n_s_m"):
             _positive(n, getattr(self, n), zero_ok=True)
@@ -163,6 +173,9 @@ class VehicleSample:
     specific_force_frd_m_s2 : the IMU's specific force, body FRD [m/s^2] (HIGHRES_IMU xacc, yacc, zacc).
     pos_ned_m, vel_ned_m_s : the vehicle's local position and velocity estimate (LOCAL_POSITION_NED) [m, m/s].
     thrust_cmd_n : the thrust the bridge last commanded this vehicle [N] (``frames.ThrustMap.to_newtons``).
+    baro_alt_m : the barometric altitude (HIGHRES_IMU pressure_alt) [m], or None where the vehicle gives none.
+        With both vehicles' the observer takes the relative height from the two barometers, not from the two
+        position estimates (docs/observer.md: on PX4 those drift apart by up to 0.6 m in flight).
     """
 
     q_ned_frd: tuple[float, float, float, float]
@@ -170,6 +183,7 @@ class VehicleSample:
     pos_ned_m: tuple[float, float, float]
     vel_ned_m_s: tuple[float, float, float]
     thrust_cmd_n: float
+    baro_alt_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -194,7 +208,8 @@ class SwingEstimate:
 class PlaneMeasurement:
     """Both vehicles' samples turned into the paper's plane: the cable pulls (Y, Z) [N] (what the IMU feels besides
     the rotors), the rotors' forces [N], vehicle 1's velocity [m/s], the relative hook position h2 - h1 [m] and
-    velocity [m/s]."""
+    velocity [m/s]; whether the relative height is the barometers'; the variances [N^2] of the pulls' Y, Z (vehicle
+    1, then 2) from the IMU's per-axis noise turned into the plane by each vehicle's attitude."""
 
     pull1_n: tuple[float, float]
     pull2_n: tuple[float, float]
@@ -203,6 +218,8 @@ class PlaneMeasurement:
     vel1_m_s: tuple[float, float]
     rel_pos_m: tuple[float, float]
     rel_vel_m_s: tuple[float, float]
+    height_from_baro: bool = False
+    pull_var_n2: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
 
 
 def _to_plane(v_ned: FloatArray, m: PlaneMapping) -> tuple[float, float]:
@@ -220,18 +237,29 @@ def cable_pull_ned(s: VehicleSample, mass_kg: float, thrust_n: float) -> FloatAr
 def plane_measurement(s1: VehicleSample, s2: VehicleSample, thrust_n: tuple[float, float], p: ObserverParams,
                       maps: tuple[PlaneMapping, PlaneMapping]) -> PlaneMeasurement:  # fmt: skip
     """The pulls and the relative hook position and velocity in the paper's plane, from both vehicles' samples and
-    the thrust [N] each produces now (after the motor lag)."""
+    the thrust [N] each produces now (after the motor lag). The relative height is the barometers' difference
+    where both samples carry one (``VehicleSample.baro_alt_m``), else the position estimates'."""
+    baro = s1.baro_alt_m is not None and s2.baro_alt_m is not None
     pulls = []
     rotors = []
     hooks = []
     vels = []
+    pull_var: list[float] = []
+    acc_var = np.asarray(p.accel_std_m_s2, dtype=np.float64) ** 2
     for s, m, mass, f in ((s1, maps[0], p.m1, thrust_n[0]), (s2, maps[1], p.m2, thrust_n[1])):
         pulls.append(_to_plane(cable_pull_ned(s, mass, f), m))
         R = quaternion_to_dcm(np.asarray(s.q_ned_frd, dtype=np.float64))
+        # the plane's Y (horizontal, in NED) and Z (up) axes in the body frame: the noise each axis sees
+        for axis in (np.array([m.kernel_row[0], m.kernel_row[1], 0.0]), np.array([0.0, 0.0, -1.0])):
+            b = R.T @ axis
+            pull_var.append(float(mass * mass * (b * b) @ acc_var))
         rotors.append(_to_plane(R @ (f * _E_THRUST_FRD), m))
         hook = np.asarray(s.pos_ned_m, dtype=np.float64) + R @ np.array([0.0, 0.0, p.hook_below_m])
         yn, ye, _, _, oy, oz, _ = m.kernel_row
-        hooks.append((float(hook[0] * yn + hook[1] * ye + oy), float(-hook[2] + oz)))
+        up = float(-hook[2] + oz)
+        if baro:  # the hook's height from the barometer: its altitude plus the hook's offset below the centre
+            up = float(s.baro_alt_m) - float((R @ np.array([0.0, 0.0, p.hook_below_m]))[2])  # type: ignore[arg-type]
+        hooks.append((float(hook[0] * yn + hook[1] * ye + oy), up))
         vels.append(_to_plane(np.asarray(s.vel_ned_m_s, dtype=np.float64), m))
     return PlaneMeasurement(
         pull1_n=pulls[0],
@@ -241,7 +269,66 @@ def plane_measurement(s1: VehicleSample, s2: VehicleSample, thrust_n: tuple[floa
         vel1_m_s=vels[0],
         rel_pos_m=(hooks[1][0] - hooks[0][0], hooks[1][1] - hooks[0][1]),
         rel_vel_m_s=(vels[1][0] - vels[0][0], vels[1][1] - vels[0][1]),
+        height_from_baro=baro,
+        pull_var_n2=(pull_var[0], pull_var[1], pull_var[2], pull_var[3]),
     )
+
+
+@njit
+def pair_solve(th1: float, th2: float, th3: float, w1: float, w2: float, w3: float, v1y: float, v1z: float,
+               u1y: float, u1z: float, u2y: float, u2z: float, m1: float, m2: float, m3: float, l0: float, l1: float,
+               l2: float, l3: float, g: float, c: float, i3: float) -> FloatArray:  # fmt: skip
+    """The kernel of ``pair_accelerations`` on scalars (compiled): [a1y, a1z, th1dd, th2dd, th3dd, T1, T2]."""
+    s1, c1, s2, c2, s3, c3 = math.sin(th1), math.cos(th1), math.sin(th2), math.cos(th2), math.sin(th3), math.cos(th3)
+    d1y, d1z, t1y, t1z = s1, -c1, c1, s1  # cable 1 toward the payload, and d d1 / d th1
+    d2y, d2z, t2y, t2z = -s2, -c2, -c2, s2  # cable 2 toward the payload, and d d2 / d th2
+    e3y, e3z, e3py, e3pz = c3, s3, -s3, c3  # the payload's axis (end 1 -> end 2), and d / d th3
+    n3y, n3z, n3py, n3pz = s3, -c3, c3, s3  # the attachments' midpoint -> centre, and d / d th3
+    # velocities (for drag): vehicle 2's hook and the payload's centre
+    e1dy, e1dz = v1y + l1 * t1y * w1, v1z + l1 * t1z * w1
+    v2y, v2z = e1dy + l0 * e3py * w3 - l2 * t2y * w2, e1dz + l0 * e3pz * w3 - l2 * t2z * w2
+    vcy = e1dy + (0.5 * l0 * e3py + l3 * n3py) * w3
+    vcz = e1dz + (0.5 * l0 * e3pz + l3 * n3pz) * w3
+    # Accelerations as (rows) @ [a1y, a1z, th1dd, th2dd, th3dd] + velocity terms (d d_j / d th_j = t_j, d t_j / d th_j
+    # = -d_j, likewise for e3, n3): e1dd = a1 + l1 (t1 th1dd - d1 w1^2), e2dd = e1dd + l0 (e3p th3dd - e3 w3^2),
+    # h2dd = e2dd - l2 (t2 th2dd - d2 w2^2), cdd = e1dd + (l0/2 e3p + l3 n3p) th3dd - (l0/2 e3 + l3 n3) w3^2.
+    k_h2y = -l1 * d1y * w1 * w1 - l0 * e3y * w3 * w3 + l2 * d2y * w2 * w2
+    k_h2z = -l1 * d1z * w1 * w1 - l0 * e3z * w3 * w3 + l2 * d2z * w2 * w2
+    k_cy = -l1 * d1y * w1 * w1 - (0.5 * l0 * e3y + l3 * n3y) * w3 * w3
+    k_cz = -l1 * d1z * w1 * w1 - (0.5 * l0 * e3z + l3 * n3z) * w3 * w3
+    A = np.zeros((7, 7))
+    b = np.zeros(7)
+    # vehicle 1: m1 a1 - T1 d1 = u1 + m1 g - c v1
+    A[0, 0] = m1
+    A[1, 1] = m1
+    A[0, 5] = -d1y
+    A[1, 5] = -d1z
+    b[0] = u1y - c * v1y
+    b[1] = u1z - m1 * g - c * v1z
+    # vehicle 2: m2 (J_h2 z + k_h2) - T2 d2 = u2 + m2 g - c v2, J_h2 = [I, l1 t1, -l2 t2, l0 e3p]
+    A[2, 0] = m2
+    A[3, 1] = m2
+    A[2, 2], A[3, 2] = m2 * l1 * t1y, m2 * l1 * t1z
+    A[2, 3], A[3, 3] = -m2 * l2 * t2y, -m2 * l2 * t2z
+    A[2, 4], A[3, 4] = m2 * l0 * e3py, m2 * l0 * e3pz
+    A[2, 6], A[3, 6] = -d2y, -d2z
+    b[2] = u2y - c * v2y - m2 * k_h2y
+    b[3] = u2z - m2 * g - c * v2z - m2 * k_h2z
+    # payload: m3 (J_c z + k_c) + T1 d1 + T2 d2 = m3 g - c vc, J_c = [I, l1 t1, 0, l0/2 e3p + l3 n3p]
+    A[4, 0] = m3
+    A[5, 1] = m3
+    A[4, 2], A[5, 2] = m3 * l1 * t1y, m3 * l1 * t1z
+    A[4, 4], A[5, 4] = m3 * (0.5 * l0 * e3py + l3 * n3py), m3 * (0.5 * l0 * e3pz + l3 * n3pz)
+    A[4, 5], A[5, 5] = d1y, d1z
+    A[4, 6], A[5, 6] = d2y, d2z
+    b[4] = -c * vcy - m3 * k_cy
+    b[5] = -m3 * g - c * vcz - m3 * k_cz
+    # rotation: I3 th3dd - torque(T1, T2) = 0, the torque linear in the tensions (geometry.payload_torque: the
+    # payload feels -d_j T_j at r_j = l3 (-s3, c3) -/+ (l0 / 2)(c3, s3) from its centre)
+    A[6, 4] = i3
+    A[6, 5] = -((l3 * d1y + 0.5 * l0 * d1z) * c3 + (l3 * d1z - 0.5 * l0 * d1y) * s3)
+    A[6, 6] = -((l3 * d2y - 0.5 * l0 * d2z) * c3 + (l3 * d2z + 0.5 * l0 * d2y) * s3)
+    return np.linalg.solve(A, b)
 
 
 def pair_accelerations(x: FloatArray, u1: tuple[float, float], u2: tuple[float, float],
@@ -253,103 +340,115 @@ def pair_accelerations(x: FloatArray, u1: tuple[float, float], u2: tuple[float, 
     Seven linear equations: Newton for each vehicle (the rotors, its cable, gravity, drag) and for the payload,
     Euler for the payload's rotation about its centre; vehicle 2's hook and the payload's centre follow vehicle 1's
     hook through the loop (cable 1, the payload's attachments l0 apart, cable 2), so their accelerations are those
-    of vehicle 1 and the angles."""
-    th1, th2, th3, w1, w2, w3 = x[TH1], x[TH2], x[TH3], x[W1], x[W2], x[W3]
-    s1, c1, s2, c2, s3, c3 = math.sin(th1), math.cos(th1), math.sin(th2), math.cos(th2), math.sin(th3), math.cos(th3)
-    l0, l1, l2, l3 = p.l0, p.l1, p.l2, p.l3
-    d1, t1 = np.array([s1, -c1]), np.array([c1, s1])  # cable 1 toward the payload, and d d1 / d th1
-    d2, t2 = np.array([-s2, -c2]), np.array([-c2, s2])  # cable 2 toward the payload, and d d2 / d th2
-    e3, e3p = np.array([c3, s3]), np.array([-s3, c3])  # the payload's axis (end 1 -> end 2), and d / d th3
-    n3, n3p = np.array([s3, -c3]), np.array([c3, s3])  # the attachments' midpoint -> centre, and d / d th3
-    v1 = np.array([x[V1Y], x[V1Z]])
-    # velocities (for drag): vehicle 2's hook and the payload's centre
-    e1d = v1 + l1 * t1 * w1
-    v2 = e1d + l0 * e3p * w3 - l2 * t2 * w2
-    vc = e1d + (0.5 * l0 * e3p + l3 * n3p) * w3
-    # Accelerations as (rows) @ [a1y, a1z, th1dd, th2dd, th3dd] + velocity terms (d d_j / d th_j = t_j, d t_j / d th_j
-    # = -d_j, likewise for e3, n3): e1dd = a1 + l1 (t1 th1dd - d1 w1^2), e2dd = e1dd + l0 (e3p th3dd - e3 w3^2),
-    # h2dd = e2dd - l2 (t2 th2dd - d2 w2^2), cdd = e1dd + (l0/2 e3p + l3 n3p) th3dd - (l0/2 e3 + l3 n3) w3^2.
-    eye = np.eye(2)
-    J_h2 = np.zeros((2, 5))
-    J_h2[:, 0:2] = eye
-    J_h2[:, 2] = l1 * t1
-    J_h2[:, 3] = -l2 * t2
-    J_h2[:, 4] = l0 * e3p
-    k_h2 = -l1 * d1 * w1 * w1 - l0 * e3 * w3 * w3 + l2 * d2 * w2 * w2
-    J_c = np.zeros((2, 5))
-    J_c[:, 0:2] = eye
-    J_c[:, 2] = l1 * t1
-    J_c[:, 4] = 0.5 * l0 * e3p + l3 * n3p
-    k_c = -l1 * d1 * w1 * w1 - (0.5 * l0 * e3 + l3 * n3) * w3 * w3
-    g = np.array([0.0, -p.g])
-    c = p.drag_n_s_m
-    A = np.zeros((7, 7))
-    b = np.zeros(7)
-    # vehicle 1: m1 a1 - T1 d1 = u1 + m1 g - c v1
-    A[0:2, 0:2] = p.m1 * eye
-    A[0:2, 5] = -d1
-    b[0:2] = np.asarray(u1) + p.m1 * g - c * v1
-    # vehicle 2: m2 (J_h2 z + k_h2) - T2 d2 = u2 + m2 g - c v2
-    A[2:4, 0:5] = p.m2 * J_h2
-    A[2:4, 6] = -d2
-    b[2:4] = np.asarray(u2) + p.m2 * g - c * v2 - p.m2 * k_h2
-    # payload: m3 (J_c z + k_c) + T1 d1 + T2 d2 = m3 g - c vc
-    A[4:6, 0:5] = p.m3 * J_c
-    A[4:6, 5] = d1
-    A[4:6, 6] = d2
-    b[4:6] = p.m3 * g - c * vc - p.m3 * k_c
-    # rotation: I3 th3dd - torque(T1, T2) = 0, torque linear in the tensions
-    A[6, 4] = p.inertia_kg_m2
-    A[6, 5] = -geo.payload_torque(th3, (d1[0], d1[1]), (0.0, 0.0), l0, l3)
-    A[6, 6] = -geo.payload_torque(th3, (0.0, 0.0), (d2[0], d2[1]), l0, l3)
-    z = np.linalg.solve(A, b)
+    of vehicle 1 and the angles. Solved by the compiled ``pair_solve``."""
+    z = pair_solve(float(x[TH1]), float(x[TH2]), float(x[TH3]), float(x[W1]), float(x[W2]), float(x[W3]),
+                   float(x[V1Y]), float(x[V1Z]), float(u1[0]), float(u1[1]), float(u2[0]), float(u2[1]), p.m1, p.m2,
+                   p.m3, p.l0, p.l1, p.l2, p.l3, p.g, p.drag_n_s_m, p.inertia_kg_m2)  # fmt: skip
     return z[0:5], float(z[5]), float(z[6])
 
 
-def _derivative(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]], p: ObserverParams) -> FloatArray:
-    acc, _, _ = pair_accelerations(x, u[0], u[1], p)
+def _kernel_params(p: ObserverParams) -> FloatArray:
+    """The pair's parameters as the compiled kernels take them: m1, m2, m3, l0, l1, l2, l3, g, drag, I3."""
+    return np.array([p.m1, p.m2, p.m3, p.l0, p.l1, p.l2, p.l3, p.g, p.drag_n_s_m, p.inertia_kg_m2])
+
+
+@njit
+def _k_solve(x: FloatArray, u: FloatArray, pp: FloatArray) -> FloatArray:
+    """``pair_solve`` at state ``x`` with the rotor forces ``u`` = (u1y, u1z, u2y, u2z) [N] turned by each vehicle's
+    thrust-axis tilt error d_i (small angle): the rotors push along the true thrust axis, the estimate's turned."""
+    d1, d2 = x[D1], x[D2]
+    return pair_solve(x[TH1], x[TH2], x[TH3], x[W1], x[W2], x[W3], x[V1Y], x[V1Z], u[0] - d1 * u[1], u[1] + d1 * u[0],
+                      u[2] - d2 * u[3], u[3] + d2 * u[2], pp[0], pp[1], pp[2], pp[3], pp[4], pp[5], pp[6], pp[7],
+                      pp[8], pp[9])  # fmt: skip
+
+
+@njit
+def _k_derivative(x: FloatArray, u: FloatArray, pp: FloatArray) -> FloatArray:
+    z = _k_solve(x, u, pp)
     dx = np.zeros(N_STATE)
     dx[TH1], dx[TH2], dx[TH3] = x[W1], x[W2], x[W3]
-    dx[V1Y], dx[V1Z] = acc[0], acc[1]
-    dx[W1], dx[W2], dx[W3] = acc[2], acc[3], acc[4]
+    dx[V1Y], dx[V1Z] = z[0], z[1]
+    dx[W1], dx[W2], dx[W3] = z[2], z[3], z[4]
     return dx
 
 
-def _step(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]], dt: float,
-          p: ObserverParams) -> FloatArray:  # fmt: skip
-    """One midpoint (RK2) step of the pair's dynamics; the bias is constant."""
-    k1 = _derivative(x, u, p)
-    return x + dt * _derivative(x + 0.5 * dt * k1, u, p)
+@njit
+def _k_step(x: FloatArray, u: FloatArray, dt: float, pp: FloatArray) -> FloatArray:
+    """One midpoint (RK2) step of the pair's dynamics; the biases are constant."""
+    k1 = _k_derivative(x, u, pp)
+    return x + dt * _k_derivative(x + 0.5 * dt * k1, u, pp)
 
 
-def _measure(x: FloatArray, u: tuple[tuple[float, float], tuple[float, float]], p: ObserverParams) -> FloatArray:
+@njit
+def _k_measure(x: FloatArray, u: FloatArray, pp: FloatArray) -> FloatArray:
     """h(x): the pulls the IMUs feel besides the rotors (cable + drag) F1 (2), F2 (2), vehicle 1's velocity (2),
-    the loop closure h2 - h1 (2) and its rate (2)."""
+    the loop closure h2 - h1 (2) and its rate (2) (``geometry.loop_closure`` and its Jacobian, ``cable_pull``). The
+    pulls are measured against the rotors' force from the attitude estimate (``u``), so they carry the part of the
+    rotors' force the tilt errors turn away from it."""
     th1, th2, th3 = x[TH1], x[TH2], x[TH3]
-    _, ten1, ten2 = pair_accelerations(x, u[0], u[1], p)
-    ly, lz = geo.loop_closure(th1, th2, th3, p.l0, p.l1, p.l2)
-    j1, j2, j3 = geo.loop_closure_jacobian(th1, th2, th3, p.l0, p.l1, p.l2)
-    w = (x[W1], x[W2], x[W3])
-    vy = j1[0] * w[0] + j2[0] * w[1] + j3[0] * w[2]
-    vz = j1[1] * w[0] + j2[1] * w[1] + j3[1] * w[2]
-    c = p.drag_n_s_m
-    f1 = geo.cable_pull(th1, ten1, 1)
-    f2 = geo.cable_pull(th2, ten2, 2)
+    l0, l1, l2, c = pp[3], pp[4], pp[5], pp[8]
+    z = _k_solve(x, u, pp)
+    ten1, ten2 = z[5], z[6]
+    s1, c1, s2, c2, s3, c3 = math.sin(th1), math.cos(th1), math.sin(th2), math.cos(th2), math.sin(th3), math.cos(th3)
+    ly = l1 * s1 + l0 * c3 + l2 * s2
+    lz = -l1 * c1 + l0 * s3 + l2 * c2
+    vy = l1 * c1 * x[W1] + l2 * c2 * x[W2] - l0 * s3 * x[W3]
+    vz = l1 * s1 * x[W1] - l2 * s2 * x[W2] + l0 * c3 * x[W3]
     v1y, v1z = x[V1Y], x[V1Z]
-    return np.array([f1[0] - c * v1y, f1[1] - c * v1z, f2[0] - c * (v1y + vy), f2[1] - c * (v1z + vz), v1y, v1z,
-                     ly + x[BY], lz + x[BZ], vy, vz])  # fmt: skip
+    d1, d2 = x[D1], x[D2]
+    h = np.empty(10)
+    h[0] = ten1 * s1 - c * v1y - d1 * u[1]
+    h[1] = -ten1 * c1 - c * v1z + d1 * u[0]
+    h[2] = -ten2 * s2 - c * (v1y + vy) - d2 * u[3]
+    h[3] = -ten2 * c2 - c * (v1z + vz) + d2 * u[2]
+    h[4], h[5] = v1y, v1z
+    h[6], h[7] = ly + x[BY], lz + x[BZ]
+    h[8], h[9] = vy, vz
+    return h
 
 
-def _numeric_jacobian(fun: Callable[[FloatArray], FloatArray], x: FloatArray, cols: range) -> FloatArray:
-    """d fun / d x by forward differences, over the state columns ``cols`` (the rest 0)."""
-    f0 = fun(x)
-    J = np.zeros((f0.size, N_STATE))
-    for k in cols:
-        h = 1e-6
+@njit
+def _k_predict(x: FloatArray, u: FloatArray, dt: float, pp: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The state one step on and d(step)/dx by forward differences over the model's states (the biases BY, BZ
+    carried as they are)."""
+    x1 = _k_step(x, u, dt, pp)
+    F = np.eye(N_STATE)
+    hd = 1e-6
+    for k in range(N_STATE):
+        if k in (BY, BZ):
+            continue
         xp = x.copy()
-        xp[k] += h
-        J[:, k] = (fun(xp) - f0) / h
-    return J
+        xp[k] += hd
+        F[:, k] = (_k_step(xp, u, dt, pp) - x1) / hd
+    return x1, F
+
+
+@njit
+def _k_observe(x: FloatArray, u: FloatArray, pp: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """h(x) and dh/dx by forward differences over the model's states, exact (1) for the biases."""
+    h0 = _k_measure(x, u, pp)
+    H = np.zeros((10, N_STATE))
+    hd = 1e-6
+    for k in range(N_STATE):
+        if k in (BY, BZ):
+            continue
+        xp = x.copy()
+        xp[k] += hd
+        H[:, k] = (_k_measure(xp, u, pp) - h0) / hd
+    H[6, BY] = 1.0
+    H[7, BZ] = 1.0
+    return h0, H
+
+
+def load_kernels(p: ObserverParams) -> None:
+    """Load (or, after an install or an edit, compile) the filter's compiled kernels now: a first call in flight
+    would stall the caller for seconds."""
+    x = np.zeros(N_STATE)
+    u = np.array([0.0, p.m1 * p.g, 0.0, p.m2 * p.g])
+    pp = _kernel_params(p)
+    _k_predict(x, u, 0.02, pp)
+    _k_observe(x, u, pp)
+    _k_solve(x, u, pp)
 
 
 class SwingObserver:
@@ -360,9 +459,10 @@ class SwingObserver:
     def __init__(self, params: ObserverParams, maps: tuple[PlaneMapping, PlaneMapping]) -> None:
         self.p = params
         self.maps = maps
+        self._pp = _kernel_params(params)
         self.x = np.zeros(N_STATE)
         self.P = np.eye(N_STATE)
-        self.P[BY:, BY:] = np.eye(2) * params.bias_std0_m**2
+        self.P[BY:, BY:] = np.diag([params.bias_std0_m**2] * 2 + [params.tilt_bias_std0_rad**2] * 2)
         self._thrust_n: list[float] | None = None
         self._t_s: float | None = None
         self._taut = [False, False]
@@ -372,10 +472,6 @@ class SwingObserver:
         self._tension = (0.0, 0.0)
         self._carried_since: float | None = None
         self._tracking_since: float | None = None  # when the filter last (re)started on taut cables
-        a = np.asarray(params.accel_std_m_s2)
-        # The IMU's body-axis noise in the plane: the larger of body x and y for the horizontal (either heading),
-        # body z for the vertical (the vehicles fly near level).
-        self._pull_var = np.array([max(a[0], a[1]), a[2]]) ** 2
         self.last: SwingEstimate | None = None
 
     # -- the filter ------------------------------------------------------------------------------------------
@@ -393,18 +489,15 @@ class SwingObserver:
         x[W1] = x[W2] = x[W3] = 0.0
         x[V1Y], x[V1Z] = z.vel1_m_s
         bias_P = self.P[BY:, BY:].copy()
-        self.P = np.diag([0.5**2, 0.5**2, 0.7**2, 0.3**2, 0.3**2, 1.0, 1.0, 1.0, 0.0, 0.0])
+        self.P = np.diag([0.5**2, 0.5**2, 0.7**2, 0.3**2, 0.3**2, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
         self.P[BY:, BY:] = bias_P
         self._nis.clear()
         self._tracking = True
         self._tracking_since = self._t_s
 
-    def _predict(self, dt: float, u: tuple[tuple[float, float], tuple[float, float]]) -> None:
+    def _predict(self, dt: float, u: FloatArray) -> None:
         p = self.p
-        x0 = self.x.copy()
-        self.x = _step(x0, u, dt, p)
-        F = _numeric_jacobian(lambda x: _step(x, u, dt, p), x0, range(BY))
-        F[BY, BY] = F[BZ, BZ] = 1.0
+        self.x, F = _k_predict(self.x, u, dt, self._pp)
         Q = np.zeros((N_STATE, N_STATE))
         for pos, vel, q in ((TH1, W1, p.angle_accel_std_rad_s2), (TH2, W2, p.angle_accel_std_rad_s2),
                             (TH3, W3, p.tilt_accel_std_rad_s2)):  # fmt: skip
@@ -412,21 +505,20 @@ class SwingObserver:
             Q[pos, pos], Q[pos, vel], Q[vel, pos], Q[vel, vel] = qq * dt**3 / 3, qq * dt**2 / 2, qq * dt**2 / 2, qq * dt
         Q[V1Y, V1Y] = Q[V1Z, V1Z] = p.vehicle_accel_std_m_s2**2 * dt
         Q[BY, BY] = Q[BZ, BZ] = p.bias_rate_std_m**2 * dt
+        Q[D1, D1] = Q[D2, D2] = p.tilt_bias_rate_std_rad**2 * dt
         self.P = F @ self.P @ F.T + Q
 
-    def _correct(self, z: PlaneMeasurement, u: tuple[tuple[float, float], tuple[float, float]],
-                 learn_bias: bool) -> float:  # fmt: skip
+    def _correct(self, z: PlaneMeasurement, u: FloatArray, learn_bias: bool) -> float:
         """One EKF update on all ten measurements; returns the loop closure's normalised innovation squared. The
         bias learns only while the cables carry the payload (``learn_bias``): at lift-off the ground still holds
         part of it, which the model does not know."""
         p = self.p
         zv = np.array([*z.pull1_n, *z.pull2_n, *z.vel1_m_s, *z.rel_pos_m, *z.rel_vel_m_s])
-        h = _measure(self.x, u, p)
-        H = _numeric_jacobian(lambda x: _measure(x, u, p), self.x, range(BY))
-        H[6, BY] = H[7, BZ] = 1.0
+        h, H = _k_observe(self.x, u, self._pp)
         pv = p.rel_pos_std_m**2
         vv = p.rel_vel_std_m_s**2
-        R = np.diag([*(p.m1**2 * self._pull_var), *(p.m2**2 * self._pull_var), vv / 2, vv / 2, pv, pv, vv, vv])
+        pz = p.baro_rel_std_m**2 if z.height_from_baro else pv
+        R = np.diag([*z.pull_var_n2, vv / 2, vv / 2, pv, pz, vv, vv])
         y = zv - h
         S = H @ self.P @ H.T + R
         K = np.linalg.solve(S, H @ self.P).T
@@ -452,8 +544,8 @@ class SwingObserver:
         if self._tracking:
             return
         z = plane_measurement(s1, s2, (s1.thrust_cmd_n, s2.thrust_cmd_n), self.p, self.maps)
-        r = self.p.rel_pos_std_m**2
         for k, idx in enumerate((BY, BZ)):
+            r = self.p.baro_rel_std_m**2 if (k == 1 and z.height_from_baro) else self.p.rel_pos_std_m**2
             innov = z.rel_pos_m[k] - rel_hooks_m[k] - self.x[idx]
             pk = self.P[idx, idx]
             gain = pk / (pk + r)
@@ -479,7 +571,7 @@ class SwingObserver:
             for i in range(2):
                 self._thrust_n[i] += a * (cmd[i] - self._thrust_n[i])
         z = plane_measurement(s1, s2, self.thrust_now_n(), p, self.maps)
-        u = z.rotor1_n, z.rotor2_n
+        u = np.array([*z.rotor1_n, *z.rotor2_n])
         # Slack: judged on the measured pull, low-passed (one IMU sample is too noisy to say).
         a = 1.0 - math.exp(-dt / p.slack_filter_s) if dt > 0 else 1.0
         for j, f in enumerate((z.pull1_n, z.pull2_n)):
@@ -492,9 +584,13 @@ class SwingObserver:
                 self._taut[j] = False
             elif not self._taut[j] and t > 1.5 * p.slack_tension_n:
                 self._taut[j] = True
-        if self._carried_fraction() < p.lifted_fraction:
+        # Carried above lifted_fraction, no longer below half of it: SIH's IMU noise (2 N per sample on a vehicle's
+        # vertical) moves the low-passed fraction by +-0.3 in flight, and a single threshold dropped a carried payload
+        # to "not carried" for a second at a time (half of one PX4 run's estimates).
+        frac = self._carried_fraction()
+        if self._carried_since is not None and frac < 0.5 * p.lifted_fraction:
             self._carried_since = None
-        elif self._carried_since is None:
+        elif self._carried_since is None and frac >= p.lifted_fraction:
             self._carried_since = t_s
         if not all(self._taut):
             self._tracking = False
@@ -507,8 +603,8 @@ class SwingObserver:
         else:
             self._predict(dt, u)
         nis = self._correct(z, u, self._carried())
-        _, t1, t2 = pair_accelerations(self.x, u[0], u[1], p)
-        self._tension = (t1, t2)
+        zz = _k_solve(self.x, u, self._pp)
+        self._tension = (float(zz[5]), float(zz[6]))
         self._nis.append(nis)
         if len(self._nis) > p.residual_window:
             del self._nis[0]

@@ -20,6 +20,7 @@ import math
 from dataclasses import replace
 
 from mavlift.estimation import ObserverParams, SwingEstimate, SwingObserver, VehicleSample
+from mavlift.estimation.observer import load_kernels
 from mavlift.frames import PlaneMapping
 from mavlift.offboard.telemetry import LANDED_ON_GROUND
 from mavlift.offboard.vehicle import Vehicle
@@ -50,6 +51,9 @@ class ObserverFeed:
 
     def __init__(self, scenario: Scenario) -> None:
         self.params = ObserverParams.from_plant(scenario.params)
+        # load (or compile) the observer's kernels now (before the vehicles connect), not at its first update in
+        # flight
+        load_kernels(self.params)
         q = scenario.start.q
         self.rel_start_m = (float(q[2] - q[0]), float(q[3] - q[1]))  # h2 - h1 on the ground at the start
         self.observer: SwingObserver | None = None
@@ -86,7 +90,7 @@ class ObserverFeed:
             lp = x.local_position.value.ned  # type: ignore[union-attr]
             q = x.attitude_q.value  # type: ignore[union-attr]
             samples.append(VehicleSample((float(q[0]), float(q[1]), float(q[2]), float(q[3])),
-                                         x.imu.value, lp[:3], lp[3:], float(f)))  # type: ignore[union-attr]  # fmt: skip
+                                         x.imu.value, lp[:3], lp[3:], float(f), x.baro_alt_m))  # type: ignore[union-attr]  # fmt: skip
         if all(x.landed_state is not None and x.landed_state.value == LANDED_ON_GROUND for x in c):
             self.observer.reference_on_ground(samples[0], samples[1], self.rel_start_m)
         if not thrust_known:
