@@ -297,3 +297,65 @@ def test_an_emulator_mission_carries_a_payload_heavier_than_the_controller_knows
     summary = json.loads((run / "summary.json").read_text())
     assert summary["exit_status"] == "COMPLETE"
     assert max(summary["final_error_m"]) < 0.05
+
+
+# --- the 3-D plant (MuJoCo) behind its PX4-like attitude loop, in process ------------------------------------
+
+
+def fly_3d(s: Scenario, duration_s: float, latency_s: float = 0.0, rate_hz: float = 100.0) -> dict[str, np.ndarray]:
+    """The payload law flown from the ground on the 3-D plant (``Plant3dBackend``: MuJoCo, two Iris, cables that
+    pull but never push, its PX4-like attitude controller), on the swing sensor's angles and the true vehicle
+    states, sampled at ``rate_hz``, state and command each ``latency_s`` late. The plant's truth per sample:
+    t, the vehicles' (Y, Z) (4), th3 [rad], the payload's height [m]."""
+    pytest.importorskip("mujoco", reason="the 3-D plant needs the mujoco wheel (pip install -e '.[payload3d]')")
+    from sim_plant.plant3d.backend import Plant3dBackend
+
+    b = Plant3dBackend(s)
+    mem = law_memory(s.law("payload"))
+    assert mem is not None
+    for i in range(2):
+        b.set_armed(i, True)
+    k = round(1.0 / (rate_hz * b.dt_s))
+    lag = round(latency_s * rate_hz)
+    seen: collections.deque[State] = collections.deque()
+    sent: collections.deque[tuple[float, float, float, float]] = collections.deque()
+    rows = []
+    for _ in range(int(duration_s * rate_hz)):
+        kin = [b.plane_kinematics(i) for i in range(2)]
+        th, thd = b.swing()
+        seen.append(State(q=np.array([kin[0].y_m, kin[0].z_m, kin[1].y_m, kin[1].z_m, *th]),
+                          q_dot=np.array([kin[0].y_dot_m_s, kin[0].z_dot_m_s, kin[1].y_dot_m_s, kin[1].z_dot_m_s,
+                                          *thd])))  # fmt: skip
+        if len(seen) > lag:
+            ta = remark1(mem.step(seen.popleft(), s.target, b.t_s), s.controller_params, s.limits)
+            sent.append((ta.phi1_rad, ta.f1_n, ta.phi2_rad, ta.f2_n))
+        if len(sent) > lag:
+            held = sent.popleft()
+            b.command_plane(0, held[0], min(held[1], b.thrust_maps[0].max_thrust_n))
+            b.command_plane(1, held[2], min(held[3], b.thrust_maps[1].max_thrust_n))
+        b.step(k)
+        v = [b.world.vehicle(i).pos_ned_m for i in range(2)]
+        rows.append((b.t_s, v[0][0], -v[0][2], v[1][0], -v[1][2], b.world.swing().theta_rad[2],
+                     float(b.world.payload_pos_enu_m()[2])))  # fmt: skip
+    b.close()
+    a = np.array(rows)
+    return {"t": a[:, 0], "xi": a[:, 1:5], "th3": a[:, 5], "payload_up": a[:, 6]}
+
+
+def test_on_the_3d_plant_the_shipped_px4_gains_carry_the_payload_level_without_a_limit_cycle() -> None:
+    # configs/px4_payload.toml's gains behind the 3-D plant's attitude loop (~0.25 s lag): from the ground to the
+    # target, the payload lifted and level, then held still. Group 1's gains scaled to this mass held the spacing in a
+    # +-0.8 m limit cycle here (period 2.6 s, the mission timed out) even without latency; flown with 100 ms each
+    # way, the study's latency case (the PX4 SITL link is local; group 1's 200 ms case is the paper plant's).
+    s = load_scenario(CONFIGS / "px4_payload.toml")
+    r = fly_3d(s, 30.0, latency_s=0.1)
+    late = r["t"] > 25.0
+    tgt = s.target.as_array()
+    xi = r["xi"][late]
+    assert r["payload_up"][late].min() > 1.5  # carried, not left on the ground
+    # Still: within 5 cm of the targets (true positions), no oscillation of the spacing left.
+    assert np.abs(xi - tgt).max() < 0.05
+    spacing = xi[:, 2] - xi[:, 0]
+    assert np.ptp(spacing) < 0.02 and abs(spacing.mean() - (tgt[2] - tgt[0])) < 0.05
+    airborne = r["payload_up"] > 0.1
+    assert math.degrees(np.abs(r["th3"][airborne]).max()) < 5.0  # level all the way, lift-off included
