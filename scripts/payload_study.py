@@ -213,6 +213,77 @@ def fly(case: Case, law: str, target: str, out: Path, px4_build: str | None = No
     return res
 
 
+def fly_in_process(s: Any, law_name: str, duration_s: float, rate_hz: float = 100.0) -> np.ndarray:
+    """``law_name`` flown from the ground on the 3-D plant in process (``Plant3dBackend``: MuJoCo and its PX4-like
+    attitude loop, no link), on the swing sensor's angles and the true vehicle states at ``rate_hz``. The truth per
+    sample: t, the vehicles' (Y, Z) (4), th3 [rad], the payload's height [m]."""
+    from mavlift.control.laws import law_memory
+    from mavlift.control.remarks import remark1
+    from mavlift.model.params import State
+    from sim_plant.plant3d.backend import Plant3dBackend
+
+    b = Plant3dBackend(s)
+    law = s.law(law_name)
+    mem = law_memory(law)
+    for i in range(2):
+        b.set_armed(i, True)
+    k = round(1.0 / (rate_hz * b.dt_s))
+    rows = []
+    for _ in range(int(duration_s * rate_hz)):
+        kin = [b.plane_kinematics(i) for i in range(2)]
+        th, thd = b.swing()
+        st = State(
+            q=np.array([kin[0].y_m, kin[0].z_m, kin[1].y_m, kin[1].z_m, *th]),
+            q_dot=np.array([kin[0].y_dot_m_s, kin[0].z_dot_m_s, kin[1].y_dot_m_s, kin[1].z_dot_m_s, *thd]),
+        )
+        u = law.update(st, s.target) if mem is None else mem.step(st, s.target, b.t_s)
+        ta = remark1(u, s.controller_params, s.limits)
+        b.command_plane(0, ta.phi1_rad, min(ta.f1_n, b.thrust_maps[0].max_thrust_n))
+        b.command_plane(1, ta.phi2_rad, min(ta.f2_n, b.thrust_maps[1].max_thrust_n))
+        b.step(k)
+        v = [b.world.vehicle(i).pos_ned_m for i in range(2)]
+        rows.append(
+            (
+                b.t_s,
+                v[0][0],
+                -v[0][2],
+                v[1][0],
+                -v[1][2],
+                b.world.swing().theta_rad[2],
+                float(b.world.payload_pos_enu_m()[2]),
+            )
+        )
+    b.close()
+    return np.array(rows)  # fmt: skip
+
+
+def montecarlo_3d(law: str, n: int, seed: int = 0, duration_s: float = 40.0) -> dict[str, Any]:
+    """Monte Carlo on the 3-D plant in process: the plant's m3 +-50 %, l1 and l2 +-20 % (``mavlift.sim.montecarlo``'s
+    draw, seed ``seed``), the controller on the nominal parameters. Success as ``mavlift montecarlo``'s: both
+    vehicles' true positions within 5 cm of their targets over the last 5 s (and the payload carried)."""
+    from mavlift.config import load_scenario
+    from mavlift.sim.montecarlo import draw_scenarios
+
+    s = load_scenario(SCENARIO)
+    drawn = draw_scenarios(s, n, {"m3": 0.5, "l1": 0.2, "l2": 0.2}, seed, known_params=False)
+    ok, peaks, settle = 0, [], []
+    tgt = s.target.as_array()
+    for sc in drawn:
+        r = fly_in_process(sc, law, duration_s)
+        err = np.abs(r[:, 1:5] - tgt).max(axis=1)
+        late = r[:, 0] > duration_s - 5.0
+        good = bool(err[late].max() < 0.05 and r[late, 6].min() > 1.0)
+        ok += good
+        air = r[:, 6] > AIRBORNE_M
+        peaks.append(float(np.degrees(np.abs(r[air, 5])).max()) if air.any() else float("nan"))
+        out = np.flatnonzero(err > 0.05)
+        if good and out.size:
+            settle.append(float(r[out[-1], 0]))
+    return {"law": law, "runs": n, "success_rate": ok / n, "peak_th3_deg_median": float(np.nanmedian(peaks)),
+            "peak_th3_deg_max": float(np.nanmax(peaks)),
+            "settle_5cm_s_median": float(np.median(settle)) if settle else None}  # fmt: skip
+
+
 def _f(v: Any, fmt: str = ".2f") -> str:
     return "-" if v is None else format(v, fmt)
 
@@ -290,20 +361,39 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--target", choices=("emulator", "px4"), action="append",
                     help="emulator and/or px4 (repeatable; default emulator)")  # fmt: skip
+    ap.add_argument("--config", default=str(SCENARIO), help="the shipped case's scenario (default %(default)s)")
     ap.add_argument("--cases", default=",".join(c.name for c in CASES))
     ap.add_argument("--laws", default=",".join(LAWS))
     ap.add_argument("--repeats", type=int, default=1, help="runs per case and law (default %(default)s)")
+    ap.add_argument("--first", type=int, default=1, help="number of the first repeat (default %(default)s)")
     ap.add_argument("--px4", default=None, help="PX4 SITL build (default: mavlift's own lookup)")
-    ap.add_argument("--runs", required=True, help="run folders: RUNS/TARGET/CASE-LAW-K")
+    ap.add_argument("--runs", default=None, help="run folders: RUNS/TARGET/CASE-LAW-K")
     ap.add_argument("--score-only", action="store_true", help="score the run folders already in --runs, fly none")
     ap.add_argument("--out", default=str(ROOT / "docs" / "results"))
+    ap.add_argument(
+        "--montecarlo-3d",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead: N Monte Carlo runs per law on the 3-D plant in process (m3 +-50 %%, cables +-20 %%)",
+    )
     args = ap.parse_args()
+    if args.montecarlo_3d:
+        laws = [x.strip() for x in args.laws.split(",") if x.strip()]
+        mc = [montecarlo_3d(law, args.montecarlo_3d) for law in laws]
+        for m in mc:
+            print(json.dumps(m), flush=True)
+        (Path(args.out) / "payload_study_montecarlo3d.json").write_text(json.dumps(mc, indent=1) + "\n")
+        return 0
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     bad = [c for c in cases if c not in CASE_BY_NAME]
     if bad:
         print(f"payload_study: unknown case {bad[0]!r} (cases: {', '.join(CASE_BY_NAME)})", file=sys.stderr)
         return 2
     laws = [x.strip() for x in args.laws.split(",") if x.strip()]
+    if args.runs is None:
+        print("payload_study: --runs DIR is needed (the run folders go there)", file=sys.stderr)
+        return 2
     runs = Path(args.runs)
     results: dict[str, dict[str, dict[str, list[dict[str, Any]]]]] = {}
     for target in args.target or ["emulator"]:
@@ -312,14 +402,14 @@ def main() -> int:
             if target == "px4" and case.emulator_only:
                 continue
             for law in laws:
-                for k in range(1, args.repeats + 1):
+                for k in range(args.first, args.first + args.repeats):
                     out = runs / target / f"{name}-{law}-{k}"
                     if args.score_only:
                         if not (out / "case.toml").exists():
                             continue
                         r = score(out)
                     else:
-                        r = fly(case, law, target, out, args.px4)
+                        r = fly(case, law, target, out, args.px4, scenario=Path(args.config))
                     r["run"] = out.name
                     results.setdefault(target, {}).setdefault(name, {}).setdefault(law, []).append(r)
                     print(target, name, law, k, json.dumps(r), flush=True)
