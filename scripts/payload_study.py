@@ -342,13 +342,17 @@ def plot(results: dict[str, Any], path: Path) -> None:
         cases = list(by_case)
         laws = [law for law in LAWS if any(law in by_case[c] for c in cases)]
         w = 0.8 / max(1, len(laws))
+        top = 40.0  # deg: a run beyond it is drawn at the top as a triangle (its value in the tables)
         for j, law in enumerate(laws):
+            colour = f"C{LAWS.index(law)}" if law in LAWS else f"C{5 + j}"
             for i, case in enumerate(cases):
                 pk = [r["peak_th3_deg"] for r in by_case[case].get(law, []) if r.get("peak_th3_deg") is not None]
                 if pk:
                     x = i + (j - (len(laws) - 1) / 2) * w
-                    ax.bar(x, float(np.median(pk)), w, color=f"C{j}", label=law if i == 0 else None)
-                    ax.plot([x] * len(pk), pk, "k.", ms=3)
+                    ax.bar(x, min(top, float(np.median(pk))), w, color=colour, label=law if i == 0 else None)
+                    ax.plot([x] * len(pk), [min(top, v) for v in pk], "k.", ms=3)
+                    ax.plot([x for v in pk if v > top], [top for v in pk if v > top], "k^", ms=5)
+        ax.set_ylim(0, top * 1.05)
         ax.set_xticks(range(len(cases)), cases, fontsize=8)
         ax.set_ylabel("true peak |th3| [deg]")
         ax.set_title(f"{target}: median bar, each run a dot")
