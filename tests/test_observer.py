@@ -22,7 +22,8 @@ import pytest
 from mavlift.errors import FieldError
 from mavlift.estimation import ObserverParams, SwingObserver, VehicleSample
 from mavlift.estimation import geometry as geo
-from mavlift.estimation.observer import (
+from mavlift.estimation.observer import pair_accelerations
+from mavlift.estimation.pair_model import (
     BY,
     BZ,
     D1,
@@ -36,7 +37,6 @@ from mavlift.estimation.observer import (
     W1,
     W2,
     W3,
-    pair_accelerations,
 )
 from mavlift.frames import PlaneMapping
 

@@ -109,8 +109,8 @@ LAW_KERNELS: tuple[str, ...] = ("kernels.law_kernel", "kernels.remark1_kernel")
 MISSION_KERNELS: tuple[str, ...] = (
     "step.step_kernel",
     "kernels.law_kernel_rows",
-    "observer._k_predict",
-    "observer._k_observe",
+    "pair_model._k_predict",
+    "pair_model._k_observe",
 )
 
 COMPILING_NOTE = "mavlift: compiling the numerical kernels (first run only) ..."
