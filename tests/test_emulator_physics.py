@@ -143,8 +143,9 @@ class LawClient:
 
 def _fly(tmp_path: Path, seconds: float) -> tuple[list[tuple[int, tuple[float, ...], tuple[float, ...]]], dict]:
     tmp_path.mkdir(parents=True, exist_ok=True)
-    # A gate waits 5 s for the client's answer, not 0.5: a loaded machine stalls a Python client that long.
-    emu = start_emulator(tmp_path, clock="lockstep", extra=LOCKSTEP_TOML + "[clock]\nlockstep_timeout_s = 5.0\n")
+    # A gate waits 30 s for the client's answer, not 0.5: "no gate timed out" must say the client answered every
+    # state, not that the machine was quiet (three test workers on two cores stalled this client past 5 s).
+    emu = start_emulator(tmp_path, clock="lockstep", extra=LOCKSTEP_TOML + "[clock]\nlockstep_timeout_s = 30.0\n")
     try:
         emu.connect()
         client = LawClient(emu)
