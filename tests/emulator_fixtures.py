@@ -133,8 +133,10 @@ class Client:
         p = list(params) + [math.nan] * (7 - len(params))
         self.send(mavlink.MAVLink_command_long_message(target, comp, cmd, confirmation, *p))
 
-    def command_ack(self, target: int, cmd: int, *params: float, timeout: float = 2.0, comp: int = 1) -> Any | None:
-        """Send a COMMAND_LONG and wait for its COMMAND_ACK (the first one for that command)."""
+    def command_ack(self, target: int, cmd: int, *params: float, timeout: float = 10.0, comp: int = 1) -> Any | None:
+        """Send a COMMAND_LONG and wait for its COMMAND_ACK (the first one for that command). The wait ends at the
+        ACK; its 10 s are for a starved emulator (2 s went by without one once, three test workers and a CPU-heavy
+        job on two cores), a check that expects no answer passes its own short timeout."""
         self.take("COMMAND_ACK")
         self.command(target, cmd, *params, comp=comp)
         return self.wait("COMMAND_ACK", lambda m: m.command == cmd, timeout=timeout)
