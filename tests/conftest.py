@@ -65,7 +65,7 @@ def _starts_processes(item: pytest.Item) -> bool:
 
 # --- parallel workers ----------------------------------------------------------------------------------------
 # The suite runs on pytest-xdist workers (`-n`, `--dist loadgroup` in pyproject.toml). Most of its time is waiting
-# on processes that fly in vehicle time, not CPU: three workers on two cores run it in about half the time. The
+# on processes that fly in vehicle time, not CPU: two workers on two cores cut it by a third. The
 # groups keep what must not be split or doubled: every PX4 check runs on one worker, one PX4 pair at a time (PX4's
 # real-time threads starve the rest of a 2-core machine; two pairs at once would double that), and each other
 # module stays on one worker, so its module-scoped rig (an emulator, a flown mission) starts once.
