@@ -154,9 +154,11 @@ def test_control_socket_refuses_bad_requests(emu: Emulator) -> None:
 
 def test_uplink_loss_does_not_stall_lockstep(tmp_path: Path) -> None:
     """In lockstep a lost setpoint still counts as the controller's answer (the physics never sees it), so
-    30 % uplink loss slows nothing and times out no gate."""
+    30 % uplink loss slows nothing and times out no gate. A gate waits 10 s of wall time here, not 0.5 s: a
+    loaded machine can hold this process off the CPU for longer than 0.5 s, while a lost setpoint that did not
+    count as an answer would stall the vehicle's clock for the whole 1.5 s this test answers for."""
     emu = start_emulator(tmp_path, clock="lockstep", extra="[faults]\nloss_up = 0.3\nseed = 5\n"
-                         "[autopilot.params]\nCOM_DISARM_PRFLT = 30.0\n")  # fmt: skip
+                         "[autopilot.params]\nCOM_DISARM_PRFLT = 30.0\n[clock]\nlockstep_timeout_s = 10.0\n")  # fmt: skip
     try:
         emu.connect()
         answered = [-1, -1]

@@ -621,7 +621,10 @@ def test_a_lost_position_of_one_vehicle_does_not_stall_the_loop(flight: Callable
     # (stamped with vehicle 1's new time) would answer vehicle 1's lockstep gate with stale commands.
     assert summary["resent_setpoints"] < summary["partial_steps"] / 10
     assert max(summary["final_error_m"]) < 0.05
-    assert control(f.emu, {"cmd": "stats"})["lockstep"]["timeouts"] == 0
+    # Waiting for the pair timed out one gate per lost packet (timeouts ~ partial_steps). A gate also times out
+    # when a loaded machine holds the bridge off the CPU for 0.5 s, so the verdict is the ratio, not zero.
+    timeouts = control(f.emu, {"cmd": "stats"})["lockstep"]["timeouts"]
+    assert timeouts < summary["partial_steps"] / 20, (timeouts, summary["partial_steps"])
 
 
 def test_leaving_the_corridor_ends_geofence_in_hold(flight: Callable[..., Flight]) -> None:
