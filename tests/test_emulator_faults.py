@@ -158,7 +158,8 @@ def test_uplink_loss_does_not_stall_lockstep(tmp_path: Path) -> None:
     loaded machine can hold this process off the CPU for longer than 0.5 s, while a lost setpoint that did not
     count as an answer would stall the vehicle's clock for the whole 1.5 s this test answers for."""
     emu = start_emulator(tmp_path, clock="lockstep", extra="[faults]\nloss_up = 0.3\nseed = 5\n"
-                         "[autopilot.params]\nCOM_DISARM_PRFLT = 30.0\n[clock]\nlockstep_timeout_s = 10.0\n")  # fmt: skip
+                         "[autopilot.params]\nCOM_DISARM_PRFLT = 30.0\n"
+                         "[clock]\nlockstep_timeout_s = 10.0\n")  # fmt: skip
     try:
         emu.connect()
         answered = [-1, -1]
