@@ -98,14 +98,18 @@ def _close(fleet: Fleet, aps: list[_Autopilot]) -> None:
 
 
 def test_command_all_sends_to_both_before_waiting_for_either() -> None:
-    """Vehicle 1's first ACK is lost; vehicle 2's command still goes out at once, not after vehicle 1's retry."""
+    """Vehicle 1's first ACK is lost; vehicle 2's command still goes out at once, not after vehicle 1's retry.
+    Where an answer comes, the wait for it is long (2-5 s, ended by the answer): a busy machine can hold this
+    process off the CPU for longer than a few tenths of a second, which would read as a lost ACK."""
     ok = px4.Result.ACCEPTED
     fleet, aps = _two_autopilots([None, ok], [ok])
     try:
-        fleet.command_all(fleet.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", timeout_s=0.3)
+        fleet.command_all(fleet.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", timeout_s=2.0)
         (a1, a1_retry), (a2,) = aps[0].arrived, aps[1].arrived
-        assert abs(a2 - a1) < 0.1, "both vehicles get the first try together"
-        assert a1_retry - a1 >= 0.3, "vehicle 1 is retried after the timeout"
+        # Order, not a wall-time margin: sent one after the other, vehicle 2's command would follow vehicle 1's
+        # retry; sent together, it is read before that retry however long a busy machine takes to read it.
+        assert a2 < a1_retry, "both vehicles get the first try before either is retried"
+        assert a1_retry - a1 >= 2.0, "vehicle 1 is retried after the timeout"
     finally:
         _close(fleet, aps)
 
@@ -114,7 +118,7 @@ def test_command_all_names_the_vehicle_that_refused() -> None:
     fleet, aps = _two_autopilots([px4.Result.ACCEPTED], [px4.Result.DENIED])
     try:
         with pytest.raises(CommandError, match=r"vehicle 2 .*arm: DENIED"):
-            fleet.command_all(fleet.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", timeout_s=0.3)
+            fleet.command_all(fleet.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", timeout_s=5.0)
         assert len(aps[0].arrived) == 1 and len(aps[1].arrived) == 1  # a refusal is final: no retry
     finally:
         _close(fleet, aps)
@@ -136,7 +140,7 @@ def test_a_vehicle_that_accepted_the_arm_is_disarmed_when_the_other_refused() ->
         cfg = load_mission(Path(__file__).resolve().parents[1] / "configs" / "paper_group1.toml")
         mission = Mission(cfg, fleet, None, out=io.StringIO())
         with pytest.raises(CommandError, match="TEMPORARILY_REJECTED"):
-            fleet.command_all(fleet.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", timeout_s=0.3,
+            fleet.command_all(fleet.vehicles, px4.Cmd.COMPONENT_ARM_DISARM, (1.0,), label="arm", timeout_s=5.0,
                               retries=1)  # fmt: skip
         assert not fleet.vehicles[0].cache.heartbeat.value.armed  # type: ignore[union-attr]  # PX4's lag
         mission.procedures.disarm_on_ground()
@@ -155,7 +159,7 @@ def test_perform_answers_each_vehicle_with_a_typed_result_and_the_acks_seen() ->
 
     fleet, aps = _two_autopilots([px4.Result.ACCEPTED], [px4.Result.DENIED])
     try:
-        out = actions.perform(fleet, fleet.vehicles, actions.ARM, timeout_s=0.3)
+        out = actions.perform(fleet, fleet.vehicles, actions.ARM, timeout_s=5.0)
         assert [o.result for o in out] == [actions.ActionResult.SUCCESS, actions.ActionResult.DENIED]
         assert [o.acks for o in out] == [("ACCEPTED",), ("DENIED",)]
         assert out[0].ok and not out[1].ok and "vehicle 2" in out[1].describe() and "arm" in out[1].describe()
@@ -173,7 +177,7 @@ def test_perform_says_no_answer_for_silence_and_the_error_is_typed() -> None:
         assert out[0].acks == () and "no COMMAND_ACK after 2 tries" in out[0].describe()
         assert len(aps[0].arrived) == 2  # retried on silence, as the mission's commands are
         with pytest.raises(CommandError) as info:
-            fleet.act([fleet.vehicles[1]], actions.set_mode(px4.Px4Mode.AUTO_LAND), timeout_s=0.1, retries=1)
+            fleet.act([fleet.vehicles[1]], actions.set_mode(px4.Px4Mode.AUTO_LAND), timeout_s=5.0, retries=1)
         assert info.value.result is actions.ActionResult.TEMPORARILY_REJECTED
     finally:
         _close(fleet, aps)

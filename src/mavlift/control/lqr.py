@@ -14,7 +14,6 @@ UAV 1 feeds back th1; UAV 2 feeds back -th2, because cable 2's angle is measured
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from mavlift.control.gains import LQRGains, LQRWeights
 from mavlift.model.params import FloatArray, PlantParams
@@ -41,6 +40,8 @@ def reduced_model(m_uav: float, m3: float, l_cable: float, g: float) -> tuple[Fl
 
 def lqr_gain(A: FloatArray, B: FloatArray, Q: FloatArray, R: FloatArray) -> FloatArray:
     """K = R^-1 B^T P with P the stabilising solution of the continuous algebraic Riccati equation."""
+    import scipy.linalg  # here, not at the top: scipy costs every CLI start 0.4 s, and most never design an LQR
+
     P = scipy.linalg.solve_continuous_are(A, B, Q, R)
     return np.linalg.solve(R, B.T @ P)
 

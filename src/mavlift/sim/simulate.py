@@ -14,7 +14,6 @@ import sys
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from mavlift.control.laws import Law, compiled_spec, law_memory
 from mavlift.control.registry import law_label
@@ -91,6 +90,8 @@ def simulate(scenario: Scenario, law: Law | str, *, method: str = "rk4", rtol: f
 
 def _simulate_ivp(s: Scenario, law: Law, method: str, rtol: float, atol: float) -> Result:
     """Reference integration with scipy, split at every disturbance edge (the right-hand side jumps there)."""
+    from scipy.integrate import solve_ivp  # here, not at the top: scipy costs every CLI start 0.4 s
+
     if s.control_rate_hz is not None:
         raise ValueError("a sampled (control_rate_hz) law needs method='rk4'")
     if law_memory(law) is not None:
@@ -143,6 +144,8 @@ def _simulate_ivp(s: Scenario, law: Law, method: str, rtol: float, atol: float) 
 
 def _advance(f: Callable[[float, FloatArray], FloatArray], a: float, b: float, x: FloatArray, method: str,
              rtol: float, atol: float) -> FloatArray:  # fmt: skip
+    from scipy.integrate import solve_ivp
+
     sol = solve_ivp(f, (a, b), x, method=method, rtol=rtol, atol=atol)
     return sol.y[:, -1].copy()
 
