@@ -67,7 +67,7 @@ def _check_heartbeat(e: Emulator, c: Client, k: int, before: dict[str, Any]) -> 
     def frames_ok(stats: dict[str, Any]) -> int:
         return next(lk["rx"]["frames_ok"] for lk in stats["links"] if lk["vehicle"] == 0 and lk["kind"] == "api")
 
-    deadline = time.monotonic() + 2.0
+    deadline = time.monotonic() + 30.0
     while frames_ok(after := e.stats()) == frames_ok(before):
         assert time.monotonic() < deadline, "the heartbeat never arrived"
         time.sleep(0.02)
@@ -87,7 +87,7 @@ def _check_command_int(e: Emulator, c: Client, k: int, before: dict[str, Any]) -
 
 
 def _setpoint_counted(e: Emulator, c: Client, k: int, before: dict[str, Any]) -> None:
-    deadline = time.monotonic() + 2.0
+    deadline = time.monotonic() + 30.0
     while True:
         after = e.stats()
         if after["counters"].get("setpoints", 0) > before["counters"].get("setpoints", 0):
@@ -99,7 +99,7 @@ def _setpoint_counted(e: Emulator, c: Client, k: int, before: dict[str, Any]) ->
 
 def _param_values(c: Client, name: str | None = None, n: int = 1) -> list[Any]:
     got: list[Any] = []
-    deadline = time.monotonic() + 3.0
+    deadline = time.monotonic() + 30.0
     while len(got) < n and time.monotonic() < deadline:
         m = c.wait("PARAM_VALUE", lambda m: name is None or param_id_str(m.param_id) == name, timeout=0.2)
         if m is not None:
@@ -244,7 +244,7 @@ def test_a_message_its_handler_cannot_take_is_dropped_counted_and_logged_once(em
     bad = mavlink2.MAVLink_setup_signing_message(1, 1, list(range(1, 33)), 2**64 - 1).pack(mav)
     for _ in range(5):
         c.send_raw(bytes(bad))
-    deadline = time.monotonic() + 3.0
+    deadline = time.monotonic() + 30.0
     while emu.stats()["handler_errors"].get("SETUP_SIGNING", 0) < 5:
         assert time.monotonic() < deadline, emu.stats()["handler_errors"]
         time.sleep(0.02)

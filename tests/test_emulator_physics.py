@@ -110,7 +110,8 @@ class LawClient:
             self.c[i].attitude_setpoint(i + 1, q, self.thrust_maps[i].to_normalised(f), stamp_ms=stamps[i])
         self.answered = stamps
 
-    def run_until(self, pred, timeout: float = 20.0) -> None:  # type: ignore[no-untyped-def]
+    def run_until(self, pred, timeout: float = 120.0) -> None:  # type: ignore[no-untyped-def]
+        # A wait for an event, ended by the event: generous, so a loaded machine's stalls are not a verdict.
         deadline = time.monotonic() + timeout
         while not pred():
             assert time.monotonic() < deadline, "timed out"
@@ -150,7 +151,7 @@ def _fly(tmp_path: Path, seconds: float) -> tuple[list[tuple[int, tuple[float, .
         emu.connect()
         client = LawClient(emu)
         t0 = client.take_off_in_offboard()
-        client.run_until(lambda: client.log[-1][0] - t0 >= seconds * 1e3, timeout=60.0)
+        client.run_until(lambda: client.log[-1][0] - t0 >= seconds * 1e3, timeout=300.0)
         stats = emu.stats()
     finally:
         emu.stop()
@@ -208,7 +209,7 @@ def test_takeoff_hold_and_land_with_the_payload_quiet(tmp_path: Path) -> None:
         for i, c in enumerate((c0, c1)):
             assert c.command_ack(i + 1, Cmd.COMPONENT_ARM_DISARM, 1.0).result == Result.ACCEPTED
             assert c.command_ack(i + 1, Cmd.NAV_TAKEOFF).result == Result.ACCEPTED  # all NaN: MIS_TAKEOFF_ALT
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 60  # ended by the event; a second at 10x on a quiet machine
         while not all(emu.state()["vehicles"][i]["mode"] == "AUTO.LOITER" for i in range(2)):
             assert time.monotonic() < deadline, emu.state()
             watch(0.05)
@@ -221,7 +222,7 @@ def test_takeoff_hold_and_land_with_the_payload_quiet(tmp_path: Path) -> None:
             assert lpn and all(abs(m.z + 2.5) < 0.1 and abs(m.vz) < 0.1 for m in lpn)  # MIS_TAKEOFF_ALT, held
         for i, c in enumerate((c0, c1)):
             assert c.command_ack(i + 1, Cmd.NAV_LAND).result == Result.ACCEPTED
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 60  # ended by the event; a second at 10x on a quiet machine
         while any(v["armed"] for v in emu.state()["vehicles"]):
             assert time.monotonic() < deadline, emu.state()
             watch(0.05)

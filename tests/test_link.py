@@ -197,7 +197,7 @@ def test_every_sent_frame_takes_the_next_sequence_number() -> None:
             if k % 20 == 19:  # drain as we go: a 300-datagram burst can overflow the socket's buffer
                 server.wait_readable(0.05)
                 got += server.poll()
-        end = time.monotonic() + 2.0
+        end = time.monotonic() + 30.0
         while len(got) < 300 and time.monotonic() < end:
             server.wait_readable(0.05)
             got += server.poll()

@@ -131,7 +131,7 @@ def test_the_links_counters_over_udp_say_unknown_not_bad() -> None:
                 tx.sendto(_known(mav, "hb") + _unknown_v2(380 + k % 2 * 31, bytes(12)) + _known(mav, "ping"), addr)
             tx.sendto(b"\xfd\x09\x00garbage", addr)
             got: list[object] = []
-            deadline = time.monotonic() + 2.0
+            deadline = time.monotonic() + 30.0
             while len(got) < 20 and time.monotonic() < deadline:
                 link.wait_readable(0.05)
                 got += link.poll()

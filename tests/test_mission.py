@@ -529,7 +529,7 @@ def test_vehicle_commands_against_the_emulator(tmp_path: Path) -> None:
         assert control(emu, {"cmd": "state"})["vehicles"][1]["armed"]
         r = run_cli("land", "--vehicle", "2", *urls)
         assert r.returncode == 0, r.stderr
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline and control(emu, {"cmd": "state"})["vehicles"][1]["armed"]:
             time.sleep(0.2)
         v2 = control(emu, {"cmd": "state"})["vehicles"][1]

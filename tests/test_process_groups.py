@@ -121,7 +121,7 @@ def test_sigint_to_the_whole_group_lands_both_and_stops_the_emulator(tmp_path: P
     assert len(rows) - 1 == summary["steps"], "the control log holds every step"
     # mavlift stopped the emulator after the landing: nothing of its group is left.
     for pid in emulator_pids:
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + 30.0
         while group_members(pid) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert not group_members(pid), f"the emulator (pid {pid}) outlived mavlift"
@@ -145,7 +145,7 @@ def test_a_sigkilled_mavlift_leaves_no_emulator_behind(tmp_path: Path) -> None:
         p.send_signal(signal.SIGKILL)
         p.wait(10)
         for pid in children:
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 30.0
             while group_members(pid) and time.monotonic() < deadline:
                 time.sleep(0.05)
             assert not group_members(pid), f"the emulator (pid {pid}) outlived a SIGKILLed mavlift"

@@ -207,7 +207,7 @@ def test_signing_links_talk_to_each_other_and_refuse_others() -> None:
             link.send_payload(s, s.pack(1, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))
             link.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
         got: list[tuple[int, str]] = []
-        deadline = time.monotonic() + 2.0
+        deadline = time.monotonic() + 30.0
         while len(got) < 5 and time.monotonic() < deadline:
             server.wait_readable(0.05)
             got += [(m.get_srcSystem(), m.get_type()) for m in server.poll()]

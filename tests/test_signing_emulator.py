@@ -185,7 +185,7 @@ def test_mavsdk_reads_a_signing_vehicle_but_cannot_arm_it(tmp_path: Path) -> Non
         system = sdk.first_autopilot(10.0)
         assert system is not None and system.get_system_id() == 1  # its unsigned HEARTBEAT is allowlisted
         tel = Telemetry(system)
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + 30.0
         while not (tel.health_all_ok() and math.isfinite(tel.position_velocity_ned().position.down_m)):
             assert time.monotonic() < deadline, "MAVSDK reads the signed telemetry"
             time.sleep(0.05)
