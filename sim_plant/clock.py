@@ -6,8 +6,9 @@ latencies) is in emulator time, so a sped-up or lockstepped run behaves like a r
 
 ``Pacer`` decides when, in wall time, an instant of emulator time is due. Real time is speed 1; ``--speed X``
 runs X times faster; lockstep (``sim_plant.lockstep``) paces at ``free_speed`` while no vehicle is armed in
-OFFBOARD and not at all while it waits for setpoints. A pacer that falls behind by more than ``max_lag_s``
-(the CPU cannot keep up) re-bases instead of bursting to catch up, and counts the overrun.
+OFFBOARD (at ``land_speed`` while every armed vehicle is landing) and not at all while it waits for setpoints.
+A pacer that falls behind by more than ``max_lag_s`` (the CPU cannot keep up) re-bases instead of bursting to
+catch up, and counts the overrun.
 """
 
 from __future__ import annotations
@@ -30,18 +31,20 @@ class ClockMode(Enum):
 @dataclass(frozen=True)
 class ClockSettings:
     """How a run is paced. ``speed`` [x real time] applies to REALTIME (1) and SPEED; lockstep uses
-    ``free_speed`` between gates and ``lockstep_timeout_s`` [wall s] per gate."""
+    ``free_speed`` between gates (``land_speed`` while every armed vehicle lands) and ``lockstep_timeout_s``
+    [wall s] per gate."""
 
     mode: ClockMode = ClockMode.REALTIME
     speed: float = 1.0
     free_speed: float = 4.0
+    land_speed: float = 8.0
     lockstep_timeout_s: float = 0.5
     max_lag_s: float = 0.25
     lockstep_pipeline: bool = True
     lockstep_busy_poll_s: float = 300e-6
 
     def __post_init__(self) -> None:
-        for name in ("speed", "free_speed", "lockstep_timeout_s", "max_lag_s"):
+        for name in ("speed", "free_speed", "land_speed", "lockstep_timeout_s", "max_lag_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"clock.{name}: must be a positive number, got {v!r}")
@@ -56,6 +59,7 @@ class ClockSettings:
         """From the command line (``--speed``/``--lockstep``, exclusive) and the config's [clock] table."""
         common = {
             "free_speed": cfg.free_speed,
+            "land_speed": cfg.land_speed,
             "lockstep_timeout_s": cfg.lockstep_timeout_s,
             "max_lag_s": cfg.max_lag_s,
             "lockstep_pipeline": cfg.lockstep_pipeline,

@@ -297,7 +297,7 @@ def emulator_config_from_dict(data: dict[str, Any], src: str) -> EmulatorConfig:
     ht.done()
 
     ct = root.sub_or_empty("clock", CLOCK_KEYS)
-    clock = build(ct, ClockConfig, free_speed=ct.number("free_speed"),
+    clock = build(ct, ClockConfig, free_speed=ct.number("free_speed"), land_speed=ct.number("land_speed"),
                   lockstep_timeout_s=ct.number("lockstep_timeout_s"), max_lag_s=ct.number("max_lag_s"),
                   lockstep_pipeline=ct.boolean("lockstep_pipeline"),
                   lockstep_busy_poll_us=ct.number("lockstep_busy_poll_us"))  # fmt: skip

@@ -37,6 +37,7 @@ class Lockstep:
         self.pipeline = clock.lockstep_pipeline
         self.timeout_s = clock.lockstep_timeout_s
         self.busy_poll_s = clock.lockstep_busy_poll_s
+        self._free_speed, self._land_speed = clock.free_speed, clock.land_speed
         self._autopilots = autopilots
         self._counters = counters
         self._now = now
@@ -49,6 +50,15 @@ class Lockstep:
         """Whether lockstep must wait for vehicle i: armed, flying OFFBOARD, not released after a timeout."""
         ap = self._autopilots[i]
         return ap.armed and ap.nav_mode is Px4Mode.OFFBOARD and not self.released[i]
+
+    def free_run_speed(self) -> float:
+        """The pace between gates [x real time]: ``land_speed`` while every armed vehicle lands (AUTO.LAND), when
+        no stream a client keeps up is at stake; else ``free_speed``, slow enough for a client's wall-clock logic
+        (its ACK timeouts, and the setpoint stream between arming and OFFBOARD, which COM_OF_LOSS_T judges in
+        emulator time)."""
+        armed = [ap for ap in self._autopilots if ap.armed]
+        landing = bool(armed) and all(ap.nav_mode is Px4Mode.AUTO_LAND for ap in armed)
+        return self._land_speed if landing else self._free_speed
 
     def any_gated(self) -> bool:
         return self.enabled and (self.gated(0) or self.gated(1))

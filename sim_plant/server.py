@@ -475,6 +475,8 @@ class Server:
                 if self._gated_prev:
                     self._gated_prev = False
                     self.pacer.rebase(self.t)
+                if lockstep.enabled:
+                    self.pacer.set_speed(lockstep.free_run_speed(), self.t)
                 self._wait_until(self.pacer.deadline(target), should_stop)
                 self.pacer.behind(target)
             self.plant.step(n)

@@ -96,23 +96,26 @@ class HomeConfig:
 @dataclass(frozen=True)
 class ClockConfig:
     """Pacing. ``free_speed``: speed-up while lockstep runs free (no vehicle armed in OFFBOARD) [x real
-    time]; ``lockstep_timeout_s``: wall time a lockstep gate waits for a setpoint before it lets that vehicle
-    run free until its next one [s]; ``max_lag_s``: how far behind its schedule a paced run may fall before
-    it stops trying to catch up [wall s]; ``lockstep_pipeline``: a setpoint answering the state of instant t
-    takes effect one state-stream period after t, so the controller computes while the physics steps
-    (docs/emulator.md); false: at t itself, the emulator waiting idle for every answer;
-    ``lockstep_busy_poll_us``: how long a lockstep gate looks for its answer without sleeping before it
-    blocks in select [us] (0: always block; docs/emulator.md). Paced runs always sleep: there a busy emulator
-    halved a real-time client's median latency but raised its p99 (scripts/bench_bridge.py, docs/offboard.md)."""
+    time]; ``land_speed``: the same while every armed vehicle is landing (AUTO.LAND), when nothing a client
+    streams is at stake and only the landing's own clock matters [x real time]; ``lockstep_timeout_s``: wall
+    time a lockstep gate waits for a setpoint before it lets that vehicle run free until its next one [s];
+    ``max_lag_s``: how far behind its schedule a paced run may fall before it stops trying to catch up
+    [wall s]; ``lockstep_pipeline``: a setpoint answering the state of instant t takes effect one state-stream
+    period after t, so the controller computes while the physics steps (docs/emulator.md); false: at t itself,
+    the emulator waiting idle for every answer; ``lockstep_busy_poll_us``: how long a lockstep gate looks for
+    its answer without sleeping before it blocks in select [us] (0: always block; docs/emulator.md). Paced
+    runs always sleep: there a busy emulator halved a real-time client's median latency but raised its p99
+    (scripts/bench_bridge.py, docs/offboard.md)."""
 
     free_speed: float = 4.0
+    land_speed: float = 8.0
     lockstep_timeout_s: float = 0.5
     max_lag_s: float = 0.25
     lockstep_pipeline: bool = True
     lockstep_busy_poll_us: float = 300.0
 
     def __post_init__(self) -> None:
-        for name in ("free_speed", "lockstep_timeout_s", "max_lag_s"):
+        for name in ("free_speed", "land_speed", "lockstep_timeout_s", "max_lag_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise FieldError("clock", name, f"must be a positive number, got {v!r}")
