@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_inprocess import mavlift_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
 G1 = ROOT / "configs" / "paper_group1.toml"
@@ -100,14 +101,14 @@ def test_bad_config_value_is_one_line_exit_2(tmp_path: Path) -> None:
     p = tmp_path / "bad.toml"
     p.write_text(G1.read_text().replace("m3 = 5.0 ", "m3 = -5.0 "))
     out = tmp_path / "never"
-    r = run("simulate", str(p), "--out", str(out))
+    r = mavlift_in_process("simulate", str(p), "--out", str(out))
     assert r.returncode == 2
     assert r.stderr.strip() == f"mavlift: error: {p}: params.m3: must be positive, got -5.0"
     assert not out.exists(), "a refused config must not leave a half-written run folder"
 
 
 def test_gains_prints_designed_next_to_printed() -> None:
-    r = run("gains", str(G1))
+    r = mavlift_in_process("gains", str(G1))
     assert r.returncode == 0, r.stderr
     assert "printed:     5.4772   11.7566" in r.stdout
     assert "designed:    5.4772   11.75" in r.stdout

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from cli_inprocess import mavlift_in_process
 from test_fuzz_config import toml_document
 
 from mavlift.config import ConfigError, load_mission, load_scenario
@@ -29,6 +30,10 @@ FREE_TABLES = {"autopilot.params", "telemetry.api", "telemetry.gcs"}
 
 
 def _cli(*args: str, module: str = "mavlift", cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    """``mavlift`` in-process (``cli_inprocess``: the same exit code and stderr, without a second of imports);
+    the emulator's own command line as a process."""
+    if module == "mavlift":
+        return mavlift_in_process(*args, cwd=cwd)
     return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, cwd=cwd,
                           timeout=120)  # fmt: skip
 

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from cli_inprocess import mavlift_in_process
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -428,7 +429,7 @@ def test_wrong_sysid_connects_nothing_and_arms_nothing(flight: Callable[..., Fli
     ],
 )
 def test_bad_mission_arguments_one_line_exit_2(args: list[str], needle: str, tmp_path: Path) -> None:
-    r = run_cli("mission", "run", str(CONFIGS / "paper_group1.toml"), *args, "--out", str(tmp_path / "o"))
+    r = mavlift_in_process("mission", "run", str(CONFIGS / "paper_group1.toml"), *args, "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
 
@@ -436,10 +437,10 @@ def test_bad_mission_arguments_one_line_exit_2(args: list[str], needle: str, tmp
 def test_mission_config_errors_exit_2(tmp_path: Path) -> None:
     cfg = tmp_path / "c.toml"
     cfg.write_text((CONFIGS / "paper_group1.toml").read_text() + "\n[mission]\nrate_hz = 50.0\n")
-    r = run_cli("mission", "run", str(cfg), "--emulator", "--out", str(tmp_path / "o"))
+    r = mavlift_in_process("mission", "run", str(cfg), "--emulator", "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "mission.rate_hz: 50 Hz is too slow" in r.stderr
     cfg.write_text((CONFIGS / "paper_group1.toml").read_text() + "\n[mission]\ngeofence_z_m = [0.0, 5.0]\n")
-    r = run_cli("mission", "run", str(cfg), "--emulator", "--out", str(tmp_path / "o"))
+    r = mavlift_in_process("mission", "run", str(cfg), "--emulator", "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "outside the geofence" in r.stderr
     assert not (tmp_path / "o").exists()
 

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_inprocess import mavlift_in_process
 
 from mavlift.backends import px4_sitl
 from mavlift.backends.px4_sitl import (
@@ -177,15 +178,15 @@ CONFIG = Path(__file__).resolve().parents[1] / "configs" / "px4_sitl.toml"
     ],
 )
 def test_px4_flags_bad_input_is_one_line_exit_2(args: list[str], needle: str, tmp_path: Path) -> None:
-    r = _mavlift("mission", "run", str(CONFIG), *args, "--out", str(tmp_path / "run"))
+    r = mavlift_in_process("mission", "run", str(CONFIG), *args, "--out", str(tmp_path / "run"))
     assert r.returncode == 2, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, r.stderr
 
 
-def test_px4_sitl_without_a_build_folder_names_the_variable(tmp_path: Path) -> None:
-    env = {k: v for k, v in os.environ.items() if k != px4_sitl.PX4_BUILD_ENV}
-    r = _mavlift("mission", "run", str(CONFIG), "--px4-sitl", "--out", str(tmp_path / "run"), env=env)
+def test_px4_sitl_without_a_build_folder_names_the_variable(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(px4_sitl.PX4_BUILD_ENV, raising=False)
+    r = mavlift_in_process("mission", "run", str(CONFIG), "--px4-sitl", "--out", str(tmp_path / "run"))
     assert r.returncode == 2
     assert px4_sitl.PX4_BUILD_ENV in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 

@@ -12,60 +12,63 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from cli_inprocess import mavlift_in_process as cli
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / "configs").glob("*.toml"))
 
 
 def mavlift(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """The real process, where it matters (the emulator's command line, found from any folder); the checks of
+    commands that only read and print run ``cli`` in-process."""
     return subprocess.run([sys.executable, "-m", "mavlift", *args], capture_output=True, text=True, cwd=cwd,
                           timeout=120)  # fmt: skip
 
 
 def test_configs_lists_every_shipped_file_with_its_description(tmp_path: Path) -> None:
-    r = mavlift("configs", cwd=tmp_path)
+    r = cli("configs", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     rows = {ln.split()[0]: ln for ln in r.stdout.splitlines() if ln and not ln.startswith("(")}
     assert set(rows) == {p.stem for p in CONFIGS}
     for p in CONFIGS:
         first_comment = p.read_text().splitlines()[0].lstrip("#").split()
         assert " ".join(first_comment[:4]) in rows[p.stem], "the description is the file's opening comment"
-    assert mavlift("configs", "list", cwd=tmp_path).stdout == r.stdout
+    assert cli("configs", "list", cwd=tmp_path).stdout == r.stdout
 
 
 def test_configs_copy_writes_the_file_and_never_overwrites_silently(tmp_path: Path) -> None:
-    r = mavlift("configs", "copy", "paper_group1", cwd=tmp_path)
+    r = cli("configs", "copy", "paper_group1", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = tmp_path / "paper_group1.toml"
     assert out.read_bytes() == (ROOT / "configs" / "paper_group1.toml").read_bytes()
     out.write_text("# edited\n")
-    r = mavlift("configs", "copy", "paper_group1.toml", cwd=tmp_path)
+    r = cli("configs", "copy", "paper_group1.toml", cwd=tmp_path)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--force" in r.stderr, r.stderr
     assert out.read_text() == "# edited\n", "a refused copy leaves the user's file"
-    assert mavlift("configs", "copy", "paper_group1", "--force", cwd=tmp_path).returncode == 0
+    assert cli("configs", "copy", "paper_group1", "--force", cwd=tmp_path).returncode == 0
     assert out.read_bytes() == (ROOT / "configs" / "paper_group1.toml").read_bytes()
     # Into a new folder (trailing slash) or a named file, creating the folders.
-    assert mavlift("configs", "copy", "px4_sitl", "new/dir/", cwd=tmp_path).returncode == 0
+    assert cli("configs", "copy", "px4_sitl", "new/dir/", cwd=tmp_path).returncode == 0
     assert (tmp_path / "new" / "dir" / "px4_sitl.toml").is_file()
-    assert mavlift("configs", "copy", "paper_group3", "a/b.toml", cwd=tmp_path).returncode == 0
+    assert cli("configs", "copy", "paper_group3", "a/b.toml", cwd=tmp_path).returncode == 0
     assert tomllib.loads((tmp_path / "a" / "b.toml").read_text())["name"] == "paper_group3"
 
 
 def test_configs_copy_unknown_name_is_one_line_with_a_suggestion(tmp_path: Path) -> None:
-    r = mavlift("configs", "copy", "paper_grup1", cwd=tmp_path)
+    r = cli("configs", "copy", "paper_grup1", cwd=tmp_path)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "did you mean paper_group1?" in r.stderr, r.stderr
     assert not list(tmp_path.iterdir())
 
 
 def test_a_bare_shipped_name_resolves_but_a_local_file_wins(tmp_path: Path) -> None:
-    r = mavlift("gains", "paper_group2.toml", cwd=tmp_path)
+    r = cli("gains", "paper_group2.toml", cwd=tmp_path)
     assert r.returncode == 0 and r.stdout.startswith("LQR gains for paper_group2"), r.stderr
     local = tmp_path / "paper_group2.toml"
     local.write_text((ROOT / "configs" / "paper_group1.toml").read_text().replace('"paper_group1"', '"mine"'))
-    r = mavlift("gains", "paper_group2.toml", cwd=tmp_path)
+    r = cli("gains", "paper_group2.toml", cwd=tmp_path)
     assert r.returncode == 0 and r.stdout.startswith("LQR gains for mine"), r.stderr
     # A path with a folder is never redirected: a missing file is the reader's one-line error.
-    r = mavlift("gains", "sub/paper_group1.toml", cwd=tmp_path)
+    r = cli("gains", "sub/paper_group1.toml", cwd=tmp_path)
     assert r.returncode == 2 and "file not found" in r.stderr and r.stderr.count("\n") == 1, r.stderr
 
 

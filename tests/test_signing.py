@@ -6,11 +6,11 @@ from __future__ import annotations
 import os
 import stat
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from cli_inprocess import mavlift_in_process
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlift.backends.emulator_process import open_link_pair
@@ -169,7 +169,7 @@ def test_keygen_cli(tmp_path: Path) -> None:
     p = tmp_path / "v1.key"
 
     def run(*args: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([sys.executable, "-m", "mavlift", "keygen", *args], capture_output=True, text=True)
+        return mavlift_in_process("keygen", *args)
 
     r = run(str(p))
     assert r.returncode == 0, r.stderr
