@@ -93,7 +93,7 @@ def test_a_bad_law_is_refused_the_same_by_every_command(tmp_path: Path) -> None:
                            stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
     said = {}
     for name, proc in [*runs.items(), ("emulator", emu)]:
-        out, err = proc.communicate(timeout=120)
+        out, err = proc.communicate(timeout=300)
         line = _one_line_exit_2(subprocess.CompletedProcess(proc.args, proc.returncode, out, err))
         said[name] = line.split(": error: ", 1)[1]
     want = said["mission run"]

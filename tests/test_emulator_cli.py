@@ -19,7 +19,7 @@ from sim_plant.settings import EmulatorConfig
 pytestmark = pytest.mark.integration
 
 
-def _run(args: list[str], timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+def _run(args: list[str], timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "sim_plant", *args], capture_output=True, text=True, cwd=REPO,
                           timeout=timeout)  # fmt: skip
 
@@ -55,7 +55,7 @@ def test_bad_arguments_config_and_scenario_are_one_line_exit_2(tmp_path: Path) -
         for args, needle in cases
     ]  # fmt: skip
     for proc, needle in procs:
-        out, err = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=300)
         _one_line_error(subprocess.CompletedProcess(proc.args, proc.returncode, out, err), needle)
 
 

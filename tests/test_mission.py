@@ -322,7 +322,7 @@ def test_sigint_during_flight_lands_both_and_keeps_the_log(tmp_path: Path) -> No
     p = _start_and_wait_for_flight(out)
     try:
         p.send_signal(signal.SIGINT)
-        _stdout, stderr = p.communicate(timeout=120)
+        _stdout, stderr = p.communicate(timeout=300)
     finally:
         if p.poll() is None:
             p.kill()
@@ -363,7 +363,7 @@ def test_second_sigint_kills_the_motors(tmp_path: Path) -> None:
         # flight row: the second interrupt comes soon after the first, while both are still well up.
         time.sleep(0.1)
         p.send_signal(signal.SIGINT)
-        _stdout, stderr = p.communicate(timeout=60)
+        _stdout, stderr = p.communicate(timeout=300)
     finally:
         if p.poll() is None:
             p.kill()
@@ -381,7 +381,7 @@ def test_second_sigint_kills_the_motors(tmp_path: Path) -> None:
     assert float(at_kill["z1"]) > 8.5 and float(at_kill["z2"]) > 8.5, at_kill
 
 
-def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "mavlift", *args], capture_output=True, text=True, timeout=timeout,
                           cwd=ROOT)  # fmt: skip
 

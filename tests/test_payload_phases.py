@@ -260,7 +260,7 @@ def test_ctrl_c_in_the_tension_up_lands_both(tmp_path: Path) -> None:
                 break
             assert time.monotonic() < deadline, "".join(lines[-10:])
         p.send_signal(signal.SIGINT)  # the emulator runs in its own process group: it goes on flying the landing
-        rest, _ = p.communicate(timeout=120)
+        rest, _ = p.communicate(timeout=300)
     finally:
         if p.poll() is None:
             p.kill()

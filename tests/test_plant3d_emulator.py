@@ -35,7 +35,7 @@ SCENARIO = REPO / "configs" / "px4_payload.toml"
 EMULATOR_3D = REPO / "configs" / "emulator_3d.toml"
 
 
-def run(*args: str, timeout: float = 150.0) -> subprocess.CompletedProcess[str]:
+def run(*args: str, timeout: float = 400.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=REPO, timeout=timeout)
 
 

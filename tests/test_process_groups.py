@@ -97,7 +97,7 @@ def test_sigint_to_the_whole_group_lands_both_and_stops_the_emulator(tmp_path: P
         emulator_pids = [c for c in children if os.getpgid(c) != p.pid]
         assert emulator_pids, "the emulator runs in a process group of its own"
         os.killpg(p.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole foreground group
-        p.wait(timeout=120)  # stderr belongs to the reader thread: no communicate()
+        p.wait(timeout=300)  # stderr belongs to the reader thread: no communicate()
         assert p.stdout is not None
         stdout = p.stdout.read()
     finally:

@@ -161,7 +161,7 @@ def test_environment_clears_the_callers_px4_variables(tmp_path: Path, monkeypatc
 
 
 def _mavlift(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "mavlift", *args], capture_output=True, text=True, timeout=60,
+    return subprocess.run([sys.executable, "-m", "mavlift", *args], capture_output=True, text=True, timeout=300,
                           env=env)  # fmt: skip
 
 

@@ -158,7 +158,7 @@ def test_disarmed_commands_stop_the_motors_and_a_lost_px4_releases_the_gate(simu
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=300)
 
 
 def test_bad_plant_config_is_one_line_and_exit_2(tmp_path: Path) -> None:

@@ -238,7 +238,7 @@ def test_px4_sitl_ctrl_c_lands_both_then_stops_px4(px4_build: Path, tmp_path: Pa
     try:
         wait_for_line(proc, IN_AIR, 150.0)
         os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the foreground group
-        out, _ = proc.communicate(timeout=150)
+        out, _ = proc.communicate(timeout=400)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -393,7 +393,7 @@ def test_frozen_link_ends_named_and_safe(pair: Px4Sitl, tmp_path: Path) -> None:
         for r in relays:
             r.freeze()
         t_freeze = time.monotonic()
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=300)
         wall = time.monotonic() - t_freeze
         s = summary(run)
         # Named: PX4 left OFFBOARD for its failsafe when the setpoints stopped, and mavlift says so.

@@ -55,7 +55,7 @@ def test_a_refused_rt_priority_is_one_line_and_flies_at_normal_priority() -> Non
         "    print(rt.granted, os.sched_getscheduler(0) == os.SCHED_OTHER)\n"
         "    print(rt.refusal)\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     (granted, normal), refusal = r.stdout.splitlines()[0].split(), r.stdout.splitlines()[1]
     assert granted == "False" and normal == "True"

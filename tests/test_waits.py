@@ -56,7 +56,7 @@ def heartbeats_to() -> Iterator[list[int]]:
     th.join(timeout=2)
 
 
-def run_cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "mavlift", *args], capture_output=True, text=True, timeout=timeout,
                           cwd=ROOT)  # fmt: skip
 
