@@ -37,7 +37,7 @@ class Lockstep:
         self.pipeline = clock.lockstep_pipeline
         self.timeout_s = clock.lockstep_timeout_s
         self.busy_poll_s = clock.lockstep_busy_poll_s
-        self._free_speed, self._land_speed = clock.free_speed, clock.land_speed
+        self._free_speed, self._land_speed, self._paced_speed = clock.free_speed, clock.land_speed, clock.paced_speed
         self._autopilots = autopilots
         self._counters = counters
         self._now = now
@@ -104,9 +104,11 @@ class Lockstep:
             due = gates.pop(0)[1]
         return due
 
-    def running_free(self) -> None:
-        """The loop stepped without waiting: no vehicle is gated now."""
+    def running_free(self) -> float:
+        """The loop steps without waiting: no vehicle is gated now. Returns the pace [x real time]: the run's
+        speed, or in lockstep ``free_run_speed``."""
         self._was_gated = [False, False]
+        return self.free_run_speed() if self.enabled else self._paced_speed
 
     def wait(self, t: float, poll: Callable[[float, float], None], should_stop: Callable[[], bool]) -> None:
         """Handle input (``poll(timeout, busy_s)``) until no gated vehicle's gate is due at ``t``, releasing

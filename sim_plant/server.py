@@ -471,12 +471,10 @@ class Server:
                 # Answers that take effect now (pipelined gates) act before the physics steps on.
                 receive.deliver_uplink(self)
             else:
-                lockstep.running_free()
+                self.pacer.set_speed(lockstep.running_free(), self.t)
                 if self._gated_prev:
                     self._gated_prev = False
                     self.pacer.rebase(self.t)
-                if lockstep.enabled:
-                    self.pacer.set_speed(lockstep.free_run_speed(), self.t)
                 self._wait_until(self.pacer.deadline(target), should_stop)
                 self.pacer.behind(target)
             self.plant.step(n)
