@@ -112,6 +112,34 @@ def test_lock_held_by_a_live_process_vs_a_stale_file(lock_dir: Path) -> None:
     assert path.exists()
 
 
+def test_a_claim_holds_the_pick_until_px4_holds_the_block(lock_dir: Path) -> None:
+    """Two sweep workers on one host each picked the first free pair for their child's PX4: the second PX4
+    exited "already running". A claim makes the next claimer wait, and once the first PX4 holds its locks the
+    next pick passes them."""
+    from mavlift.backends.px4_claim import claimed_block
+
+    claim_lock = lock_dir / "claim"
+    holders: list[subprocess.Popen[str]] = []
+    try:
+        with claimed_block(2, lo=20, hi=26, lock=claim_lock) as claim:
+            assert claim.first == 20
+            with pytest.raises(Px4BusyError, match="claim"), claimed_block(2, lo=20, hi=26, lock=claim_lock,
+                                                                            timeout_s=0.2):  # fmt: skip
+                pass
+            assert not claim.wait_held(lambda: False), "the child exited: nothing will hold the block"
+            for i in (20, 21):  # the child's PX4 takes its instance locks
+                h = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(px4_sitl.lock_path(i))],
+                                     stdout=subprocess.PIPE, text=True)  # fmt: skip
+                holders.append(h)
+            assert claim.wait_held(lambda: True, timeout_s=60.0)
+        with claimed_block(2, lo=20, hi=26, lock=claim_lock) as nxt:
+            assert nxt.first == 22, "the pick passes the pair a PX4 now holds"
+    finally:
+        for h in holders:
+            h.kill()
+            h.wait()
+
+
 def test_busy_port_makes_the_instance_busy(lock_dir: Path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         try:

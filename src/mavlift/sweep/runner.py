@@ -19,6 +19,7 @@ the chunk, which Dask runs again elsewhere.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -83,33 +84,41 @@ def _set_aside(run_dir: Path) -> None:
     run_dir.rename(aside)
 
 
-def mission_command(task: RunTask, scenario: Path, emulator: Path | None, run_dir: Path) -> list[str]:
-    """The ``mavlift mission run`` command line of a run."""
+PX4_TARGETS = ("px4-sih", "px4-3d")
+
+
+def mission_command(task: RunTask, scenario: Path, emulator: Path | None, run_dir: Path,
+                    px4_instance: int | None = None) -> list[str]:  # fmt: skip
+    """The ``mavlift mission run`` command line of a run (a PX4 target's on instances ``px4_instance`` and the
+    next: ``_attempt`` claims them on this host)."""
     cmd = [sys.executable, "-m", "mavlift", "mission", "run", str(scenario), "--out", str(run_dir)]
     if task.target in ("emulator", "emulator-3d"):
         cmd += ["--emulator", str(emulator)] if emulator is not None else ["--emulator"]
-    elif task.target in ("px4-sih", "px4-3d"):
+    elif task.target in PX4_TARGETS:
         cmd += ["--px4-sitl", task.px4_build] if task.px4_build else ["--px4-sitl"]
-        if task.target == "px4-sih":
-            from mavlift.backends.px4_sitl import free_instance_block
-
-            # collision-free on this host (px4-3d: the command picks its own free block the same way)
-            cmd += ["--px4-instance", str(free_instance_block(2))]
+        if px4_instance is not None:
+            cmd += ["--px4-instance", str(px4_instance)]
     return cmd
 
 
 def _attempt(task: RunTask, run_dir: Path, inputs: Path) -> tuple[int | None, str]:
     """One attempt: (exit code, None on timeout; the last line it printed)."""
     from mavlift.backends.process import die_with_parent, stop_process_group
+    from mavlift.backends.px4_claim import claimed_block
 
     scenario = inputs / "scenario.toml"
     emulator = inputs / "emulator.toml" if task.emulator_toml is not None else None
-    cmd = mission_command(task, scenario, emulator, run_dir)
     log = inputs / "mission.log"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with log.open("ab") as fh:
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT, env=env,
-                                start_new_session=True, preexec_fn=die_with_parent)  # fmt: skip
+        # Two workers on one host picked the same free PX4 pair before either's PX4 had started: a lost attempt.
+        # The claim lasts until this run's PX4 holds its instances (or the mission has exited).
+        with claimed_block(2) if task.target in PX4_TARGETS else contextlib.nullcontext() as claim:
+            cmd = mission_command(task, scenario, emulator, run_dir, None if claim is None else claim.first)
+            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT, env=env,
+                                    start_new_session=True, preexec_fn=die_with_parent)  # fmt: skip
+            if claim is not None:
+                claim.wait_held(lambda: proc.poll() is None, timeout_s=min(120.0, task.timeout_s))
         try:
             code: int | None = proc.wait(timeout=task.timeout_s)
         except subprocess.TimeoutExpired:
