@@ -3,7 +3,14 @@ telemetry on both links (API and GCS) and a trivial offboard controller answerin
 datagram, in lockstep and free-running, against a baseline measured in the same run (the bare plant
 stepping at the same physics rate, no protocol).
 
-    python scripts/bench_emulator.py [--seconds 8] [--physics-rate 500] [--json out.json]
+    python scripts/bench_emulator.py [--seconds 8] [--physics-rate 500] [--json out.json] [--no-mission]
+
+Two more rows, in the same run: the **UDP lockstep floor**, a bare Python ping-pong between two processes on
+loopback with two datagrams each way per 250 Hz step (one per vehicle: the emulator's telemetry, the bridge's
+answer) and nothing else, which no lockstep run over UDP can beat; and **the 100 s lockstep mission**, group 1
+flown by mavlift's bridge (``Mission``) on this launcher in lockstep at 250 Hz, held 100 s at its targets, its
+flight phase's wall time against the floor's for the same 25 000 steps, with each process's CPU per step
+(``scripts/bench_bridge.py`` part 4 flies it the same way).
 
 The controller runs in this process: it arms both vehicles, streams hover-thrust SET_ATTITUDE_TARGET
 stamped with the newest telemetry time it has seen (the lockstep contract, docs/emulator.md), switches them
@@ -25,11 +32,13 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from mavlift import frames  # noqa: E402
+from mavlift.backends.emulator_process import start_emulator  # noqa: E402
 from mavlift.config import load_scenario  # noqa: E402
 from mavlift.link.px4 import ATT_MASK_ATTITUDE_THRUST, Cmd, Px4Mode  # noqa: E402
 from mavlift.machine import conditions  # noqa: E402
@@ -138,25 +147,14 @@ def run_emulator_case(mode: str, seconds: float, physics_rate: float, tmp: Path)
     del sc
     gcs_sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs_sink.bind(("127.0.0.1", 0))
-    cfg = tmp / f"bench_{mode}.toml"
-    cfg.write_text(
-        "[network]\n"
-        f"api_bind_port = 0\napi_remote_port = [{ctrl.ports[0]}, {ctrl.ports[1]}]\n"
-        f"gcs_bind_port = 0\ngcs_remote_port = {gcs_sink.getsockname()[1]}\ncontrol_port = -1\n"
-        f"[plant]\nphysics_rate_hz = {physics_rate}\n"
-        "[clock]\nlockstep_timeout_s = 2.0\n"
-        "[autopilot.params]\nCOM_DISARM_PRFLT = 30.0\n"
-    )
-    args = [sys.executable, "-m", "sim_plant", "--config", str(cfg)]
-    args += ["--lockstep"] if mode == "lockstep" else ["--speed", "1000"]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    # mavlift's one launcher (the bridge's and the tests'), with PX4's default streams on both links.
+    extra = (f"[plant]\nphysics_rate_hz = {physics_rate}\n[clock]\nlockstep_timeout_s = 2.0\n"
+             "[autopilot.params]\nCOM_DISARM_PRFLT = 30.0\n")  # fmt: skip
+    proc = start_emulator(SCENARIO, (ctrl.ports[0], ctrl.ports[1]), lockstep=mode == "lockstep",
+                          speed=None if mode == "lockstep" else 1000.0, extra_toml=extra, log_dir=tmp,
+                          gcs_remote=gcs_sink.getsockname()[1], control=False, cwd=REPO)  # fmt: skip
     try:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            if line.startswith("ready"):
-                break
-        else:
-            raise RuntimeError(f"emulator did not start: {proc.stderr.read() if proc.stderr else ''}")
+        proc.wait_ready(60.0)
         # Set up: setpoints flowing, both armed, both in OFFBOARD.
         t_end = time.monotonic() + 3.0
         phase = 0
@@ -186,11 +184,7 @@ def run_emulator_case(mode: str, seconds: float, physics_rate: float, tmp: Path)
         return {"speedup": emu / wall, "emulated_s": emu, "wall_s": wall, "answers": ctrl.answers - n0,
                 "answers_per_emulated_s": (ctrl.answers - n0) / emu if emu > 0 else math.nan}  # fmt: skip
     finally:
-        proc.send_signal(2)
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        proc.stop()
         for s in ctrl.socks:
             s.close()
         gcs_sink.close()
@@ -218,11 +212,63 @@ def baseline(seconds: float, physics_rate: float) -> dict[str, float]:
     return {"speedup": n / physics_rate / wall, "steps_per_s": n / wall}
 
 
+FLOOR_PEER = r"""
+import socket, sys, time
+n, ports = int(sys.argv[1]), [int(p) for p in sys.argv[2:4]]
+socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in ports]
+for s in socks:
+    s.bind(("127.0.0.1", 0))
+state = bytes(120)  # about a LOCAL_POSITION_NED + ATTITUDE datagram
+print("ready", flush=True)
+t0 = time.perf_counter()
+for _ in range(n):
+    for s, p in zip(socks, ports):
+        s.sendto(state, ("127.0.0.1", p))
+    for s in socks:
+        s.recv(2048)  # each vehicle's answer before the next step
+print(time.perf_counter() - t0, flush=True)
+"""
+
+
+def udp_floor(steps: int) -> dict[str, float]:
+    """The bare lockstep round trip: a peer process sends one datagram per vehicle per step and waits for both
+    answers; this process answers each as it comes. Wall time of ``steps`` steps as the peer measures it."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    for sk in socks:
+        sk.bind(("127.0.0.1", 0))
+    ports = [str(sk.getsockname()[1]) for sk in socks]
+    peer = subprocess.Popen([sys.executable, "-c", FLOOR_PEER, str(steps), *ports], stdout=subprocess.PIPE, text=True)
+    try:
+        assert peer.stdout is not None and peer.stdout.readline().strip() == "ready"
+        answer = bytes(60)  # about a SET_ATTITUDE_TARGET datagram
+        for _ in range(steps):
+            for sk in socks:
+                _, addr = sk.recvfrom(2048)
+                sk.sendto(answer, addr)
+        wall = float(peer.stdout.readline())
+    finally:
+        peer.wait(30)
+        for sk in socks:
+            sk.close()
+    return {"steps": steps, "wall_s": wall, "per_step_us": wall / steps * 1e6}
+
+
+def mission_100s(tmp: Path) -> dict[str, Any] | None:
+    """Group 1 in lockstep at 250 Hz, held 100 s at its targets: the flight phase (``bench_bridge.fly_mavlift``)."""
+    sys.path.insert(0, str(REPO / "scripts"))
+    from bench_bridge import config, fly_mavlift
+
+    cfg = config(tmp, "[mission]\nsettle_hold_s = 100.0\ntimeout_s = 300.0\n")
+    b = fly_mavlift(tmp, cfg, lockstep=True)
+    return b["flight"]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=8.0, help="wall seconds measured per case")
     ap.add_argument("--physics-rate", type=float, default=500.0)
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
+    ap.add_argument("--no-mission", action="store_true", help="skip the floor and the 100 s mission rows")
     args = ap.parse_args()
     results: dict[str, object] = {"physics_rate_hz": args.physics_rate, "cpu_count": os.cpu_count()}
     # The emulator's own lockstep busy polling (its default; this controller sleeps in select).
@@ -233,6 +279,9 @@ def main() -> int:
         results["baseline_plant"] = baseline(min(args.seconds, 3.0), args.physics_rate)
         results["lockstep"] = run_emulator_case("lockstep", args.seconds, args.physics_rate, Path(d))
         results["free_running"] = run_emulator_case("free", args.seconds, args.physics_rate, Path(d))
+        if not args.no_mission:
+            results["mission_100s"] = mission_100s(Path(d))
+            results["udp_floor"] = udp_floor(25_000)  # 100 s at 250 Hz
     base = results["baseline_plant"]["speedup"]  # type: ignore[index]
     print(f"physics {args.physics_rate:g} Hz, two vehicles, PX4 default streams on API + GCS links")
     print(f"  bare plant (no protocol):   {base:8.1f} x real time")
@@ -242,6 +291,17 @@ def main() -> int:
             f"  {key:<26s}: {r['speedup']:8.1f} x real time  ({r['speedup'] / base:.3f} of bare plant; "  # type: ignore[index]
             f"{r['answers_per_emulated_s']:.0f} setpoints per emulated s)"
         )  # type: ignore[index]
+    floor, flight = results.get("udp_floor"), results.get("mission_100s")
+    if isinstance(floor, dict):
+        print(f"  UDP lockstep floor:          {floor['wall_s']:8.2f} s wall for 25000 steps "
+              f"({floor['per_step_us']:.0f} us per step: two datagrams each way, nothing else)")  # fmt: skip
+    if isinstance(flight, dict) and isinstance(floor, dict):
+        per_step = flight["wall_s"] / flight["steps"] * 1e6
+        print(f"  100 s lockstep mission:      {flight['wall_s'] * 25_000 / flight['steps']:8.2f} s wall per 25000 "
+              f"steps ({per_step:.0f} us per step: {per_step / floor['per_step_us']:.1f}x the floor; CPU per step: "
+              f"bridge {flight['bridge_cpu_us']:.0f} us, emulator {flight['emulator_cpu_us']:.0f} us)")  # fmt: skip
+    elif not args.no_mission:
+        print("  100 s lockstep mission:      never flew (see its run folder)")
     after = conditions(busy_us)
     print(f"conditions after: {after.describe()}")
     results["conditions"] = {"before": before.describe(), "after": after.describe()}
