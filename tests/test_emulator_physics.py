@@ -54,6 +54,7 @@ class LawClient:
         self.lpn: list[object | None] = [None, None]
         self.swing: px4.SwingEstimate | None = None
         self.answered = [-1, -1]
+        self.last: list[tuple[float, float]] = [(0.0, 0.0), (0.0, 0.0)]  # each vehicle's last (phi [rad], f [N])
         self.active = False
         self.log: list[tuple[int, tuple[float, ...], tuple[float, ...]]] = []
         t_max = [self._param(i, "SIM_T_MAX") for i in range(2)]
@@ -95,7 +96,20 @@ class LawClient:
                     if est is not None:
                         self.swing = est
         stamps = [c.newest_ms for c in self.c]
-        if stamps[0] != stamps[1] or stamps[0] <= self.answered[0] or None in self.lpn or self.swing is None:
+        if None in self.lpn or self.swing is None:
+            return
+        if stamps[0] != stamps[1]:
+            # The two ARMs took effect at different instants (a loaded machine delayed one): the vehicle gated
+            # first is held at its state until that is answered, so the pair's newest states never meet. Answer
+            # the older one with its last command (as the bridge repeats a setpoint), and they meet again.
+            k = 0 if stamps[0] < stamps[1] else 1
+            if stamps[k] > self.answered[k]:
+                phi, f = self.last[k]
+                q = frames.plane_angle_to_quaternion(phi, k, self.maps[k])
+                self.c[k].attitude_setpoint(k + 1, q, self.thrust_maps[k].to_normalised(f), stamp_ms=stamps[k])
+                self.answered[k] = stamps[k]
+            return
+        if stamps[0] <= self.answered[0]:
             return
         if self.active:
             st = self.state()
@@ -109,6 +123,7 @@ class LawClient:
             q = frames.plane_angle_to_quaternion(phi, i, self.maps[i])
             self.c[i].attitude_setpoint(i + 1, q, self.thrust_maps[i].to_normalised(f), stamp_ms=stamps[i])
         self.answered = stamps
+        self.last = cmds
 
     def run_until(self, pred, timeout: float = 120.0) -> None:  # type: ignore[no-untyped-def]
         # A wait for an event, ended by the event: generous, so a loaded machine's stalls are not a verdict.
@@ -122,7 +137,7 @@ class LawClient:
     def take_off_in_offboard(self) -> int:
         """Both vehicles OFFBOARD (while disarmed, always allowed), armed, idle; then the law starts at one
         gate. Returns that gate's time [ms]."""
-        self.run_until(lambda: self.answered[0] > 0)
+        self.run_until(lambda: min(self.answered) > 0)  # both streams live before OFFBOARD
         for i, c in enumerate(self.c):
             c.command(i + 1, Cmd.DO_SET_MODE, 1, Px4Mode.OFFBOARD.main, 0)
             c.command(i + 1, Cmd.COMPONENT_ARM_DISARM, 1.0)
