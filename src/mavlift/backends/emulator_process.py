@@ -116,13 +116,17 @@ class EmulatorProcess:
                 return int(m.group(1))
         raise EmulatorError("the emulator has no sim-control socket (network.control_port = -1)")
 
-    def control(self, req: dict[str, Any], timeout_s: float = 2.0) -> dict[str, Any]:
+    def control(self, req: dict[str, Any], timeout_s: float = 10.0) -> dict[str, Any]:
         """One sim-control request (JSON over UDP, docs/emulator.md) and its reply; raises OSError (a timeout
-        among them) when no reply comes. The one sim-control client of the project: tests and scripts use it."""
+        among them) when no reply comes. The one sim-control client of the project: tests and scripts use it.
+
+        The socket is connected to the control port, so the kernel hands it that port's datagrams only: its
+        ephemeral port may be one a vehicle's link just freed, which the emulator still streams MAVLink to."""
         port = self.control_port
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.settimeout(timeout_s)
-            s.sendto(json.dumps(req).encode(), ("127.0.0.1", port))
+            s.connect(("127.0.0.1", port))
+            s.send(json.dumps(req).encode())
             reply: dict[str, Any] = json.loads(s.recv(1 << 20))
         return reply
 
