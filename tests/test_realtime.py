@@ -143,3 +143,14 @@ def flight_disabled_swing(tmp_path: Path) -> tuple:
     finally:
         f.close()
     return result, counts["in_tick"], f.mission.loop.steps
+
+
+def test_a_stale_verdict_is_confirmed_reading_the_stalest_link_last() -> None:
+    """Read first, the stale link was drained before the fresher link's newer data came in (a loaded machine
+    saw LINK_LOST, 0.3-0.7 s "old" in vehicle time, in the stream before OFFBOARD): the confirming read takes
+    the freshest link first and the stalest last."""
+    from mavlift.offboard.loop import stalest_last
+
+    a, b = object(), object()
+    assert stalest_last((0.7, 0.0), [a, b]) == [b, a]  # type: ignore[list-item]
+    assert stalest_last((0.0, 0.7), [a, b]) == [a, b]  # type: ignore[list-item]

@@ -12,6 +12,7 @@ landing and the disarm.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any, TextIO
 
 import numpy as np
@@ -54,6 +55,14 @@ from mavlift.rules.safety import (
 )
 from mavlift.rules.status import MissionStatus, Phase, Verdict
 from mavlift.sim.pylaw import LawError
+
+
+def stalest_last(ages_s: Sequence[float], vehicles: Sequence[Vehicle]) -> list[Vehicle]:
+    """The vehicles in the order to read their links when confirming a stale verdict: freshest first, stalest
+    last, so whatever the emulator sent the stale one before the fresher link's newest data is in by then (read
+    first, the stale link was drained before the fresher one's newer data came; seen on a loaded machine as
+    LINK_LOST, 0.3-0.7 s "old" in vehicle time, during the stream before OFFBOARD)."""
+    return [v for _, v in sorted(zip(ages_s, vehicles, strict=True), key=lambda av: av[0])]
 
 
 class ControlLoop:
@@ -203,7 +212,7 @@ class ControlLoop:
             # Links are read one after the other, and a bridge descheduled between two reads sees only the later
             # link's newer data: against a free-running sped-up emulator (lockstep outside OFFBOARD, 4x) 75 ms
             # of wall time is 0.3 s of vehicle time. So a stale verdict is confirmed on links read just now.
-            self.fleet.pump()
+            self.fleet.pump(ready=stalest_last((a1, a2), self.vehicles))
             a1, a2, a_sw = ages = self.ages()
         for v, age in zip(self.vehicles, (a1, a2), strict=True):
             lp = v.cache.local_position
