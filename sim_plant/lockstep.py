@@ -37,7 +37,7 @@ class Lockstep:
         self.pipeline = clock.lockstep_pipeline
         self.timeout_s = clock.lockstep_timeout_s
         self.busy_poll_s = clock.lockstep_busy_poll_s
-        self._free_speed, self._land_speed, self._paced_speed = clock.free_speed, clock.land_speed, clock.paced_speed
+        self._clock = clock
         self._autopilots = autopilots
         self._counters = counters
         self._now = now
@@ -58,7 +58,7 @@ class Lockstep:
         emulator time)."""
         armed = [ap for ap in self._autopilots if ap.armed]
         landing = bool(armed) and all(ap.nav_mode is Px4Mode.AUTO_LAND for ap in armed)
-        return self._land_speed if landing else self._free_speed
+        return self._clock.land_speed if landing else self._clock.free_speed
 
     def any_gated(self) -> bool:
         return self.enabled and (self.gated(0) or self.gated(1))
@@ -108,7 +108,7 @@ class Lockstep:
         """The loop steps without waiting: no vehicle is gated now. Returns the pace [x real time]: the run's
         speed, or in lockstep ``free_run_speed``."""
         self._was_gated = [False, False]
-        return self.free_run_speed() if self.enabled else self._paced_speed
+        return self.free_run_speed() if self.enabled else self._clock.paced_speed
 
     def wait(self, t: float, poll: Callable[[float, float], None], should_stop: Callable[[], bool]) -> None:
         """Handle input (``poll(timeout, busy_s)``) until no gated vehicle's gate is due at ``t``, releasing

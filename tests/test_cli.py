@@ -21,18 +21,11 @@ def run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
 
 
 def main_in_process(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
-    """``mavlift ARGS`` through ``mavlift.cli.main`` in this process (a subprocess costs 1.5 s of start-up): its
-    exit code (argparse's SystemExit too), stdout, stderr. The bad-input checks run here; the commands that
-    fly or write run folders run as a user runs them, in a subprocess (``run``)."""
-    from mavlift.cli import main
-
-    capsys.readouterr()
-    try:
-        code = main(list(args))
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 2
-    out, err = capsys.readouterr()
-    return code, out, err
+    """``mavlift ARGS`` in this process (``cli_inprocess``: a subprocess costs a second of imports): its exit code,
+    stdout, stderr. The bad-input checks run here; the commands that fly or write run folders run as a user runs
+    them, in a subprocess (``run``)."""
+    r = mavlift_in_process(*args)
+    return r.returncode, r.stdout, r.stderr
 
 
 def short_config(tmp_path: Path, duration: float = 6.0, extra: str = "") -> Path:
